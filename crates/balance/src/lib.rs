@@ -1,0 +1,1 @@
+//! aplomb-balance: not written yet.

@@ -1,0 +1,1 @@
+//! aplomb-description: not written yet.

@@ -1,0 +1,1 @@
+//! aplomb-hal-can: not written yet.

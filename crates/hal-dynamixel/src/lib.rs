@@ -1,0 +1,1 @@
+//! aplomb-hal-dynamixel: not written yet.

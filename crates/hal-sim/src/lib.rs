@@ -1,0 +1,1 @@
+//! aplomb-hal-sim: not written yet.

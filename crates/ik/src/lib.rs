@@ -1,0 +1,1 @@
+//! aplomb-ik: not written yet.
