@@ -1,1 +1,33 @@
-fn main() {}
+//! `aplomb`: the command-line tool of the aplomb robot controller.
+
+use clap::{Parser, Subcommand};
+
+mod ik;
+mod kinematics;
+mod scan;
+
+/// Reach, pose and move servo robots while keeping their balance.
+#[derive(Parser)]
+#[command(name = "aplomb", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Forward kinematics, Jacobians and centre of mass of a robot at given configurations, as JSON.
+    Kinematics(kinematics::Args),
+    /// Solve a task set with the cascaded IK solver and print the result as JSON.
+    Ik(ik::Args),
+    /// List serial ports and ping every servo id on them.
+    Scan(scan::Args),
+}
+
+fn main() -> anyhow::Result<()> {
+    match Cli::parse().command {
+        Command::Kinematics(args) => kinematics::run(args),
+        Command::Ik(args) => ik::run(args),
+        Command::Scan(args) => scan::run(args),
+    }
+}
