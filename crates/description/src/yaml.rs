@@ -1,0 +1,473 @@
+//! The YAML robot-file loader (format: [`crate::format`]).
+
+use std::collections::HashSet;
+use std::fmt;
+use std::marker::PhantomData;
+use std::path::Path;
+
+use aplomb_model::{BodySpec, FrameSpec, Inertial, JointKind, JointSpec, ModelSpec, SourceSpan};
+use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector2, Vector3};
+use serde::de::{self, Deserializer, MapAccess, SeqAccess, Visitor};
+use serde::Deserialize;
+
+use crate::error::{DescriptionError, ErrorKind};
+use crate::locate::locate;
+use crate::robot::{Backend, Effector, Robot, Servo, Sole};
+use crate::rotation::{from_rpy, from_wxyz};
+
+/// A YAML mapping kept in file order; a repeated key is an error.
+struct Ordered<T>(Vec<(String, T)>);
+
+impl<T> Default for Ordered<T> {
+    fn default() -> Self {
+        Self(Vec::new())
+    }
+}
+
+impl<'de, T: Deserialize<'de>> Deserialize<'de> for Ordered<T> {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct V<T>(PhantomData<T>);
+        impl<'de, T: Deserialize<'de>> Visitor<'de> for V<T> {
+            type Value = Ordered<T>;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a mapping of names to entries")
+            }
+            fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
+                let mut out: Vec<(String, T)> = Vec::new();
+                while let Some(key) = map.next_key::<String>()? {
+                    if out.iter().any(|(k, _)| *k == key) {
+                        return Err(de::Error::custom(format!("expected unique names, found `{key}` twice")));
+                    }
+                    let value = map.next_value()?;
+                    out.push((key, value));
+                }
+                Ok(Ordered(out))
+            }
+            fn visit_unit<E: de::Error>(self) -> Result<Self::Value, E> {
+                Ok(Ordered(Vec::new()))
+            }
+        }
+        deserializer.deserialize_map(V(PhantomData))
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileY {
+    name: Option<String>,
+    urdf: Option<String>,
+    mjcf: Option<String>,
+    #[serde(default)]
+    links: Ordered<LinkY>,
+    #[serde(default)]
+    soles: Vec<SoleY>,
+    #[serde(default)]
+    servos: Ordered<ServoY>,
+    #[serde(default)]
+    effectors: Ordered<EffectorY>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LinkY {
+    parent: Option<String>,
+    joint: Option<JointY>,
+    inertial: Option<InertialY>,
+}
+
+#[derive(Deserialize, Default, Clone, Copy, PartialEq)]
+#[serde(rename_all = "lowercase")]
+enum KindY {
+    Revolute,
+    Prismatic,
+    #[default]
+    Fixed,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct JointY {
+    name: Option<String>,
+    #[serde(rename = "type", default)]
+    kind: KindY,
+    origin: Option<PoseY>,
+    axis: Option<[f64; 3]>,
+    anchor: Option<[f64; 3]>,
+    limits: Option<[f64; 2]>,
+    velocity_limit: Option<f64>,
+    effort_limit: Option<f64>,
+    damping: Option<f64>,
+    armature: Option<f64>,
+    friction: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PoseY {
+    xyz: Option<[f64; 3]>,
+    rpy: Option<[f64; 3]>,
+    quat: Option<[f64; 4]>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct InertialY {
+    mass: f64,
+    com: Option<[f64; 3]>,
+    inertia: Option<InertiaY>,
+}
+
+/// `{ixx, iyy, izz, ixy, ixz, iyz}` or a 3 × 3 list.
+struct InertiaY(Matrix3<f64>);
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct InertiaMapY {
+    ixx: f64,
+    iyy: f64,
+    izz: f64,
+    #[serde(default)]
+    ixy: f64,
+    #[serde(default)]
+    ixz: f64,
+    #[serde(default)]
+    iyz: f64,
+}
+
+impl<'de> Deserialize<'de> for InertiaY {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = InertiaY;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("{ixx, iyy, izz, ixy, ixz, iyz} or a 3 × 3 list [[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]]")
+            }
+            fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<InertiaY, A::Error> {
+                let m = InertiaMapY::deserialize(de::value::MapAccessDeserializer::new(map))?;
+                Ok(InertiaY(Matrix3::new(m.ixx, m.ixy, m.ixz, m.ixy, m.iyy, m.iyz, m.ixz, m.iyz, m.izz)))
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<InertiaY, A::Error> {
+                let mut rows = Vec::new();
+                while let Some(row) = seq.next_element::<[f64; 3]>()? {
+                    rows.push(row);
+                }
+                if rows.len() != 3 {
+                    return Err(de::Error::invalid_length(rows.len(), &"3 rows of 3 numbers"));
+                }
+                Ok(InertiaY(Matrix3::from_fn(|r, c| rows[r][c])))
+            }
+        }
+        deserializer.deserialize_any(V)
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SoleY {
+    name: Option<String>,
+    body: String,
+    #[serde(default)]
+    z: f64,
+    polygon: Vec<[f64; 2]>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ServoY {
+    backend: Option<Backend>,
+    bus: Option<String>,
+    id: Option<u32>,
+    model: Option<String>,
+    kp: Option<f64>,
+    kv: Option<f64>,
+    torque_limit: Option<f64>,
+    zero_offset: Option<f64>,
+    direction: Option<i8>,
+    gear_ratio: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct EffectorY {
+    body: String,
+    position: Option<[f64; 3]>,
+    rpy: Option<[f64; 3]>,
+    quat: Option<[f64; 4]>,
+}
+
+/// Builds errors that point into the YAML text.
+struct Ctx<'a> {
+    text: &'a str,
+    file: &'a str,
+}
+
+impl Ctx<'_> {
+    fn err(&self, path: &str, message: impl Into<String>) -> DescriptionError {
+        DescriptionError::invalid(self.file, locate(self.text, path), path, message)
+    }
+}
+
+fn rotation(
+    ctx: &Ctx,
+    path: &str,
+    rpy: Option<[f64; 3]>,
+    quat: Option<[f64; 4]>,
+) -> Result<UnitQuaternion<f64>, DescriptionError> {
+    match (rpy, quat) {
+        (Some(_), Some(_)) => Err(ctx.err(path, "expected either `rpy` or `quat`, found both")),
+        (Some(rpy), None) => Ok(from_rpy(rpy)),
+        (None, Some(q)) => from_wxyz(q).ok_or_else(|| {
+            ctx.err(&format!("{path}.quat"), format!("expected a non-zero quaternion [w, x, y, z], found {q:?}"))
+        }),
+        (None, None) => Ok(UnitQuaternion::identity()),
+    }
+}
+
+fn pose(ctx: &Ctx, path: &str, pose: &PoseY) -> Result<Isometry3<f64>, DescriptionError> {
+    let xyz = pose.xyz.unwrap_or_default();
+    let rot = rotation(ctx, path, pose.rpy, pose.quat)?;
+    Ok(Isometry3::from_parts(Translation3::new(xyz[0], xyz[1], xyz[2]), rot))
+}
+
+/// Converts a serde_yaml error: its path prefix and location become fields.
+fn syntax_error(file: &str, error: &serde_yaml::Error) -> DescriptionError {
+    let span = error.location().map(|l| SourceSpan { line: l.line(), column: l.column() });
+    let mut message = error.to_string();
+    if let Some(l) = error.location() {
+        let suffix = format!(" at line {} column {}", l.line(), l.column());
+        if let Some(stripped) = message.strip_suffix(&suffix) {
+            message = stripped.to_owned();
+        }
+    }
+    let (mut path, mut kind) = (String::new(), ErrorKind::Syntax);
+    if let Some((prefix, rest)) = message.split_once(": ") {
+        if !prefix.is_empty() && !prefix.contains(' ') {
+            path = prefix.to_owned();
+            message = rest.to_owned();
+            kind = ErrorKind::Invalid;
+        }
+    }
+    if message.starts_with("invalid") || message.starts_with("missing") || message.starts_with("unknown") {
+        kind = ErrorKind::Invalid;
+    }
+    DescriptionError::new(kind, file, span, path, message)
+}
+
+/// Loads a robot file from `text`; `base` resolves `urdf:` / `mjcf:` paths.
+pub(crate) fn load(text: &str, file: &str, base: Option<&Path>) -> Result<Robot, DescriptionError> {
+    let parsed: FileY = serde_yaml::from_str(text).map_err(|e| syntax_error(file, &e))?;
+    let ctx = Ctx { text, file };
+
+    // the imported tree, if any
+    let mut robot = match (&parsed.urdf, &parsed.mjcf) {
+        (Some(_), Some(_)) => return Err(ctx.err("mjcf", "expected at most one of `urdf` and `mjcf`, found both")),
+        (Some(p), None) => Robot::from_urdf_file(base.unwrap_or(Path::new(".")).join(p))?,
+        (None, Some(p)) => Robot::from_mjcf_file(base.unwrap_or(Path::new(".")).join(p))?,
+        (None, None) => {
+            if parsed.links.0.is_empty() {
+                return Err(ctx.err("links", "expected `links`, `urdf` or `mjcf`, found none of them"));
+            }
+            Robot { spec: ModelSpec { source_file: Some(file.to_owned()), ..Default::default() }, ..Default::default() }
+        }
+    };
+    let imported = robot.spec.bodies.len();
+    let default_name = Path::new(file).file_stem().and_then(|s| s.to_str()).unwrap_or("robot").to_owned();
+    robot.spec.name =
+        parsed.name.clone().unwrap_or_else(|| if imported > 0 { robot.spec.name.clone() } else { default_name });
+
+    // inline links
+    for (name, link) in &parsed.links.0 {
+        let path = format!("links.{name}");
+        let span = locate(text, &path);
+        let mut body = BodySpec::fixed(name, link.parent.as_deref(), Isometry3::identity());
+        body.source = span.clone();
+        if let Some(j) = &link.joint {
+            let jp = format!("{path}.joint");
+            if let Some(o) = &j.origin {
+                body.parent_from_body = pose(&ctx, &format!("{jp}.origin"), o)?;
+            }
+            let kind = match j.kind {
+                KindY::Revolute => JointKind::Revolute,
+                KindY::Prismatic => JointKind::Prismatic,
+                KindY::Fixed => JointKind::Fixed,
+            };
+            let axis = j.axis.map_or(Vector3::z(), Vector3::from);
+            let mut joint = JointSpec::new(j.name.as_deref().unwrap_or(name), kind, axis);
+            joint.anchor = j.anchor.map_or(Vector3::zeros(), Vector3::from);
+            joint.limits = j.limits;
+            joint.velocity_limit = j.velocity_limit;
+            joint.effort_limit = j.effort_limit;
+            joint.damping = j.damping.unwrap_or(0.0);
+            joint.armature = j.armature.unwrap_or(0.0);
+            joint.friction = j.friction.unwrap_or(0.0);
+            joint.source = locate(text, &jp);
+            if kind == JointKind::Fixed && j.name.is_none() {
+                joint.name.clear();
+            }
+            body.joint = joint;
+        }
+        if let Some(i) = &link.inertial {
+            body.inertial = Inertial {
+                mass: i.mass,
+                com: i.com.map_or(Vector3::zeros(), Vector3::from),
+                inertia: i.inertia.as_ref().map_or(Matrix3::zeros(), |m| m.0),
+            };
+        }
+        robot.spec.bodies.push(body);
+    }
+
+    // check the tree now, so that its errors point at the YAML lines
+    let yaml_path = |field: &str| match field {
+        "origin" => "joint.origin".to_owned(),
+        "inertial.inertia" => "inertial.inertia".to_owned(),
+        other => other.to_owned(),
+    };
+    let model = robot.spec.compile().map_err(|e| {
+        let index =
+            e.path.strip_prefix("bodies[").and_then(|t| t.split_once(']')).and_then(|(i, _)| i.parse::<usize>().ok());
+        match index {
+            Some(i) if i >= imported => {
+                let name = &robot.spec.bodies[i].name;
+                let rest = e.path.split_once("].").map_or("", |(_, r)| r);
+                let path =
+                    if rest.is_empty() { format!("links.{name}") } else { format!("links.{name}.{}", yaml_path(rest)) };
+                DescriptionError::invalid(file, locate(text, &path).or(e.span), path, e.message)
+            }
+            Some(i) => {
+                let src = robot.spec.source_file.clone().unwrap_or_default();
+                DescriptionError::from_compile(&src, e, |_, rest| {
+                    format!("body `{}`.{rest}", robot.spec.bodies[i].name)
+                })
+            }
+            None => DescriptionError::invalid(
+                file,
+                locate(text, "links").or(e.span),
+                if imported > 0 { e.path } else { "links".into() },
+                e.message,
+            ),
+        }
+    })?;
+
+    // soles
+    for (k, s) in parsed.soles.iter().enumerate() {
+        let path = format!("soles[{k}]");
+        if model.body(&s.body).is_none() {
+            return Err(ctx.err(
+                &format!("{path}.body"),
+                format!("expected the name of a body, found `{}`, which no body has", s.body),
+            ));
+        }
+        if s.polygon.len() < 3 {
+            return Err(
+                ctx.err(&format!("{path}.polygon"), format!("expected at least 3 vertices, found {}", s.polygon.len()))
+            );
+        }
+        if !s.z.is_finite() || s.polygon.iter().flatten().any(|x| !x.is_finite()) {
+            return Err(ctx.err(&path, "expected finite numbers, found NaN or infinity"));
+        }
+        let name = s.name.clone().unwrap_or_else(|| s.body.clone());
+        if robot.soles.iter().any(|o| o.name == name) {
+            return Err(ctx.err(&format!("{path}.name"), format!("expected unique sole names, found `{name}` twice")));
+        }
+        robot.soles.push(Sole {
+            name,
+            body: s.body.clone(),
+            vertices: s.polygon.iter().map(|v| Vector2::new(v[0], v[1])).collect(),
+            z: s.z,
+        });
+    }
+
+    // servos
+    for (joint, s) in &parsed.servos.0 {
+        let path = format!("servos.{joint}");
+        if model.joint(joint).is_none() {
+            return Err(ctx.err(
+                &path,
+                format!("expected the name of a moving joint, found `{joint}`, which no moving joint has"),
+            ));
+        }
+        let imported_servo = robot.servos.get(joint).cloned();
+        if imported_servo.is_none() && s.id.is_none() {
+            return Err(ctx.err(&path, "expected an `id` for a servo not imported from the MJCF actuators, found none"));
+        }
+        let mut servo = imported_servo.unwrap_or_default();
+        if let Some(v) = s.backend {
+            servo.backend = v;
+        }
+        if let Some(v) = &s.bus {
+            servo.bus = v.clone();
+        }
+        if let Some(v) = s.id {
+            servo.id = v;
+        }
+        if let Some(v) = &s.model {
+            servo.model = v.clone();
+        }
+        servo.kp = s.kp.or(servo.kp);
+        servo.kv = s.kv.or(servo.kv);
+        servo.torque_limit = s.torque_limit.or(servo.torque_limit);
+        servo.zero_offset = s.zero_offset.unwrap_or(servo.zero_offset);
+        servo.direction = s.direction.unwrap_or(servo.direction);
+        servo.gear_ratio = s.gear_ratio.unwrap_or(servo.gear_ratio);
+        check_servo(&servo).map_err(|(field, message)| ctx.err(&format!("{path}.{field}"), message))?;
+        robot.servos.insert(joint.clone(), servo);
+    }
+    let mut ids = HashSet::new();
+    for (joint, servo) in &robot.servos {
+        if !ids.insert((servo.bus.clone(), servo.id)) {
+            return Err(ctx.err(
+                &format!("servos.{joint}.id"),
+                format!("expected a servo id unique on bus `{}`, found id {} used twice", servo.bus, servo.id),
+            ));
+        }
+    }
+
+    // effectors
+    for (name, e) in &parsed.effectors.0 {
+        let path = format!("effectors.{name}");
+        if model.body(&e.body).is_none() {
+            return Err(ctx.err(
+                &format!("{path}.body"),
+                format!("expected the name of a body, found `{}`, which no body has", e.body),
+            ));
+        }
+        let p = e.position.unwrap_or_default();
+        let rot = rotation(&ctx, &path, e.rpy, e.quat)?;
+        let body_from_frame = Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), rot);
+        if p.iter().any(|x| !x.is_finite()) {
+            return Err(ctx.err(&format!("{path}.position"), "expected finite numbers, found NaN or infinity"));
+        }
+        robot.spec.frames.retain(|f| f.name != *name);
+        robot.spec.frames.push(FrameSpec {
+            name: name.clone(),
+            body: e.body.clone(),
+            body_from_frame,
+            source: locate(text, &path),
+        });
+        robot.effectors.push(Effector { name: name.clone(), body: e.body.clone(), body_from_frame });
+    }
+    Ok(robot)
+}
+
+/// Checks the ranges of a servo's parameters; on failure, the field and the message.
+pub(crate) fn check_servo(s: &Servo) -> Result<(), (&'static str, String)> {
+    let positive = |field: &'static str, v: Option<f64>| match v {
+        Some(x) if !(x.is_finite() && x > 0.0) => Err((field, format!("expected a value > 0, found {x}"))),
+        _ => Ok(()),
+    };
+    positive("kp", s.kp)?;
+    positive("torque_limit", s.torque_limit)?;
+    positive("gear_ratio", Some(s.gear_ratio))?;
+    if let Some(kv) = s.kv {
+        if !(kv.is_finite() && kv >= 0.0) {
+            return Err(("kv", format!("expected a value ≥ 0, found {kv}")));
+        }
+    }
+    if !s.zero_offset.is_finite() {
+        return Err(("zero_offset", format!("expected a finite angle in rad, found {}", s.zero_offset)));
+    }
+    if s.direction != 1 && s.direction != -1 {
+        return Err(("direction", format!("expected 1 or -1, found {}", s.direction)));
+    }
+    Ok(())
+}
