@@ -130,6 +130,17 @@ impl SimServo {
 /// simulator backend reads and writes like on hardware and advances time with the load torques
 /// of its model. Nothing allocates after construction.
 ///
+/// Semantics, as an X-series Dynamixel where it matters:
+/// - targets take effect after [`ServoParams::latency`]; a servo with torque off, or silent
+///   ([`CommFault::NoResponse`]), ignores them; torque on/off and reboot act at once;
+/// - torque on resumes the last goal heard (with a velocity limit, from the present position);
+/// - a hardware fault (overload, overheat, or [`SimBus::trip`]) latches, is reported as
+///   `Ok(state)` with `state.fault` set, and switches torque off when in the shutdown mask;
+///   torque on is refused until [`ServoBus::reboot`], which clears it, leaves torque off and
+///   sets the goal to the present position;
+/// - communication faults give `Err(kind)` in that servo's slot only; a bus fault fails the
+///   whole transaction.
+///
 /// ```
 /// use aplomb_hal::{ServoBus, ServoCommand, ServoReading, ErrorKind};
 /// use aplomb_hal_sim::{ServoParams, SimBus, SimParams};
