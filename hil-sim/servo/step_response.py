@@ -43,8 +43,9 @@ OP3_MJCF = (REPO / ".." / "shared" / "models" / "robotis_op3" / "op3_nomesh.xml"
 TIMESTEP = 0.001
 DURATION = 1.0
 STEPS = (0.1, 0.2, 0.5)
-# An unloaded joint (vertical axis: no gravity torque) and two gravity-loaded ones.
-JOINTS = ("head_pan", "l_knee", "l_hip_pitch")
+# An unloaded joint (vertical axis: no gravity torque); two whose load grows from ≈ 0 with the
+# angle (the leg hangs at qpos0); one loaded from the start (the arm is held out sideways at 0).
+JOINTS = ("head_pan", "l_knee", "l_hip_pitch", "l_sho_roll")
 
 
 def load_welded(path: pathlib.Path = OP3_MJCF, timestep: float = TIMESTEP) -> mujoco.MjModel:
