@@ -99,6 +99,7 @@ fn translate_body_path(path: &str, rename: impl Fn(usize, &str) -> String) -> St
 }
 
 /// `SourceSpan` from a 1-based line and column.
+#[cfg(test)]
 pub(crate) fn span(line: usize, column: usize) -> Option<SourceSpan> {
     Some(SourceSpan { line, column })
 }

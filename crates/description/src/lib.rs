@@ -15,6 +15,8 @@
 //!   format.
 //! - [`Robot`] — `spec` (a [`ModelSpec`](aplomb_model::ModelSpec)), `soles`, `servos`,
 //!   `effectors`, `source`.
+//! - [`to_mjcf`] / [`write_mjcf`] with [`MjcfOptions`] — MJCF export for MuJoCo (fixed or
+//!   floating base, foot contact boxes from the soles, a position actuator per servo).
 //! - [`DescriptionError`] — file, line and column, field path, message.
 //!
 //! # Example
@@ -48,6 +50,7 @@
 #![deny(missing_docs)]
 
 mod error;
+mod export;
 pub mod format;
 mod locate;
 mod mjcf;
@@ -57,4 +60,5 @@ mod urdf;
 mod yaml;
 
 pub use error::{DescriptionError, ErrorKind};
+pub use export::{to_mjcf, write_mjcf, MjcfOptions};
 pub use robot::{load_robot, Backend, Effector, Robot, Servo, Sole};

@@ -143,3 +143,27 @@ fn berkeley_humanoid_loads_with_childclass_defaults() {
     let s = robot.servo("LL_KFE").unwrap();
     assert_eq!((s.kp, s.kv, s.torque_limit), (Some(1.0), Some(0.1), Some(30.0)));
 }
+
+#[test]
+fn op3_urdf_agrees_with_the_mjcf_on_kinematics_and_inertia() {
+    let Some(models) = shared() else { return };
+    let urdf = load_robot(models.join("robotis_op3/urdf/robotis_op3.urdf")).unwrap();
+    let mjcf = load_robot(models.join("robotis_op3/op3_nomesh.xml")).unwrap();
+    let (mu, mm) = (urdf.spec.compile().unwrap(), mjcf.spec.compile().unwrap());
+    assert!((mu.mass - 3.14747).abs() < 1e-6, "URDF mass {}", mu.mass);
+    assert_eq!(mu.nq, 20);
+    let j = mu.joint("l_knee").unwrap();
+    assert!((mu.joint_limits[j][1] - 2.8274).abs() < 1e-3);
+    let root_from = |m: &Model, b: &str| placement(m, "body_link").inverse() * placement(m, b);
+    for body in ["l_ank_roll_link", "r_el_link", "head_tilt_link"] {
+        let (a, b) = (root_from(&mu, body), root_from(&mm, body));
+        assert!((a.translation.vector - b.translation.vector).norm() < 1e-12, "{body}");
+        assert!(a.rotation.angle_to(&b.rotation) < 1e-12, "{body}");
+        // URDF full inertia vs MJCF quat + diaginertia (rounded to 6 digits upstream)
+        let (iu, im) = (mu.body_inertia[mu.body(body).unwrap()], mm.body_inertia[mm.body(body).unwrap()]);
+        assert!((iu - im).amax() < 1e-4 * iu.amax(), "{body}: {iu} vs {im}");
+    }
+    // the fixed r_hand link sits at (-0.019, -0.12, 0) in r_el_link
+    let hand = placement(&mu, "r_el_link").inverse() * placement(&mu, "r_hand");
+    assert!((hand.translation.vector - Vector3::new(-0.019, -0.12, 0.0)).norm() < 1e-12);
+}

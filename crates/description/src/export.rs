@@ -1,0 +1,368 @@
+//! MJCF export of a loaded [`Robot`], for MuJoCo (hil-sim) and for inspection.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use aplomb_model::{JointKind, Model};
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector2, Vector3};
+
+use crate::error::{DescriptionError, ErrorKind};
+use crate::robot::{Robot, Sole};
+use crate::rotation::to_wxyz;
+
+/// Options of [`to_mjcf`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct MjcfOptions {
+    /// `true`: a `<freejoint>` on the root, so the robot can fall (hil-sim of a humanoid);
+    /// `false`: the root is welded to the world at its placement (an arm, a robot on a bench).
+    pub floating_base: bool,
+    /// Adds a floor plane at z = 0 and a directional light.
+    pub scene: bool,
+    /// Thickness of the foot contact boxes made from the soles, in m. Their lower face lies
+    /// in the sole plane.
+    pub sole_thickness: f64,
+    /// Stiffness given to the actuator of a servo that has no `kp`, in N·m/rad.
+    pub default_kp: f64,
+    /// `true`: a servo's `kv` is added to its joint's `damping` and the actuator has no
+    /// `kv` (damping that the force range does not clip, like a real servo's back-EMF);
+    /// `false`: it becomes the actuator's `kv`.
+    pub kv_as_joint_damping: bool,
+}
+
+impl Default for MjcfOptions {
+    fn default() -> Self {
+        Self { floating_base: false, scene: false, sole_thickness: 0.002, default_kp: 10.0, kv_as_joint_damping: true }
+    }
+}
+
+/// Writes `robot` as an MJCF document (see [`to_mjcf`]) to `path`.
+pub fn write_mjcf(robot: &Robot, path: impl AsRef<Path>, options: &MjcfOptions) -> Result<(), DescriptionError> {
+    let path = path.as_ref();
+    let text = to_mjcf(robot, options)?;
+    std::fs::write(path, text).map_err(|e| DescriptionError::io(&path.display().to_string(), &e))
+}
+
+/// The MJCF document of `robot`: bodies with `pos`/`quat`, hinge and slide joints with
+/// `range`, `damping`, `armature`, `frictionloss` and `actuatorfrcrange` (from the effort
+/// limit), inertials (`pos`, `mass`, `fullinertia`), a `<position>` actuator per servo (kp,
+/// forcerange from the torque limit, ctrlrange from the joint limits), a thin box per sole
+/// (the minimum-area rectangle around its polygon), a site per frame, and optionally a
+/// `<freejoint>` on the root and a floor with a light.
+///
+/// Angles are in radian (`<compiler angle="radian">`), masses come from the inertials only
+/// (`inertiafromgeom="false"`), and `boundmass="1e-9" boundinertia="1e-12"` lets MuJoCo
+/// accept the massless or point-mass moving bodies that aplomb allows. A chain of massless
+/// bodies placed at the identity, each with one joint (what the MJCF importer makes of a body
+/// with several joints), is written back as one body with several joints. A root called
+/// `world` (the implicit root of an MJCF with several top-level bodies) is not written:
+/// its children go straight into `<worldbody>`.
+pub fn to_mjcf(robot: &Robot, options: &MjcfOptions) -> Result<String, DescriptionError> {
+    let model = robot.compile()?;
+    let file = robot.spec.source_file.clone().unwrap_or_default();
+    for sole in &robot.soles {
+        if model.body(&sole.body).is_none() {
+            return Err(DescriptionError::invalid(
+                &file,
+                None,
+                format!("soles[{}].body", sole.name),
+                format!("expected the name of a body, found `{}`", sole.body),
+            ));
+        }
+    }
+    let mut w = Writer { model: &model, robot, options, out: String::new() };
+    w.document()?;
+    Ok(w.out)
+}
+
+struct Writer<'a> {
+    model: &'a Model,
+    robot: &'a Robot,
+    options: &'a MjcfOptions,
+    out: String,
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+}
+
+fn nums(v: &[f64]) -> String {
+    v.iter().map(|x| format!("{x}")).collect::<Vec<_>>().join(" ")
+}
+
+fn quat_of(r: &Matrix3<f64>) -> [f64; 4] {
+    to_wxyz(&UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*r)))
+}
+
+fn is_identity(r: &Matrix3<f64>) -> bool {
+    (r - Matrix3::identity()).amax() < 1e-15
+}
+
+impl Writer<'_> {
+    fn children(&self, b: usize) -> Vec<usize> {
+        (b + 1..self.model.subtree_end[b]).filter(|&c| self.model.body_parent[c] == b).collect()
+    }
+
+    /// `b` is a massless joint carrier whose only child continues the same MJCF body.
+    fn merges_into_child(&self, b: usize) -> Option<usize> {
+        let m = self.model;
+        let kids = self.children(b);
+        let &[c] = kids.as_slice() else { return None };
+        let empty = m.body_mass[b] == 0.0
+            && m.body_joint[b].is_some()
+            && m.body_joint[c].is_some()
+            && is_identity(&m.body_rotation0[c])
+            && m.body_translation0[c] == Vector3::zeros()
+            && !m.frame_body.contains(&b)
+            && !self.robot.soles.iter().any(|s| s.body == m.body_name[b]);
+        empty.then_some(c)
+    }
+
+    fn document(&mut self) -> Result<(), DescriptionError> {
+        let m = self.model;
+        let mut o = String::new();
+        let _ = writeln!(o, "<mujoco model=\"{}\">", esc(&m.name));
+        let _ = writeln!(o, "  <compiler angle=\"radian\" autolimits=\"true\" inertiafromgeom=\"false\" boundmass=\"1e-9\" boundinertia=\"1e-12\"/>");
+        let _ = writeln!(o, "  <worldbody>");
+        if self.options.scene {
+            let _ = writeln!(o, "    <light name=\"sun\" pos=\"0 0 3\" dir=\"0 0 -1\" directional=\"true\"/>");
+            let _ = writeln!(o, "    <geom name=\"floor\" type=\"plane\" size=\"0 0 0.05\" rgba=\"0.6 0.6 0.6 1\"/>");
+        }
+        self.out = o;
+        let flatten_world = m.body_name[0] == "world" && m.body_mass[0] == 0.0;
+        if flatten_world {
+            let kids = self.children(0);
+            if self.options.floating_base && kids.len() != 1 {
+                return Err(DescriptionError::new(
+                    ErrorKind::Unsupported,
+                    &self.robot.spec.source_file.clone().unwrap_or_default(),
+                    None,
+                    "floating_base",
+                    format!("expected one body under the root `world` to float, found {}", kids.len()),
+                ));
+            }
+            self.sites(0, 2);
+            let (r0, p0) = (m.body_rotation0[0], m.body_translation0[0]);
+            for c in kids {
+                let (r, p) = (r0 * m.body_rotation0[c], r0 * m.body_translation0[c] + p0);
+                self.body(c, 2, Some((r, p)), self.options.floating_base);
+            }
+        } else {
+            self.body(0, 2, None, self.options.floating_base);
+        }
+        let o = &mut self.out;
+        let _ = writeln!(o, "  </worldbody>");
+        self.actuators();
+        self.out.push_str("</mujoco>\n");
+        Ok(())
+    }
+
+    /// Writes body `b` (and the bodies merged into it) at indent `depth`.
+    fn body(&mut self, b: usize, depth: usize, placement: Option<(Matrix3<f64>, Vector3<f64>)>, free: bool) {
+        let m = self.model;
+        let pad = "  ".repeat(depth);
+        let (r, p) = placement.unwrap_or((m.body_rotation0[b], m.body_translation0[b]));
+        // the joints carried by a chain of merged bodies, then the body that ends it
+        let mut joints = Vec::new();
+        let mut last = b;
+        while let Some(c) = self.merges_into_child(last) {
+            joints.extend(m.body_joint[last]);
+            last = c;
+        }
+        joints.extend(m.body_joint[last]);
+        let name = &m.body_name[last];
+        let mut line = format!("{pad}<body name=\"{}\" pos=\"{}\"", esc(name), nums(p.as_slice()));
+        if !is_identity(&r) {
+            let _ = write!(line, " quat=\"{}\"", nums(&quat_of(&r)));
+        }
+        line.push_str(">\n");
+        self.out.push_str(&line);
+        let inner = "  ".repeat(depth + 1);
+        if free {
+            let _ = writeln!(self.out, "{inner}<freejoint name=\"root\"/>");
+        }
+        if m.body_mass[last] > 0.0 {
+            let i = m.body_inertia[last];
+            let full = if i.amax() == 0.0 {
+                [1e-12, 1e-12, 1e-12, 0.0, 0.0, 0.0]
+            } else {
+                [i[(0, 0)], i[(1, 1)], i[(2, 2)], i[(0, 1)], i[(0, 2)], i[(1, 2)]]
+            };
+            let _ = writeln!(
+                self.out,
+                "{inner}<inertial pos=\"{}\" mass=\"{}\" fullinertia=\"{}\"/>",
+                nums(m.body_com[last].as_slice()),
+                m.body_mass[last],
+                nums(&full)
+            );
+        }
+        for j in joints {
+            self.joint(j, &inner);
+        }
+        for sole in self.robot.soles.iter().filter(|s| s.body == *name) {
+            let line = sole_box(sole, self.options.sole_thickness);
+            let _ = writeln!(self.out, "{inner}{line}");
+        }
+        self.sites(last, depth + 1);
+        for c in self.children(last) {
+            self.body(c, depth + 1, None, false);
+        }
+        let _ = writeln!(self.out, "{pad}</body>");
+    }
+
+    fn joint(&mut self, j: usize, pad: &str) {
+        let m = self.model;
+        let kind = if m.joint_kind[j] == JointKind::Prismatic { "slide" } else { "hinge" };
+        let mut line = format!(
+            "{pad}<joint name=\"{}\" type=\"{kind}\" axis=\"{}\"",
+            esc(&m.joint_name[j]),
+            nums(m.joint_axis[j].as_slice())
+        );
+        if m.joint_anchor[j] != Vector3::zeros() {
+            let _ = write!(line, " pos=\"{}\"", nums(m.joint_anchor[j].as_slice()));
+        }
+        let [lo, hi] = m.joint_limits[j];
+        if lo.is_finite() && hi.is_finite() {
+            let _ = write!(line, " range=\"{lo} {hi}\"");
+        }
+        let mut damping = m.joint_damping[j];
+        if self.options.kv_as_joint_damping {
+            if let Some(kv) = self.robot.servo(&m.joint_name[j]).and_then(|s| s.kv) {
+                damping += kv;
+            }
+        }
+        if damping > 0.0 {
+            let _ = write!(line, " damping=\"{damping}\"");
+        }
+        if m.joint_armature[j] > 0.0 {
+            let _ = write!(line, " armature=\"{}\"", m.joint_armature[j]);
+        }
+        if m.joint_friction[j] > 0.0 {
+            let _ = write!(line, " frictionloss=\"{}\"", m.joint_friction[j]);
+        }
+        let e = m.joint_effort_limit[j];
+        if e.is_finite() {
+            let _ = write!(line, " actuatorfrcrange=\"{} {e}\"", -e);
+        }
+        line.push_str("/>\n");
+        self.out.push_str(&line);
+    }
+
+    fn sites(&mut self, b: usize, depth: usize) {
+        let m = self.model;
+        let pad = "  ".repeat(depth);
+        for f in (0..m.frame_name.len()).filter(|&f| m.frame_body[f] == b) {
+            let mut line = format!(
+                "{pad}<site name=\"{}\" pos=\"{}\"",
+                esc(&m.frame_name[f]),
+                nums(m.frame_translation[f].as_slice())
+            );
+            if !is_identity(&m.frame_rotation[f]) {
+                let _ = write!(line, " quat=\"{}\"", nums(&quat_of(&m.frame_rotation[f])));
+            }
+            line.push_str(" size=\"0.005\"/>\n");
+            self.out.push_str(&line);
+        }
+    }
+
+    fn actuators(&mut self) {
+        let m = self.model;
+        let servos: Vec<usize> = (0..m.nq).filter(|&j| self.robot.servo(&m.joint_name[j]).is_some()).collect();
+        if servos.is_empty() {
+            return;
+        }
+        self.out.push_str("  <actuator>\n");
+        for j in servos {
+            let s = &self.robot.servos[&m.joint_name[j]];
+            let name = esc(&m.joint_name[j]);
+            let mut line = format!(
+                "    <position name=\"{name}\" joint=\"{name}\" kp=\"{}\"",
+                s.kp.unwrap_or(self.options.default_kp)
+            );
+            if !self.options.kv_as_joint_damping {
+                if let Some(kv) = s.kv {
+                    let _ = write!(line, " kv=\"{kv}\"");
+                }
+            }
+            if let Some(t) = s.torque_limit {
+                let _ = write!(line, " forcerange=\"{} {t}\"", -t);
+            }
+            let [lo, hi] = m.joint_limits[j];
+            if lo.is_finite() && hi.is_finite() {
+                let _ = write!(line, " ctrlrange=\"{lo} {hi}\"");
+            }
+            line.push_str("/>\n");
+            self.out.push_str(&line);
+        }
+        self.out.push_str("  </actuator>\n");
+    }
+}
+
+/// The thin box around a sole polygon: the minimum-area rectangle of its vertices, lower
+/// face in the sole plane.
+fn sole_box(sole: &Sole, thickness: f64) -> String {
+    let (angle, center, half) = min_area_rectangle(&sole.vertices);
+    let (c, s) = ((angle / 2.0).cos(), (angle / 2.0).sin());
+    format!(
+        "<geom name=\"{}_sole\" type=\"box\" pos=\"{} {} {}\" quat=\"{c} 0 0 {s}\" size=\"{} {} {}\"/>",
+        esc(&sole.name),
+        center.x,
+        center.y,
+        sole.z + thickness / 2.0,
+        half.x.max(1e-4),
+        half.y.max(1e-4),
+        thickness / 2.0
+    )
+}
+
+/// The rectangle of least area around `points`, aligned with one of their edges: its angle
+/// about z (rad), centre and half sizes.
+pub(crate) fn min_area_rectangle(points: &[Vector2<f64>]) -> (f64, Vector2<f64>, Vector2<f64>) {
+    let mut best = (f64::INFINITY, 0.0, Vector2::zeros(), Vector2::zeros());
+    let n = points.len();
+    let mut angles: Vec<f64> = (0..n)
+        .filter_map(|i| {
+            let d = points[(i + 1) % n] - points[i];
+            (d.norm() > 1e-12).then(|| d.y.atan2(d.x))
+        })
+        .collect();
+    angles.push(0.0);
+    for angle in angles {
+        let (c, s) = (angle.cos(), angle.sin());
+        // coordinates along the rectangle axes
+        let local: Vec<Vector2<f64>> =
+            points.iter().map(|p| Vector2::new(c * p.x + s * p.y, -s * p.x + c * p.y)).collect();
+        let (mut lo, mut hi) = (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY));
+        for p in &local {
+            lo = lo.inf(p);
+            hi = hi.sup(p);
+        }
+        let area = (hi.x - lo.x) * (hi.y - lo.y);
+        if area < best.0 - 1e-15 {
+            let mid = (lo + hi) / 2.0;
+            let center = Vector2::new(c * mid.x - s * mid.y, s * mid.x + c * mid.y);
+            best = (area, angle, center, (hi - lo) / 2.0);
+        }
+    }
+    (best.1, best.2, best.3)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn min_area_rectangle_of_a_rotated_rectangle_is_itself() {
+        let a = 0.4f64;
+        let (c, s) = (a.cos(), a.sin());
+        let rect = [(0.1, 0.05), (-0.1, 0.05), (-0.1, -0.05), (0.1, -0.05)];
+        let pts: Vec<Vector2<f64>> =
+            rect.iter().map(|&(x, y)| Vector2::new(c * x - s * y + 0.3, s * x + c * y - 0.2)).collect();
+        let (angle, center, half) = min_area_rectangle(&pts);
+        assert!((center - Vector2::new(0.3, -0.2)).norm() < 1e-12);
+        let area = 4.0 * half.x * half.y;
+        assert!((area - 0.02).abs() < 1e-12, "area {area}");
+        // the rectangle's axes are the polygon's, up to quarter turns
+        let k = (angle - a) / std::f64::consts::FRAC_PI_2;
+        assert!((k - k.round()).abs() < 1e-9);
+    }
+}
