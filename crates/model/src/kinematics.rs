@@ -5,7 +5,7 @@
 use nalgebra::{Dyn, Matrix, Matrix3, StorageMut, Vector3, U3, U6};
 
 use crate::data::{Data, Support};
-use crate::model::{BodyId, Model};
+use crate::model::{BodyId, Model, Motion};
 use crate::spec::JointKind;
 
 /// Standard gravity in m/s², along −z of the world frame (MuJoCo's default).
@@ -45,26 +45,40 @@ pub fn forward_kinematics(model: &Model, data: &mut Data, q: &[f64]) {
         } else {
             let parent = model.body_parent[b];
             let pr = data.body_rotation[parent];
-            (pr * model.body_rotation0[b], pr * model.body_translation0[b] + data.body_position[parent])
+            let rotation = if model.body_rotation0_identity[b] { pr } else { pr * model.body_rotation0[b] };
+            (rotation, pr * model.body_translation0[b] + data.body_position[parent])
         };
         // joint motion in the body frame
-        if let Some(j) = model.body_joint[b] {
-            let axis = &model.joint_axis[j];
-            let anchor = &model.joint_anchor[j];
-            match model.joint_kind[j] {
-                JointKind::Revolute => {
-                    let (s, c) = q[j].sin_cos();
-                    let rj = axis_rotation(axis, s, c);
-                    if anchor.x != 0.0 || anchor.y != 0.0 || anchor.z != 0.0 {
-                        position += rotation * (anchor - rj * anchor);
-                    }
-                    rotation *= rj;
-                }
-                JointKind::Prismatic => position += rotation * (axis * q[j]),
-                JointKind::Fixed => {}
+        match model.body_motion[b] {
+            Motion::Fixed => {}
+            Motion::Aligned(k, sign) => {
+                let j = model.body_joint[b].unwrap_or_default();
+                let (s, c) = (sign * q[j]).sin_cos();
+                // rotation · R_k(θ) changes the two columns orthogonal to axis k
+                let (u, v) = ((k + 1) % 3, (k + 2) % 3);
+                let (cu, cv) = (rotation.column(u).into_owned(), rotation.column(v).into_owned());
+                rotation.set_column(u, &(cu * c + cv * s));
+                rotation.set_column(v, &(cv * c - cu * s));
+                data.joint_axis[j] = rotation.column(k) * sign;
+                data.joint_origin[j] = position;
             }
-            data.joint_axis[j] = rotation * axis;
-            data.joint_origin[j] = rotation * anchor + position;
+            Motion::Revolute => {
+                let j = model.body_joint[b].unwrap_or_default();
+                let (axis, anchor) = (&model.joint_axis[j], &model.joint_anchor[j]);
+                let (s, c) = q[j].sin_cos();
+                let rj = axis_rotation(axis, s, c);
+                position += rotation * (anchor - rj * anchor);
+                rotation *= rj;
+                data.joint_axis[j] = rotation * axis;
+                data.joint_origin[j] = rotation * anchor + position;
+            }
+            Motion::Prismatic => {
+                let j = model.body_joint[b].unwrap_or_default();
+                let axis = model.joint_axis[j];
+                position += rotation * (axis * q[j]);
+                data.joint_axis[j] = rotation * axis;
+                data.joint_origin[j] = rotation * model.joint_anchor[j] + position;
+            }
         }
         data.body_rotation[b] = rotation;
         data.body_position[b] = position;
@@ -225,13 +239,13 @@ pub fn com_jacobian<S: StorageMut<f64, U3, Dyn>>(model: &Model, data: &Data, out
 /// MuJoCo's `qfrc_bias` at zero velocity for a fixed base. Needs [`center_of_mass`].
 pub fn gravity_torques(model: &Model, data: &Data, gravity: &Vector3<f64>, out: &mut [f64]) {
     debug_assert_eq!(out.len(), model.nq);
-    for j in 0..model.nq {
+    for (j, tau) in out.iter_mut().enumerate() {
         let a = data.joint_axis[j] * (data.joint_sign[j] * data.augmented_mass[j]);
         let lever = match model.joint_kind[j] {
             JointKind::Prismatic => a,
             _ => a.cross(&(data.augmented_com[j] - data.joint_origin[j])),
         };
-        out[j] = -gravity.dot(&lever);
+        *tau = -gravity.dot(&lever);
     }
 }
 

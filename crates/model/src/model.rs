@@ -12,6 +12,18 @@ pub type BodyId = usize;
 /// Index of a moving joint, which is also its column in every Jacobian and its entry in `q`.
 pub type JointId = usize;
 
+/// How a body moves in its joint, precomputed so that forward kinematics can take the
+/// cheap path for the common axis-aligned joint.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum Motion {
+    Fixed,
+    /// revolute about ± a coordinate axis (index 0–2, sign ±1) through the body origin
+    Aligned(usize, f64),
+    /// revolute about any axis through any anchor
+    Revolute,
+    Prismatic,
+}
+
 /// Why a spec does not compile: where, what was expected, what was found.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CompileError {
@@ -108,6 +120,8 @@ pub struct Model {
     pub frame_rotation: Vec<Matrix3<f64>>,
     /// Frame origin in its body, m (nframe).
     pub frame_translation: Vec<Vector3<f64>>,
+    pub(crate) body_motion: Vec<Motion>,
+    pub(crate) body_rotation0_identity: Vec<bool>,
     body_index: HashMap<String, BodyId>,
     joint_index: HashMap<String, JointId>,
     frame_index: HashMap<String, usize>,
@@ -273,15 +287,26 @@ impl ModelSpec {
                     return Err(err(
                         Some(i),
                         p("joint.name"),
-                        format!("duplicate joint name `{}` (first used by body `{}`)", joint.name, self.bodies[first].name),
+                        format!(
+                            "duplicate joint name `{}` (first used by body `{}`)",
+                            joint.name, self.bodies[first].name
+                        ),
                     ));
                 }
                 let n = joint.axis.norm();
                 if !n.is_finite() || n < 1e-12 {
-                    return Err(err(Some(i), p("joint.axis"), format!("expected a non-zero axis, found {:?}", joint.axis.as_slice())));
+                    return Err(err(
+                        Some(i),
+                        p("joint.axis"),
+                        format!("expected a non-zero axis, found {:?}", joint.axis.as_slice()),
+                    ));
                 }
                 if !finite3(&joint.anchor) {
-                    return Err(err(Some(i), p("joint.anchor"), "expected finite numbers, found NaN or infinity".into()));
+                    return Err(err(
+                        Some(i),
+                        p("joint.anchor"),
+                        "expected finite numbers, found NaN or infinity".into(),
+                    ));
                 }
                 if let Some([lo, hi]) = joint.limits {
                     if lo.is_nan() || hi.is_nan() || lo > hi {
@@ -295,13 +320,23 @@ impl ModelSpec {
                 for (name, value) in [("velocity_limit", joint.velocity_limit), ("effort_limit", joint.effort_limit)] {
                     if let Some(v) = value {
                         if v.is_nan() || v <= 0.0 {
-                            return Err(err(Some(i), p(&format!("joint.{name}")), format!("expected a value > 0, found {v}")));
+                            return Err(err(
+                                Some(i),
+                                p(&format!("joint.{name}")),
+                                format!("expected a value > 0, found {v}"),
+                            ));
                         }
                     }
                 }
-                for (name, v) in [("damping", joint.damping), ("armature", joint.armature), ("friction", joint.friction)] {
+                for (name, v) in
+                    [("damping", joint.damping), ("armature", joint.armature), ("friction", joint.friction)]
+                {
                     if !v.is_finite() || v < 0.0 {
-                        return Err(err(Some(i), p(&format!("joint.{name}")), format!("expected a value ≥ 0, found {v}")));
+                        return Err(err(
+                            Some(i),
+                            p(&format!("joint.{name}")),
+                            format!("expected a value ≥ 0, found {v}"),
+                        ));
                     }
                 }
             }
@@ -340,6 +375,8 @@ impl ModelSpec {
             frame_body: Vec::new(),
             frame_rotation: Vec::new(),
             frame_translation: Vec::new(),
+            body_motion: Vec::with_capacity(nbody),
+            body_rotation0_identity: Vec::with_capacity(nbody),
             body_index: HashMap::new(),
             joint_index: HashMap::new(),
             frame_index: HashMap::new(),
@@ -349,12 +386,15 @@ impl ModelSpec {
             model.body_name.push(body.name.clone());
             model.body_index.insert(body.name.clone(), b);
             model.body_parent.push(body.parent.as_ref().map_or(0, |p| new_index[by_name[p.as_str()]]));
-            model.body_rotation0.push(body.parent_from_body.rotation.to_rotation_matrix().into_inner());
+            let rotation0 = body.parent_from_body.rotation.to_rotation_matrix().into_inner();
+            model.body_rotation0_identity.push(rotation0 == Matrix3::identity());
+            model.body_rotation0.push(rotation0);
             model.body_translation0.push(body.parent_from_body.translation.vector);
             model.body_mass.push(body.inertial.mass);
             model.body_com.push(body.inertial.com);
             model.body_inertia.push(body.inertial.inertia);
             let joint = &body.joint;
+            model.body_motion.push(motion(joint));
             if joint.kind == JointKind::Fixed {
                 model.body_joint.push(None);
                 model.fixed_joint_name.push(joint.name.clone());
@@ -405,7 +445,10 @@ impl ModelSpec {
                 return Err(fe(format!("duplicate frame name `{}`", frame.name)));
             }
             let body = model.body(&frame.body).ok_or_else(|| {
-                fe(format!("frame `{}`: expected the name of a body, found `{}`, which no body has", frame.name, frame.body))
+                fe(format!(
+                    "frame `{}`: expected the name of a body, found `{}`, which no body has",
+                    frame.name, frame.body
+                ))
             })?;
             model.frame_index.insert(frame.name.clone(), model.frame_name.len());
             model.frame_name.push(frame.name.clone());
@@ -414,6 +457,21 @@ impl ModelSpec {
             model.frame_translation.push(frame.body_from_frame.translation.vector);
         }
         Ok(model)
+    }
+}
+
+fn motion(joint: &crate::spec::JointSpec) -> Motion {
+    match joint.kind {
+        JointKind::Fixed => Motion::Fixed,
+        JointKind::Prismatic => Motion::Prismatic,
+        JointKind::Revolute => {
+            let axis = joint.axis.normalize();
+            let anchored = joint.anchor != Vector3::zeros();
+            match (0..3).find(|&k| axis[k].abs() == 1.0) {
+                Some(k) if !anchored => Motion::Aligned(k, axis[k]),
+                _ => Motion::Revolute,
+            }
+        }
     }
 }
 
