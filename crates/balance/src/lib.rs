@@ -131,9 +131,9 @@ impl SupportPolygon {
         if n < 3 {
             // dedupe the degenerate cases
             let mut k = 0;
-            for i in 0..n {
-                if k == 0 || pts[i] != self.hull[k - 1] {
-                    self.hull[k] = pts[i];
+            for &p in pts.iter() {
+                if k == 0 || p != self.hull[k - 1] {
+                    self.hull[k] = p;
                     k += 1;
                 }
             }
