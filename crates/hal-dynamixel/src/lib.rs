@@ -1,1 +1,79 @@
-//! aplomb-hal-dynamixel: not written yet.
+//! Dynamixel Protocol 2.0 for aplomb: a [`ServoBus`](aplomb_hal::ServoBus) backend for
+//! X-series servos on serial buses, and an emulator of those servos on a pseudo-terminal.
+//!
+//! It **is** the code that talks to XM430-W350, XL430-W250 and XL330-M288 servos (and other
+//! X-series servos with the same control table) through a U2D2-style USB adapter: one Sync
+//! Write of goals and one Fast Sync Read (or Sync Read) of states per cycle per bus, each
+//! servo's failure reported in its own slot, calibration from pulses to joint radians.
+//! It is **not** a joint abstraction (the controller maps joints to servo ids), not a
+//! Protocol 1.0 backend, and not an async API: a bus blocks its thread for one transaction;
+//! [`MultiBus`] runs several buses in parallel threads.
+//!
+//! # Module tour
+//! - [`protocol`]: packet codec — CRC-16/BUYPASS (poly 0x8005), byte stuffing both ways,
+//!   framing that never panics, Fast Sync Read block checks.
+//! - [`table`]: control-table addresses, models and units.
+//! - [`transport`]: the byte pipe ([`Transport`]); [`SerialTransport`] on `serialport`.
+//! - [`Link`]: packet-level transactions — ping, broadcast ping, read, write, reboot, Sync
+//!   Write, Sync Read and Fast Sync Read with per-servo outcomes.
+//! - [`DynamixelBus`]: the `ServoBus` of one bus; [`MultiBus`]: several at once.
+//! - [`emulator`]: X-series servos behind a pty, with fault injection and a pluggable plant;
+//!   the `aplomb-dxl-emulator` binary serves it to other processes.
+//!
+//! # What uses `dynamixel2` and what is written here
+//! Every operation is this crate's own code on top of `serialport`; `dynamixel2` 0.9.1 is
+//! not a dependency. Its group operations are the ones a control loop needs and the ones it
+//! gets wrong: `sync_read` drops per-servo errors and, after a missing reply, consumes the
+//! next servo's reply as an error; a Bulk Read of more than one entry is mis-encoded; there
+//! is no Fast Sync Read; buffers default to 128 bytes (too small for a 20-servo Sync Write of
+//! 8 bytes each). What it does right (ping, read, write, reboot) would be usable, but it
+//! opens the port with `serial2`, not `serialport`, so it cannot share the one exclusive
+//! handle of a bus with the group operations, offers no transport hook for tests, and waits a
+//! fixed 34 ms beyond the wire time for every reply (a missing servo at start-up costs 34 ms
+//! per attempt). Keeping one packet codec for every operation also keeps one place where
+//! stuffing, CRC and resynchronisation are right. The emulator is tested against an
+//! independent client instead: the official ROBOTIS Python SDK (`hil-sim/tests`).
+//!
+//! # The state block
+//! Each cycle reads 15 bytes per servo through indirect addresses, written at start-up
+//! ([`bus::STATE_SOURCES`]): Hardware Error Status (70), Torque Enable (64), Present Current
+//! (126–127), Velocity (128–131), Position (132–135), Input Voltage (144–145), Temperature
+//! (146). The contiguous alternative, 126–146, is 21 bytes and still needs a second read for
+//! the Hardware Error Status; the indirect block is smaller and gets every fault every cycle.
+//!
+//! # Example
+//! Two emulated servos on a pty, read and commanded through the trait:
+//!
+//! ```
+//! use aplomb_hal::{ServoBus, ServoCommand, ServoReading, ErrorKind};
+//! use aplomb_hal_dynamixel::emulator::{Emulator, EmulatorConfig, PtyServer, PtyServerConfig};
+//! use aplomb_hal_dynamixel::{BusConfig, DynamixelBus, table::Model};
+//!
+//! let server = PtyServer::spawn(Emulator::new(EmulatorConfig::new(&[1, 2], Model::XM430_W350)),
+//!                               PtyServerConfig::default()).unwrap();
+//! let mut bus = DynamixelBus::open(BusConfig::new(server.path(), 1_000_000, &[1, 2], Model::XM430_W350)).unwrap();
+//! bus.set_torque(true).unwrap();
+//! bus.write_targets(&[ServoCommand::position(0.5), ServoCommand::position(-0.5)]).unwrap();
+//! let mut readings: [ServoReading; 2] = [Err(ErrorKind::NoResponse); 2];
+//! bus.read_states(&mut readings).unwrap();
+//! let state = readings[0].unwrap();
+//! assert!(state.torque_enabled && state.fault.is_empty());
+//! assert!(state.position.abs() < 0.51); // joint zero is pulse 2048, where the servo started
+//! ```
+
+#![deny(missing_docs)]
+
+pub mod bus;
+pub mod emulator;
+mod error;
+pub mod link;
+pub mod multibus;
+pub mod protocol;
+pub mod table;
+pub mod transport;
+
+pub use bus::{BusConfig, Calibration, DynamixelBus, ReadMode, ServoConfig};
+pub use error::{fault_flags, Error};
+pub use link::{Link, LinkConfig, LinkStats, SlotResult};
+pub use multibus::MultiBus;
+pub use transport::{SerialTransport, Transport};

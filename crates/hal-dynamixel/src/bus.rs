@@ -1,0 +1,399 @@
+//! [`DynamixelBus`]: the [`ServoBus`] of one Protocol 2.0 serial bus of X-series servos.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use aplomb_hal::{ErrorKind, ErrorType, FaultFlags, ServoBus, ServoCommand, ServoId, ServoInfo, ServoReading, ServoState};
+
+use crate::error::fault_flags;
+use crate::link::{Link, LinkConfig, LinkStats};
+use crate::table::{addr, mode, Model, RAD_PER_PULSE, RAD_S_PER_VELOCITY_UNIT, VOLT_PER_UNIT};
+use crate::transport::{SerialTransport, Transport};
+use crate::Error;
+
+/// Joint-side calibration of one servo: `joint = direction · (pulses − zero) · 2π/4096 / gear_ratio`.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct Calibration {
+    /// Present Position in pulses at joint zero (2048 = the horn's centre).
+    pub zero: i32,
+    /// +1 or −1: whether the joint turns with the motor or against it.
+    pub direction: f64,
+    /// Motor turns per joint turn (1 for a direct drive).
+    pub gear_ratio: f64,
+}
+
+impl Default for Calibration {
+    fn default() -> Self {
+        Self { zero: 2048, direction: 1.0, gear_ratio: 1.0 }
+    }
+}
+
+impl Calibration {
+    /// Joint angle in rad of a Present Position in pulses.
+    pub fn to_joint(&self, pulses: i32) -> f64 {
+        self.direction * (pulses - self.zero) as f64 * RAD_PER_PULSE / self.gear_ratio
+    }
+
+    /// Goal Position in pulses (unclamped, rounded) of a joint angle in rad.
+    pub fn to_pulses(&self, joint: f64) -> f64 {
+        (self.zero as f64 + self.direction * joint * self.gear_ratio / RAD_PER_PULSE).round()
+    }
+}
+
+/// One servo of a bus.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ServoConfig {
+    /// Its id (0–252).
+    pub id: u8,
+    /// Its model; checked against the Model Number at start.
+    pub model: Model,
+    /// Its calibration.
+    pub calibration: Calibration,
+}
+
+impl ServoConfig {
+    /// Servo `id` of `model` with the default calibration.
+    pub fn new(id: u8, model: Model) -> Self {
+        Self { id, model, calibration: Calibration::default() }
+    }
+}
+
+/// How states are read each cycle.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ReadMode {
+    /// One Fast Sync Read (one combined reply; X430 FW45+, X330 FW46+).
+    FastSyncRead,
+    /// One Sync Read (one reply per servo; every firmware).
+    SyncRead,
+}
+
+/// How to open a [`DynamixelBus`].
+#[derive(Clone, Debug)]
+pub struct BusConfig {
+    /// The serial port path.
+    pub port: String,
+    /// Baud rate (the servos must already be set to it).
+    pub baud: u32,
+    /// The servos, in slot order.
+    pub servos: Vec<ServoConfig>,
+    /// Group read instruction.
+    pub read_mode: ReadMode,
+    /// Operating Mode written at start (3 = position, 4 = extended, 5 = current-based).
+    pub operating_mode: u8,
+    /// Return Delay Time written at start, in 2 µs units (0 is what a fast loop wants).
+    pub return_delay: u8,
+    /// Silence after which a missing reply is declared missing (see [`LinkConfig`]).
+    pub reply_timeout: Duration,
+}
+
+impl BusConfig {
+    /// Servos `ids` of one model on `port` at `baud`, with Fast Sync Read, position mode, no
+    /// return delay, and a 5 ms reply timeout.
+    pub fn new(port: &str, baud: u32, ids: &[u8], model: Model) -> Self {
+        Self {
+            port: port.to_string(),
+            baud,
+            servos: ids.iter().map(|&id| ServoConfig::new(id, model)).collect(),
+            read_mode: ReadMode::FastSyncRead,
+            operating_mode: mode::POSITION,
+            return_delay: 0,
+            reply_timeout: Duration::from_millis(5),
+        }
+    }
+}
+
+/// The block read every cycle, through indirect addresses: Hardware Error Status, Torque
+/// Enable, Present Current, Velocity, Position, Input Voltage, Temperature.
+pub const STATE_SOURCES: [u16; 15] = [
+    addr::HARDWARE_ERROR_STATUS,
+    addr::TORQUE_ENABLE,
+    addr::PRESENT_CURRENT,
+    addr::PRESENT_CURRENT + 1,
+    addr::PRESENT_VELOCITY,
+    addr::PRESENT_VELOCITY + 1,
+    addr::PRESENT_VELOCITY + 2,
+    addr::PRESENT_VELOCITY + 3,
+    addr::PRESENT_POSITION,
+    addr::PRESENT_POSITION + 1,
+    addr::PRESENT_POSITION + 2,
+    addr::PRESENT_POSITION + 3,
+    addr::PRESENT_INPUT_VOLTAGE,
+    addr::PRESENT_INPUT_VOLTAGE + 1,
+    addr::PRESENT_TEMPERATURE,
+];
+/// Bytes of the state block.
+pub const STATE_LEN: u16 = STATE_SOURCES.len() as u16;
+
+/// One Dynamixel Protocol 2.0 bus as a [`ServoBus`].
+///
+/// Per cycle: [`read_states`](ServoBus::read_states) is one (Fast) Sync Read of the
+/// [`STATE_SOURCES`] block from every servo; [`write_targets`](ServoBus::write_targets) is
+/// one Sync Write of Goal Position (and Profile Velocity when a command sets a speed limit).
+/// Neither allocates.
+pub struct DynamixelBus<T = SerialTransport> {
+    link: Link<T>,
+    servos: Vec<ServoConfig>,
+    ids: Vec<ServoId>,
+    raw_ids: Vec<u8>,
+    read_mode: ReadMode,
+    state_address: u16,
+    position_range: (f64, f64),
+    profile_velocity: Vec<u32>,
+    torque_enabled: Vec<bool>,
+}
+
+impl DynamixelBus<SerialTransport> {
+    /// Opens the port and sets every servo up (see [`DynamixelBus::with_transport`]).
+    pub fn open(config: BusConfig) -> Result<Self, Error> {
+        let transport = SerialTransport::open(&config.port, config.baud)
+            .map_err(|source| Error::Open { port: Arc::from(config.port.as_str()), source })?;
+        Self::with_transport(transport, config)
+    }
+}
+
+impl<T: Transport> DynamixelBus<T> {
+    /// Sets every servo up over `transport`: pings it and checks its model, turns torque off,
+    /// writes Return Delay Time, Operating Mode and the indirect addresses of the state
+    /// block, and reads Profile Velocity. Torque stays off until [`ServoBus::set_torque`].
+    pub fn with_transport(transport: T, config: BusConfig) -> Result<Self, Error> {
+        let link = Link::new(transport, &config.port, LinkConfig { baud: config.baud, reply_timeout: config.reply_timeout });
+        let port = Arc::clone(link.port());
+        let config_error = |what: String| Error::Config { port: Arc::clone(&port), what };
+        let Some(first) = config.servos.first() else {
+            return Err(config_error("no servo configured".into()));
+        };
+        let state_address = first.model.indirect_data;
+        for (k, servo) in config.servos.iter().enumerate() {
+            if servo.id > 252 {
+                return Err(config_error(format!("servo id {} is above 252", servo.id)));
+            }
+            if config.servos[..k].iter().any(|s| s.id == servo.id) {
+                return Err(config_error(format!("servo id {} appears twice", servo.id)));
+            }
+            if servo.model.indirect_data != state_address {
+                return Err(config_error(format!(
+                    "servo {} ({}) keeps indirect data at {}, servo {} ({}) at {}: one Sync Read cannot cover both",
+                    servo.id, servo.model.name, servo.model.indirect_data, first.id, first.model.name, state_address
+                )));
+            }
+            if !(servo.calibration.gear_ratio.is_finite() && servo.calibration.gear_ratio != 0.0) {
+                return Err(config_error(format!("servo {}: gear ratio must be finite and non-zero", servo.id)));
+            }
+            if servo.calibration.direction.abs() != 1.0 {
+                return Err(config_error(format!("servo {}: direction must be +1 or -1", servo.id)));
+            }
+        }
+        if ![mode::POSITION, mode::EXTENDED_POSITION, mode::CURRENT_BASED_POSITION].contains(&config.operating_mode) {
+            return Err(config_error(format!("operating mode {} is not a position mode", config.operating_mode)));
+        }
+        let position_range =
+            if config.operating_mode == mode::POSITION { (0.0, 4095.0) } else { (-1_048_575.0, 1_048_575.0) };
+        let mut bus = Self {
+            link,
+            ids: config.servos.iter().map(|s| s.id as ServoId).collect(),
+            raw_ids: config.servos.iter().map(|s| s.id).collect(),
+            profile_velocity: vec![0; config.servos.len()],
+            torque_enabled: vec![false; config.servos.len()],
+            servos: config.servos,
+            read_mode: config.read_mode,
+            state_address,
+            position_range,
+        };
+        for k in 0..bus.servos.len() {
+            bus.set_up(k, config.operating_mode, config.return_delay)?;
+        }
+        Ok(bus)
+    }
+
+    fn set_up(&mut self, k: usize, operating_mode: u8, return_delay: u8) -> Result<(), Error> {
+        let servo = self.servos[k];
+        let info = self.link.ping(servo.id)?;
+        if info.model != servo.model.number {
+            return Err(Error::ModelMismatch {
+                port: Arc::clone(self.link.port()),
+                id: servo.id,
+                found: info.model,
+                expected: servo.model.number,
+            });
+        }
+        self.link.write(servo.id, addr::TORQUE_ENABLE, &[0])?;
+        self.link.write(servo.id, addr::RETURN_DELAY_TIME, &[return_delay])?;
+        self.link.write(servo.id, addr::OPERATING_MODE, &[operating_mode])?;
+        let mut sources = [0u8; 2 * STATE_SOURCES.len()];
+        for (pair, source) in sources.chunks_exact_mut(2).zip(STATE_SOURCES) {
+            pair.copy_from_slice(&source.to_le_bytes());
+        }
+        self.link.write(servo.id, addr::INDIRECT_ADDRESS, &sources)?;
+        let mut velocity = [0u8; 4];
+        self.link.read(servo.id, addr::PROFILE_VELOCITY, &mut velocity)?;
+        self.profile_velocity[k] = u32::from_le_bytes(velocity);
+        Ok(())
+    }
+
+    /// The packet-level link.
+    pub fn link(&self) -> &Link<T> {
+        &self.link
+    }
+
+    /// The packet-level link, for operations the trait does not cover.
+    pub fn link_mut(&mut self) -> &mut Link<T> {
+        &mut self.link
+    }
+
+    /// The link's counters.
+    pub fn stats(&self) -> LinkStats {
+        self.link.stats()
+    }
+
+    /// The servos, in slot order.
+    pub fn servos(&self) -> &[ServoConfig] {
+        &self.servos
+    }
+
+    /// The wire bytes of one cycle (Sync Write of 4-byte goals + the group read and its
+    /// replies), and the minimum for the same data (Sync Write + Fast Sync Read of 4-byte
+    /// positions only).
+    pub fn cycle_bytes(&self) -> (usize, usize) {
+        let n = self.servos.len();
+        let write = protocol_len(4 + 5 * n);
+        let read = match self.read_mode {
+            ReadMode::FastSyncRead => protocol_len(4 + n) + crate::protocol::fast_sync_reply_len(n, STATE_LEN as usize),
+            ReadMode::SyncRead => protocol_len(4 + n) + n * protocol_len(1 + STATE_LEN as usize),
+        };
+        (write + read, write + protocol_len(4 + n) + crate::protocol::fast_sync_reply_len(n, 4))
+    }
+
+    fn slot_of(&self, id: ServoId) -> Result<usize, Error> {
+        self.ids.iter().position(|&i| i == id).ok_or(Error::UnknownServo { port: Arc::clone(self.link.port()), id })
+    }
+
+    fn decode_state(servo: &ServoConfig, data: &[u8]) -> ServoState {
+        let hw = data[0];
+        let raw_current = i16::from_le_bytes([data[2], data[3]]);
+        let velocity = i32::from_le_bytes([data[4], data[5], data[6], data[7]]);
+        let position = i32::from_le_bytes([data[8], data[9], data[10], data[11]]);
+        let voltage = u16::from_le_bytes([data[12], data[13]]);
+        let c = &servo.calibration;
+        ServoState {
+            position: c.to_joint(position),
+            velocity: c.direction * velocity as f64 * RAD_S_PER_VELOCITY_UNIT / c.gear_ratio,
+            torque: Some(c.direction * servo.model.torque_estimate(raw_current) * c.gear_ratio),
+            current: servo.model.current_to_amp(raw_current),
+            temperature: Some(data[14] as f64),
+            voltage: Some(voltage as f64 * VOLT_PER_UNIT),
+            fault: fault_flags(hw),
+            torque_enabled: data[1] != 0,
+        }
+    }
+}
+
+/// Bytes of a packet with `params` parameter bytes (no stuffing).
+const fn protocol_len(params: usize) -> usize {
+    crate::protocol::OVERHEAD + params
+}
+
+impl<T: Transport> ErrorType for DynamixelBus<T> {
+    type Error = Error;
+}
+
+impl<T: Transport> ServoBus for DynamixelBus<T> {
+    fn servo_ids(&self) -> &[ServoId] {
+        &self.ids
+    }
+
+    fn read_states(&mut self, out: &mut [ServoReading]) -> Result<(), Error> {
+        assert_eq!(out.len(), self.servos.len(), "read_states: one slot per servo");
+        let fast = self.read_mode == ReadMode::FastSyncRead;
+        let servos = &self.servos;
+        let torque = &mut self.torque_enabled;
+        self.link.group_read(fast, self.state_address, STATE_LEN, &self.raw_ids, |k, result| {
+            out[k] = match result {
+                Ok((err, data)) if err & 0x7F == 0 && data.len() == STATE_LEN as usize => {
+                    let mut state = Self::decode_state(&servos[k], data);
+                    if err & 0x80 != 0 && state.fault.is_empty() {
+                        state.fault = FaultFlags::OTHER;
+                    }
+                    torque[k] = state.torque_enabled;
+                    Ok(state)
+                }
+                Ok((err, data)) => {
+                    let flags = if err & 0x80 != 0 {
+                        data.first().map_or(FaultFlags::OTHER, |&hw| fault_flags(hw).union(FaultFlags::OTHER))
+                    } else {
+                        FaultFlags::NONE
+                    };
+                    Err(ErrorKind::ServoFault(flags))
+                }
+                Err(kind) => Err(kind),
+            };
+        })
+    }
+
+    fn write_targets(&mut self, targets: &[ServoCommand]) -> Result<(), Error> {
+        assert_eq!(targets.len(), self.servos.len(), "write_targets: one target per servo");
+        let (low, high) = self.position_range;
+        let servos = &self.servos;
+        let goal = |k: usize| (servos[k].calibration.to_pulses(targets[k].position)).clamp(low, high) as i32;
+        if targets.iter().all(|t| t.velocity_limit.is_none()) {
+            return self.link.sync_write(addr::GOAL_POSITION, 4, &self.raw_ids, |k, data| {
+                data.copy_from_slice(&goal(k).to_le_bytes());
+            });
+        }
+        for (k, target) in targets.iter().enumerate() {
+            if let Some(limit) = target.velocity_limit {
+                let c = &servos[k].calibration;
+                let units = (limit.abs() * c.gear_ratio.abs() / RAD_S_PER_VELOCITY_UNIT).ceil();
+                self.profile_velocity[k] = units.clamp(1.0, servos[k].model.velocity_limit as f64) as u32;
+            }
+        }
+        let profile = &self.profile_velocity;
+        // Profile Velocity (112) and Goal Position (116) are contiguous.
+        self.link.sync_write(addr::PROFILE_VELOCITY, 8, &self.raw_ids, |k, data| {
+            data[..4].copy_from_slice(&profile[k].to_le_bytes());
+            data[4..].copy_from_slice(&goal(k).to_le_bytes());
+        })
+    }
+
+    fn set_torque(&mut self, enable: bool) -> Result<(), Error> {
+        self.link.sync_write(addr::TORQUE_ENABLE, 1, &self.raw_ids, |_, data| data[0] = enable as u8)?;
+        self.torque_enabled.iter_mut().for_each(|t| *t = enable);
+        Ok(())
+    }
+
+    fn ping(&mut self, id: ServoId) -> Result<ServoInfo, Error> {
+        let raw = u8::try_from(id).map_err(|_| Error::UnknownServo { port: Arc::clone(self.link.port()), id })?;
+        self.link.ping(raw)
+    }
+
+    fn reboot(&mut self, id: ServoId) -> Result<(), Error> {
+        let k = self.slot_of(id)?;
+        self.link.reboot(self.servos[k].id)?;
+        self.torque_enabled[k] = false;
+        Ok(())
+    }
+
+    /// Broadcast ping first; if it found nothing in `ids` or saw damaged replies (collisions),
+    /// every id of the range is pinged on its own.
+    fn scan(&mut self, ids: core::ops::RangeInclusive<ServoId>) -> Vec<ServoInfo> {
+        scan(&mut self.link, ids)
+    }
+}
+
+/// Broadcast ping, then per-id pings if it found nothing in `ids` or saw damaged replies.
+pub fn scan<T: Transport>(link: &mut Link<T>, ids: core::ops::RangeInclusive<ServoId>) -> Vec<ServoInfo> {
+    let mut found = Vec::new();
+    // 253 ping replies of 14 bytes plus the reply timeout.
+    let wait = link.wire_time(253 * 14) + link.config().reply_timeout;
+    let damaged = link.broadcast_ping(wait, &mut found).unwrap_or(1);
+    found.retain(|info| ids.contains(&info.id));
+    if found.is_empty() || damaged > 0 {
+        found.clear();
+        for id in ids.filter(|&id| id <= 252) {
+            if let Ok(info) = link.ping(id as u8) {
+                found.push(info);
+            }
+        }
+    }
+    found
+}
