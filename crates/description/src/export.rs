@@ -319,13 +319,11 @@ fn sole_box(sole: &Sole, thickness: f64) -> String {
 pub(crate) fn min_area_rectangle(points: &[Vector2<f64>]) -> (f64, Vector2<f64>, Vector2<f64>) {
     let mut best = (f64::INFINITY, 0.0, Vector2::zeros(), Vector2::zeros());
     let n = points.len();
-    let mut angles: Vec<f64> = (0..n)
-        .filter_map(|i| {
-            let d = points[(i + 1) % n] - points[i];
-            (d.norm() > 1e-12).then(|| d.y.atan2(d.x))
-        })
-        .collect();
-    angles.push(0.0);
+    // axis-aligned first, so that it wins a tie
+    let angles = std::iter::once(0.0).chain((0..n).filter_map(|i| {
+        let d = points[(i + 1) % n] - points[i];
+        (d.norm() > 1e-12).then(|| d.y.atan2(d.x))
+    }));
     for angle in angles {
         let (c, s) = (angle.cos(), angle.sin());
         // coordinates along the rectangle axes
@@ -337,7 +335,7 @@ pub(crate) fn min_area_rectangle(points: &[Vector2<f64>]) -> (f64, Vector2<f64>,
             hi = hi.sup(p);
         }
         let area = (hi.x - lo.x) * (hi.y - lo.y);
-        if area < best.0 - 1e-15 {
+        if area < best.0 * (1.0 - 1e-9) {
             let mid = (lo + hi) / 2.0;
             let center = Vector2::new(c * mid.x - s * mid.y, s * mid.x + c * mid.y);
             best = (area, angle, center, (hi - lo) / 2.0);

@@ -47,6 +47,62 @@
 //! assert_eq!(err.to_string(), "bad.yaml:3:16: links.base.inertial.mass: expected a mass ≥ 0 kg, found -1");
 //! ```
 
+//! # Conventions
+//! A body frame moves as `parent_from_body · M(q)` (see `aplomb_model::JointSpec`).
+//! - URDF: link frames are the body frames; `parent_from_body` is the joint origin; every
+//!   anchor is 0; the inertial origin (xyz and rpy) is applied, so the inertia is rotated into
+//!   the link frame.
+//! - MJCF: `parent_from_body` is the body's `pos` and orientation (any of `quat`, `axisangle`,
+//!   `euler`, `xyaxes`, `zaxis`, honouring `<compiler angle eulerseq>`; the MJCF default angle
+//!   unit is degree), composed with enclosing `<frame>`s; a joint's `pos` is its anchor and its
+//!   `axis` is normalised. A body with several joints becomes a chain: one massless body per
+//!   joint but the last, named `<body>/<joint>`, placed at the identity, so the joints act in
+//!   MuJoCo's order; the body itself carries the last joint and the mass. Unnamed joints are
+//!   called `<body>_joint<k>`, unnamed bodies `body<k>`. A `<freejoint>` (or
+//!   `type="free"`) leaves its body fixed at its initial pose, like MuJoCo's `qpos0`. Several
+//!   top-level bodies, or one with a hinge or slide, hang from an implicit massless root
+//!   `world`; named sites of `<worldbody>` become frames of the root. Joint `range` counts only
+//!   when `limited="true"`, or when `limited` is absent and `autolimits` is on (the default).
+//!   A body without `<inertial>` takes its mass from its geoms (`inertiafromgeom="auto"`, the
+//!   default; `"true"` and `"false"` are honoured): sphere, box, ellipsoid, cylinder and
+//!   capsule, with `size` or `fromto`, `mass` or `density` (default 1000 kg/m³), geom groups
+//!   0–5. `<position>` actuators on joints give the servos: kp (default 1), kv, torque limit from
+//!   `forcerange` (when limited) or the joint's `actuatorfrcrange`, `gear` as the gear ratio,
+//!   id = 1 + the actuator's index, bus `main`, backend `sim`. A joint's `actuatorfrcrange`
+//!   (else its position actuator's `forcerange`) gives its effort limit.
+//!
+//! # Limitations
+//! Ignored by the URDF importer: `<visual>`, `<collision>`, `<material>`, `<gazebo>`,
+//! `<transmission>`, `<mimic>` (the mimicking joint moves on its own), `<calibration>`,
+//! `<safety_controller>`, the URDF 1.2 limit attributes `acceleration`, `deceleration` and
+//! `jerk`. A `<limit>` with effort or velocity 0 leaves that limit unknown; a `continuous`
+//! joint is a revolute joint without limits. `floating`, `planar` and `spherical` joints are
+//! refused ([`ErrorKind::Unsupported`]). Positions: URDF errors point at the element (or the
+//! attribute value, for numbers); urdf-rs's own errors, after those checks, carry no line.
+//!
+//! Ignored by the MJCF importer: `<asset>` (meshes, textures, materials, height fields),
+//! `<option>`, `<size>`, `<visual>`, `<statistic>`, `<extension>`, `<custom>`,
+//! `<keyframe>`, `<contact>` (pairs and excludes), `<equality>`, `<tendon>`, `<sensor>`,
+//! `<light>`, `<camera>`, `<replicate>`, `<attach>`, `<composite>`, `<flexcomp>`, `<skin>`;
+//! geoms except for mass properties (their collision shape, friction, `solref`, `solimp`,
+//! `contype`… are dropped, and `shellinertia` is not applied); unnamed sites; joint
+//! `stiffness`, `springref`, `margin`, `solreflimit`, `solimplimit`, `solreffriction`,
+//! `solimpfriction`; body `mocap` and `gravcomp`; every actuator but `<position>` (motor,
+//! velocity, general, intvelocity, damper, cylinder, muscle, adhesion), position actuators
+//! on tendons or sites, and the position attributes `dampratio`, `timeconst`, `ctrlrange`,
+//! `inheritrange`; compiler `boundmass`, `boundinertia`, `balanceinertia`, `settotalmass`,
+//! `inertiagrouprange` (taken as 0–5), `fusestatic`, `discardvisual`, `meshdir`, `texturedir`.
+//! Actuator defaults are looked up under the element's own tag (`<position>` in a
+//! `<default>`), not shared among actuator kinds as MuJoCo does. Refused with an error: `ball`
+//! joints, a joint `ref` other than 0, a free joint on a nested body, and mesh (or other
+//! non-primitive) geoms that would carry mass in a body without `<inertial>`.
+//!
+//! Not written by the MJCF exporter: velocity limits (MJCF has none), servo bus, id, model,
+//! direction, zero offset and gear ratio (hardware mapping, not physics), and any collision
+//! geometry other than the soles (a [`Robot`] keeps none). A body with zero mass is written
+//! without `<inertial>`; a point mass gets principal moments of 1e-12 kg·m²; the compiler's
+//! `boundmass="1e-9" boundinertia="1e-12"` lets MuJoCo accept massless moving bodies.
+
 #![deny(missing_docs)]
 
 mod error;

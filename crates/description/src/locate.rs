@@ -149,7 +149,7 @@ pub(crate) fn locate(text: &str, path: &str) -> Option<SourceSpan> {
 }
 
 /// `text` starts with `key:` (optionally quoted).
-fn key_at(text: &str, key: &str) -> bool {
+pub(crate) fn key_at(text: &str, key: &str) -> bool {
     for quote in ["", "\"", "'"] {
         if let Some(rest) =
             text.strip_prefix(quote).and_then(|t| t.strip_prefix(key)).and_then(|t| t.strip_prefix(quote))

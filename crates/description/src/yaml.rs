@@ -253,9 +253,31 @@ fn syntax_error(file: &str, error: &serde_yaml::Error) -> DescriptionError {
     DescriptionError::new(kind, file, span, path, message)
 }
 
+/// Points a duplicate-key error at the second occurrence of the key.
+fn duplicate_at_second(text: &str, mut error: DescriptionError) -> DescriptionError {
+    let Some(key) =
+        error.message.strip_prefix("expected unique names, found `").and_then(|m| m.strip_suffix("` twice"))
+    else {
+        return error;
+    };
+    let path = format!("{}.{key}", error.path);
+    if let Some(first) = locate(text, &path) {
+        let indent = first.column - 1;
+        let second = text.lines().enumerate().skip(first.line).find(|(_, l)| {
+            let t = l.trim_start();
+            l.len() - t.len() == indent && crate::locate::key_at(t, key)
+        });
+        if let Some((n, _)) = second {
+            error.span = Some(SourceSpan { line: n + 1, column: first.column });
+        }
+    }
+    error.path = path;
+    error
+}
+
 /// Loads a robot file from `text`; `base` resolves `urdf:` / `mjcf:` paths.
 pub(crate) fn load(text: &str, file: &str, base: Option<&Path>) -> Result<Robot, DescriptionError> {
-    let parsed: FileY = serde_yaml::from_str(text).map_err(|e| syntax_error(file, &e))?;
+    let parsed: FileY = serde_yaml::from_str(text).map_err(|e| duplicate_at_second(text, syntax_error(file, &e)))?;
     let ctx = Ctx { text, file };
 
     // the imported tree, if any
@@ -314,6 +336,27 @@ pub(crate) fn load(text: &str, file: &str, base: Option<&Path>) -> Result<Robot,
             };
         }
         robot.spec.bodies.push(body);
+    }
+
+    // a cycle of parents, named link by link
+    let parent_of: std::collections::HashMap<&str, Option<&str>> =
+        robot.spec.bodies.iter().map(|b| (b.name.as_str(), b.parent.as_deref())).collect();
+    for (name, _) in &parsed.links.0 {
+        let mut chain = vec![name.as_str()];
+        let mut cur = name.as_str();
+        while let Some(Some(p)) = parent_of.get(cur) {
+            chain.push(p);
+            if *p == name.as_str() {
+                return Err(ctx.err(
+                    &format!("links.{name}.parent"),
+                    format!("expected a chain of parents that ends at the root, found a cycle {}", chain.join(" → ")),
+                ));
+            }
+            if chain.len() > parent_of.len() {
+                break;
+            }
+            cur = p;
+        }
     }
 
     // check the tree now, so that its errors point at the YAML lines

@@ -4,6 +4,10 @@ use aplomb_description::{Backend, Robot};
 use aplomb_model::{center_of_mass, forward_kinematics, frame_placement, Data};
 use nalgebra::{Rotation3, Vector3};
 
+/// The yaw of `ankle_frame` in the documented example, as written there.
+#[allow(clippy::approx_constant)]
+const ANKLE_YAW: f64 = 1.5707963;
+
 /// The first ```yaml block of the `format` module docs.
 fn documented_example() -> String {
     let src = include_str!("../src/format.rs");
@@ -55,7 +59,7 @@ fn the_documented_example_loads_with_every_field() {
     let (_, toe) = frame_placement(&model, &data, model.frame("toe").unwrap());
     assert!((toe - Vector3::new(0.06, 0.05, 0.3 - 0.12 - 0.03)).norm() < 1e-12);
     let (rot, _) = frame_placement(&model, &data, model.frame("ankle_frame").unwrap());
-    let expected = Rotation3::from_axis_angle(&Vector3::z_axis(), 1.5707963);
+    let expected = Rotation3::from_axis_angle(&Vector3::z_axis(), ANKLE_YAW);
     assert!((rot - expected.matrix()).amax() < 1e-12);
 }
 
@@ -139,4 +143,59 @@ fn servo_defaults_and_checks() {
     assert!(err.contains("servos.j") && err.contains("expected an `id`"), "{err}");
     let err = Robot::from_yaml_str(&format!("{base}  nope: {{id: 1}}\n"), "s.yaml").unwrap_err().to_string();
     assert!(err.contains("s.yaml:5:3") && err.contains("found `nope`"), "{err}");
+}
+
+#[test]
+fn a_yaml_file_adds_soles_servos_effectors_and_links_to_an_mjcf_model() {
+    let models = std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/models"));
+    if !models.is_dir() {
+        println!("skipped: ../shared not found");
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("aplomb-description-yaml-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("op3.yaml");
+    let text = format!(
+        "name: op3_hw
+mjcf: {}
+links:
+  r_tool: {{parent: r_el_link, joint: {{origin: {{xyz: [-0.019, -0.14, 0]}}}}, inertial: {{mass: 0.05}}}}
+soles:
+  - {{name: left, body: l_ank_roll_link, z: -0.0305, polygon: [[0.06, 0.04], [-0.06, 0.04], [-0.06, -0.04], [0.06, -0.04]]}}
+servos:
+  l_knee: {{backend: dynamixel, bus: legs, id: 10, direction: -1}}
+effectors:
+  torso: {{body: body_link, position: [0, 0, 0.1]}}
+",
+        models.join("robotis_op3/op3_nomesh.xml").display()
+    );
+    std::fs::write(&path, text).unwrap();
+    let robot = aplomb_description::load_robot(&path).unwrap();
+    assert_eq!(robot.source.as_deref(), Some(path.as_path()));
+    assert_eq!(robot.spec.name, "op3_hw");
+    let model = robot.compile().unwrap();
+    assert!((model.mass - 3.14747 - 0.05).abs() < 1e-9);
+    // overridden keys replace, the others stay as the MJCF actuator gave them
+    let knee = robot.servo("l_knee").unwrap();
+    assert_eq!(
+        (knee.backend, knee.bus.as_str(), knee.id, knee.direction, knee.kp, knee.torque_limit),
+        (Backend::Dynamixel, "legs", 10, -1, Some(21.1), Some(5.0))
+    );
+    assert_eq!(robot.servo("r_knee").unwrap().bus, "main");
+    // the effector replaced the MJCF site of the same name
+    assert_eq!(model.frame_name.iter().filter(|n| *n == "torso").count(), 1);
+    let mut data = Data::new(&model);
+    forward_kinematics(&model, &mut data, &model.zero_configuration());
+    let (_, torso) = frame_placement(&model, &data, model.frame("torso").unwrap());
+    assert!((torso - Vector3::new(0.0, 0.0, 0.4)).norm() < 1e-12);
+    // an error in the YAML part names the YAML file and line
+    let bad = std::fs::read_to_string(&path).unwrap().replace("id: 10", "id: 10, gear_ratio: 0");
+    std::fs::write(&path, bad).unwrap();
+    let err = aplomb_description::load_robot(&path).unwrap_err().to_string();
+    assert!(
+        err.contains("op3.yaml:8:")
+            && err.contains("servos.l_knee.gear_ratio")
+            && err.contains("expected a value > 0, found 0"),
+        "{err}"
+    );
 }

@@ -1,0 +1,231 @@
+//! Broken files never panic: each error names the file, the line, the field and what was
+//! expected and found.
+
+use aplomb_description::{DescriptionError, Robot};
+
+enum Format {
+    Yaml,
+    Urdf,
+    Mjcf,
+}
+
+fn load(format: &Format, text: &str, file: &str) -> Result<Robot, DescriptionError> {
+    match format {
+        Format::Yaml => Robot::from_yaml_str(text, file),
+        Format::Urdf => Robot::from_urdf_str(text, file),
+        Format::Mjcf => Robot::from_mjcf_str(text, file),
+    }
+}
+
+/// (format, file name, text, line, field path, words the message must contain)
+type Case = (Format, &'static str, &'static str, usize, &'static str, &'static [&'static str]);
+
+const BASE_YAML: &str = "links:\n  base: {}\n";
+
+const CASES: &[Case] = &[
+    (Format::Yaml, "missing_parent.yaml", "links:\n  base: {}\n  arm:\n    parent: nobody\n", 4, "links.arm.parent", &["expected the name of a body", "`nobody`"]),
+    (
+        Format::Yaml,
+        "cycle.yaml",
+        "links:\n  base: {}\n  a:\n    parent: b\n  b:\n    parent: a\n",
+        4,
+        "links.a.parent",
+        &["expected a chain of parents", "found a cycle a → b → a"],
+    ),
+    (Format::Yaml, "duplicate.yaml", "links:\n  base: {}\n  arm: {parent: base}\n  arm: {parent: base}\n", 4, "links.arm", &["expected unique names", "`arm` twice"]),
+    (Format::Yaml, "negative_mass.yaml", "links:\n  base:\n    inertial:\n      mass: -2\n", 4, "links.base.inertial.mass", &["expected a mass ≥ 0", "found -2"]),
+    (
+        Format::Yaml,
+        "inertia.yaml",
+        "links:\n  base:\n    inertial:\n      mass: 1\n      inertia: {ixx: -1, iyy: 1, izz: 1}\n",
+        5,
+        "links.base.inertial.inertia",
+        &["expected a positive-definite inertia", "found principal moments"],
+    ),
+    (
+        Format::Yaml,
+        "limits.yaml",
+        "links:\n  base: {}\n  arm:\n    parent: base\n    joint:\n      type: revolute\n      limits: [1, -1]\n",
+        7,
+        "links.arm.joint.limits",
+        &["expected lower ≤ upper", "found lower 1 > upper -1"],
+    ),
+    (
+        Format::Yaml,
+        "joint_type.yaml",
+        "links:\n  base: {}\n  arm:\n    parent: base\n    joint:\n      type: ball\n",
+        6,
+        "links.arm.joint.type",
+        &["expected one of `revolute`, `prismatic`, `fixed`", "`ball`"],
+    ),
+    (Format::Yaml, "truncated.yaml", "links:\n  base:\n    inertial: {mass: 1, com: [0, 0\n", 4, "", &["expected"]),
+    (Format::Yaml, "typo.yaml", "links:\n  base:\n    inertia: {mass: 1}\n", 3, "links.base", &["unknown field `inertia`", "expected one of"]),
+    (Format::Yaml, "sole.yaml", "links:\n  base: {}\nsoles:\n  - body: base\n    polygon: [[0, 0], [1, 0]]\n", 5, "soles[0].polygon", &["expected at least 3 vertices", "found 2"]),
+    (Format::Yaml, "number.yaml", "links:\n  base:\n    inertial: {mass: heavy}\n", 3, "links.base.inertial.mass", &["invalid type", "heavy", "expected f64"]),
+    (
+        Format::Urdf,
+        "parent.urdf",
+        "<robot name=\"r\">\n  <link name=\"a\"/>\n  <link name=\"b\"/>\n  <joint name=\"j\" type=\"fixed\">\n    <parent link=\"nope\"/>\n    <child link=\"b\"/>\n  </joint>\n</robot>\n",
+        5,
+        "joint[j]/parent@link",
+        &["expected the name of a link", "found `nope`"],
+    ),
+    (
+        Format::Urdf,
+        "number.urdf",
+        "<robot name=\"r\">\n  <link name=\"a\">\n    <inertial>\n      <mass value=\"1.2.3\"/>\n    </inertial>\n  </link>\n</robot>\n",
+        4,
+        "link[a]/inertial/mass@value",
+        &["expected a number", "found `1.2.3`"],
+    ),
+    (
+        Format::Urdf,
+        "mass.urdf",
+        "<robot name=\"r\">\n  <link name=\"a\">\n    <inertial>\n      <mass value=\"-1\"/>\n      <inertia ixx=\"1\" ixy=\"0\" ixz=\"0\" iyy=\"1\" iyz=\"0\" izz=\"1\"/>\n    </inertial>\n  </link>\n</robot>\n",
+        4,
+        "link[a]/inertial/mass@value",
+        &["expected a mass ≥ 0", "found -1"],
+    ),
+    (
+        Format::Urdf,
+        "limits.urdf",
+        "<robot name=\"r\">\n  <link name=\"a\"/>\n  <link name=\"b\"/>\n  <joint name=\"j\" type=\"revolute\">\n    <parent link=\"a\"/>\n    <child link=\"b\"/>\n    <limit lower=\"1\" upper=\"-1\" effort=\"1\" velocity=\"1\"/>\n  </joint>\n</robot>\n",
+        7,
+        "joint[j]/limit",
+        &["expected lower ≤ upper", "found lower 1 > upper -1"],
+    ),
+    (Format::Urdf, "broken.urdf", "<robot name=\"r\">\n  <link name=\"a\">\n</robot>\n", 3, "", &["malformed XML", "expected"]),
+    (
+        Format::Mjcf,
+        "number.xml",
+        "<mujoco>\n  <worldbody>\n    <body name=\"b\" pos=\"0 0 x\"/>\n  </worldbody>\n</mujoco>\n",
+        3,
+        "body[b]@pos",
+        &["expected a number", "found `x`"],
+    ),
+    (
+        Format::Mjcf,
+        "count.xml",
+        "<mujoco>\n  <worldbody>\n    <body name=\"b\" quat=\"1 0 0\"/>\n  </worldbody>\n</mujoco>\n",
+        3,
+        "body[b]@quat",
+        &["expected 4 numbers", "found 3"],
+    ),
+    (
+        Format::Mjcf,
+        "class.xml",
+        "<mujoco>\n  <worldbody>\n    <body name=\"b\">\n      <joint class=\"nope\"/>\n    </body>\n  </worldbody>\n</mujoco>\n",
+        4,
+        "joint@class",
+        &["expected a default class", "found `nope`"],
+    ),
+    (
+        Format::Mjcf,
+        "range.xml",
+        "<mujoco>\n  <worldbody>\n    <body name=\"b\">\n      <joint name=\"j\" range=\"30 -30\"/>\n    </body>\n  </worldbody>\n</mujoco>\n",
+        4,
+        "body[b]/joint[j]@range",
+        &["expected lower ≤ upper", "found lower"],
+    ),
+    (
+        Format::Mjcf,
+        "mass.xml",
+        "<mujoco>\n  <worldbody>\n    <body name=\"b\">\n      <inertial pos=\"0 0 0\" mass=\"-3\" diaginertia=\"1 1 1\"/>\n    </body>\n  </worldbody>\n</mujoco>\n",
+        4,
+        "body[b]/inertial@mass",
+        &["expected a mass ≥ 0", "found -3"],
+    ),
+    (
+        Format::Mjcf,
+        "duplicate.xml",
+        "<mujoco>\n  <worldbody>\n    <body name=\"b\">\n      <body name=\"b\"/>\n    </body>\n  </worldbody>\n</mujoco>\n",
+        4,
+        "body[b]@name",
+        &["duplicate body name `b`"],
+    ),
+    (
+        Format::Mjcf,
+        "actuator.xml",
+        "<mujoco>\n  <worldbody>\n    <body name=\"b\"><joint name=\"j\"/><geom size=\"1\"/></body>\n  </worldbody>\n  <actuator>\n    <position joint=\"k\"/>\n  </actuator>\n</mujoco>\n",
+        6,
+        "actuator/position[actuator1]@joint",
+        &["expected the name of a moving joint", "found `k`"],
+    ),
+    (Format::Mjcf, "mesh.xml", "<mujoco>\n  <worldbody>\n    <body name=\"b\">\n      <geom type=\"mesh\" mesh=\"m\"/>\n    </body>\n  </worldbody>\n</mujoco>\n", 4, "body[b]/geom[]@type", &["expected a sphere, box", "found `mesh`"]),
+    (Format::Mjcf, "malformed.xml", "<mujoco>\n  <worldbody>\n    <body name=\"b\">\n  </worldbody>\n</mujoco>\n", 4, "", &["malformed XML", "expected"]),
+    (
+        Format::Mjcf,
+        "ball.xml",
+        "<mujoco>\n  <worldbody>\n    <body name=\"b\">\n      <joint name=\"j\" type=\"ball\"/>\n    </body>\n  </worldbody>\n</mujoco>\n",
+        4,
+        "body[b]/joint[j]@type",
+        &["expected `hinge`, `slide` or `free`", "found `ball`"],
+    ),
+];
+
+#[test]
+fn every_broken_file_names_file_line_field_expected_and_found() {
+    let mut failures = Vec::new();
+    for (format, file, text, line, path, words) in CASES {
+        let message = match load(format, text, file) {
+            Ok(_) => {
+                failures.push(format!("{file}: loaded without error"));
+                continue;
+            }
+            Err(e) => {
+                if e.span.as_ref().map(|s| s.line) != Some(*line) {
+                    failures.push(format!("{file}: expected line {line}, found {:?} in `{e}`", e.span));
+                }
+                if e.path != *path {
+                    failures.push(format!("{file}: expected path `{path}`, found `{}` in `{e}`", e.path));
+                }
+                e.to_string()
+            }
+        };
+        if !message.starts_with(&format!("{file}:{line}:")) {
+            failures.push(format!("{file}: message does not start with `{file}:{line}:`: {message}"));
+        }
+        for w in *words {
+            if !message.contains(w) {
+                failures.push(format!("{file}: `{w}` missing from: {message}"));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "\n{}", failures.join("\n"));
+}
+
+#[test]
+fn a_missing_file_and_an_unknown_extension_are_errors_not_panics() {
+    let err = aplomb_description::load_robot("/nonexistent/robot.yaml").unwrap_err().to_string();
+    assert!(err.starts_with("/nonexistent/robot.yaml: ") && err.contains("cannot access"), "{err}");
+    let err = aplomb_description::load_robot("robot.step").unwrap_err().to_string();
+    assert!(err.contains("expected a file ending in .yaml") && err.contains("`step`"), "{err}");
+    let err =
+        Robot::from_yaml_str(&format!("{BASE_YAML}mjcf: /nonexistent/x.xml\n"), "ref.yaml").unwrap_err().to_string();
+    assert!(err.starts_with("/nonexistent/x.xml: ") && err.contains("cannot access"), "{err}");
+}
+
+#[test]
+fn garbage_of_every_kind_never_panics() {
+    // prefixes of valid files and random bytes: errors or robots, never a panic
+    let texts = [
+        include_str!("../src/format.rs"),
+        CASES[0].2,
+        CASES[11].2,
+        CASES[16].2,
+        "<mujoco><worldbody><body><geom type=\"capsule\" fromto=\"0 0 0 0 0 0\" size=\"0.1\"/></body></worldbody></mujoco>",
+        "<mujoco><worldbody><body><geom type=\"box\" size=\"0.1\"/></body></worldbody></mujoco>",
+        "<mujoco><worldbody><body><joint/><joint/></body></worldbody></mujoco>",
+        "links: 3",
+        "- a\n- b",
+        "",
+    ];
+    for text in texts {
+        for cut in (0..text.len()).step_by(7).filter(|&c| text.is_char_boundary(c)) {
+            let part = &text[..cut];
+            let _ = Robot::from_yaml_str(part, "cut.yaml");
+            let _ = Robot::from_urdf_str(part, "cut.urdf");
+            let _ = Robot::from_mjcf_str(part, "cut.xml");
+        }
+    }
+}
