@@ -56,6 +56,22 @@ pub fn write_mjcf(robot: &Robot, path: impl AsRef<Path>, options: &MjcfOptions) 
 /// with several joints), is written back as one body with several joints. A root called
 /// `world` (the implicit root of an MJCF with several top-level bodies) is not written:
 /// its children go straight into `<worldbody>`.
+///
+/// ```
+/// use aplomb_description::{to_mjcf, MjcfOptions, Robot};
+///
+/// let robot = Robot::from_yaml_str(
+///     "links:\n  base: {inertial: {mass: 1}}\n  arm: {parent: base, joint: {name: j, type: revolute, limits: [-1, 1]}, inertial: {mass: 0.5}}\nservos:\n  j: {id: 1, kp: 5, torque_limit: 2}\n",
+///     "arm.yaml",
+/// )
+/// .unwrap();
+/// let xml = to_mjcf(&robot, &MjcfOptions { floating_base: true, ..Default::default() }).unwrap();
+/// assert!(xml.contains("<freejoint name=\"root\"/>"));
+/// assert!(xml.contains("<position name=\"j\" joint=\"j\" kp=\"5\" forcerange=\"-2 2\" ctrlrange=\"-1 1\"/>"));
+/// // and it reads back
+/// let back = Robot::from_mjcf_str(&xml, "arm.xml").unwrap();
+/// assert_eq!(back.servo("j").unwrap().kp, Some(5.0));
+/// ```
 pub fn to_mjcf(robot: &Robot, options: &MjcfOptions) -> Result<String, DescriptionError> {
     let model = robot.compile()?;
     let file = robot.spec.source_file.clone().unwrap_or_default();

@@ -8,7 +8,7 @@
 //! mesh/collision pipeline.
 //!
 //! # Tour
-//! - [`format`] — the YAML robot format, documented with a complete example.
+//! - [`format`](mod@crate::format) — the YAML robot format, documented with a complete example.
 //! - [`load_robot`] — loads `.yaml`/`.yml`, `.urdf` or `.xml` (MJCF) by extension;
 //!   [`Robot::from_yaml_file`], [`Robot::from_yaml_str`], [`Robot::from_urdf_file`],
 //!   [`Robot::from_urdf_str`], [`Robot::from_mjcf_file`], [`Robot::from_mjcf_str`] load one

@@ -124,7 +124,7 @@ pub struct Effector {
 }
 
 impl Robot {
-    /// Loads a YAML robot file (see [`format`](crate::format)).
+    /// Loads a YAML robot file (see [`format`](mod@crate::format)).
     pub fn from_yaml_file(path: impl AsRef<Path>) -> Result<Robot, DescriptionError> {
         let path = path.as_ref();
         let text = read_text(path)?;

@@ -18,9 +18,11 @@ fn shared() -> Option<PathBuf> {
 
 fn venv_python() -> Option<PathBuf> {
     let venv = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../hil-sim/.venv"));
-    let python = venv.canonicalize().ok().map(|v| v.join("bin/python")).filter(|p| p.exists());
+    let python = venv.canonicalize().ok().map(|v| v.join("bin/python")).filter(|p| {
+        std::process::Command::new(p).args(["-c", "import mujoco"]).output().is_ok_and(|o| o.status.success())
+    });
     if python.is_none() {
-        println!("MuJoCo check skipped: hil-sim venv not found");
+        println!("MuJoCo check skipped: hil-sim venv with mujoco not found");
     }
     python
 }

@@ -48,8 +48,10 @@ fn chain_by_hand(file: &Path, body: &str) -> Isometry3<f64> {
 fn mujoco_xpos(file: &Path, body: &str) -> Option<Vector3<f64>> {
     // the venv directory is resolved, not the interpreter (a symlink out of the venv)
     let venv = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../hil-sim/.venv"));
-    let Some(python) = venv.canonicalize().ok().map(|v| v.join("bin/python")).filter(|p| p.exists()) else {
-        println!("MuJoCo check skipped: hil-sim venv not found");
+    let Some(python) = venv.canonicalize().ok().map(|v| v.join("bin/python")).filter(|p| {
+        std::process::Command::new(p).args(["-c", "import mujoco"]).output().is_ok_and(|o| o.status.success())
+    }) else {
+        println!("MuJoCo check skipped: hil-sim venv with mujoco not found");
         return None;
     };
     let script = format!(
