@@ -1,1 +1,72 @@
-//! aplomb-ik: not written yet.
+//! Cascaded inverse kinematics and inverse kinetics for aplomb: the strict priority
+//! hierarchy of Boulic & Mas, "Hierarchical Kinematic Behaviors for Complex Articulated
+//! Figures", as written out in `MATH.md`.
+//!
+//! What it is: tasks (an error and its Jacobian rows: frame position, orientation or pose
+//! on any subset of the 6 axes, in the world or relative to another body; point on a line
+//! or a plane; half-space constraints with a transition zone; the centre of mass), a
+//! cascade over any number of priority levels with SVD damped least squares and
+//! rank-revealing projectors, joint-limit handling by projector rebuilding over the free
+//! joints (Boulic et al. 1994b), and secondary behaviours in the last null space (joint-limit
+//! avoidance, posture, manipulability, support-torque minimisation, rest posture weighted by
+//! effort). What it is not: a loader (see `aplomb-description`), a balance monitor
+//! (`aplomb-balance`), a dynamics or QP solver; it never sees files, ports or threads.
+//!
+//! # Tour
+//! - [`Task`] / [`TaskKind`] / [`Axes`] / [`Boundary`] — what a level asks for.
+//! - [`Behaviour`] — secondary behaviours, each with a gain.
+//! - [`Solver`] — built once for a model and a list of levels (every buffer sized then);
+//!   per tick move the targets ([`Solver::task_mut`], [`Solver::behaviour_mut`]) and call
+//!   [`Solver::solve`], which never allocates and returns an [`IkReport`].
+//! - [`SolverParams`], [`Cascade`] (compensated default, the paper's eq. 16 as a variant),
+//!   [`LimitHandling`].
+//!
+//! The pseudo-inverses come from a one-sided Jacobi SVD of each projected Jacobian on
+//! preallocated storage: damped (adaptive λ) for the task solutions, undamped and
+//! rank-revealing for the projectors.
+//!
+//! # Example
+//! ```
+//! use aplomb_ik::{Behaviour, Solver, SolverParams, Status, Task};
+//! use aplomb_model::*;
+//! use nalgebra::{Isometry3, Vector3};
+//!
+//! // a planar three-link arm, 0.3 m per link, joints about y
+//! let mut spec = ModelSpec { name: "arm".into(), ..Default::default() };
+//! spec.bodies.push(BodySpec::fixed("base", None, Isometry3::identity()));
+//! let mut parent = "base".to_string();
+//! for (i, name) in ["l1", "l2", "l3"].iter().enumerate() {
+//!     let offset = if i == 0 { 0.0 } else { 0.3 };
+//!     let mut body = BodySpec::fixed(name, Some(&parent), Isometry3::translation(0.0, 0.0, offset));
+//!     body.joint = JointSpec::revolute(&format!("j{i}"), Vector3::y()).with_limits(-2.0, 2.0);
+//!     body.inertial = Inertial::point(1.0, Vector3::new(0.0, 0.0, 0.15));
+//!     spec.bodies.push(body);
+//!     parent = name.to_string();
+//! }
+//! let model = spec.compile().unwrap();
+//! let mut data = Data::new(&model);
+//! let tip = model.body("l3").unwrap();
+//!
+//! // reach with the tip (level 0) while keeping the posture close to q = 0 in the null space
+//! let reach = Task::position(tip, Vector3::new(0.0, 0.0, 0.3), Vector3::new(0.4, 0.0, 0.5));
+//! let posture = Behaviour::posture(0.1, vec![0.0; model.nq]);
+//! let mut solver = Solver::new(&model, vec![vec![reach]], vec![posture], SolverParams::default()).unwrap();
+//!
+//! let mut q = vec![0.1, 0.2, 0.3];
+//! let report = solver.solve(&model, &mut data, &mut q);
+//! assert!(report.residuals()[0] < 1e-6, "{report:?}");
+//! let reached = data.point_in_world(tip, &Vector3::new(0.0, 0.0, 0.3));
+//! assert!((reached - Vector3::new(0.4, 0.0, 0.5)).norm() < 1e-6);
+//! assert_ne!(report.status, Status::Infeasible);
+//! ```
+
+#![deny(missing_docs)]
+
+mod behaviour;
+mod linalg;
+mod solver;
+mod task;
+
+pub use behaviour::{support_torque_cost, Behaviour};
+pub use solver::{BuildError, Cascade, IkReport, LimitHandling, Solver, SolverParams, Status, MAX_LEVELS};
+pub use task::{transition, Axes, Boundary, Side, Task, TaskKind};

@@ -1,0 +1,834 @@
+//! The solver: tasks in priority levels, the cascade, joint limits, the solve loop.
+
+use std::time::{Duration, Instant};
+
+use aplomb_model::{center_of_mass, forward_kinematics, set_support, Data, Model};
+
+use crate::behaviour::Behaviour;
+use crate::linalg::{axpy, dot, jacobi_svd, spd_determinant};
+use crate::task::{evaluate, StepLimits, Task, TaskScratch};
+
+/// The most priority levels a solver takes (the report stores one residual per level inline).
+pub const MAX_LEVELS: usize = 16;
+
+/// How the levels are combined.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Cascade {
+    /// Strict priorities with compensation (MATH.md, eq. 11 generalised): level `k` solves
+    /// `J_k P_{k−1}` for `e_k − J_k Δq_{k−1}`. The default.
+    #[default]
+    Compensated,
+    /// The paper's eq. 16 as written: `Δq = J_1⁺ e_1 + P_1 (J_2⁺ e_2 + P_2 (… + P_N z))`, each
+    /// `J_k⁺` and `P_k = I − J_k⁺ J_k` from level `k`'s own Jacobian. Higher levels are still
+    /// never disturbed; lower ones are not compensated for what higher ones already did.
+    Nested,
+}
+
+/// What happens at joint limits.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum LimitHandling {
+    /// Boulic et al. 1994b (MATH.md "Joint limits"): a joint that would pass its limit is set
+    /// to it, the projectors are rebuilt over the free joints and the step recomputed until no
+    /// new joint hits; the top level keeps every joint. The default.
+    #[default]
+    NullSpace,
+    /// Blind truncation of the whole step, for comparison only: it can stall in a local
+    /// minimum (sec. 2.4.7).
+    Truncate,
+    /// Limits ignored.
+    Ignore,
+}
+
+/// Solver options. The defaults suit robots of 0.1–2 m with joints in rad.
+#[derive(Clone, Copy, Debug)]
+pub struct SolverParams {
+    /// Iterations per [`Solver::solve`] call (the tick's budget).
+    pub max_iterations: usize,
+    /// A level counts as reached when its residual norm is below this (m or rad).
+    pub tolerance: f64,
+    /// The solve stops when the largest joint step is below this (rad or m).
+    pub step_tolerance: f64,
+    /// Largest linear error a task may ask for in one iteration, in m (sec. 2.4.1).
+    pub max_linear_step: f64,
+    /// Largest angular error a task may ask for in one iteration, in rad.
+    pub max_angular_step: f64,
+    /// `ε` of the adaptive damping: no damping while the level's smallest singular value is
+    /// at least this.
+    pub damping_threshold: f64,
+    /// `λ_max` of the adaptive damping: `λ² = (1 − (σ_min/ε)²) λ_max²` below `ε`.
+    /// Larger is steadier near singularities, slower there.
+    pub max_damping: f64,
+    /// Singular values at or below this count as zero in the projectors (rank decision).
+    pub rank_tolerance: f64,
+    /// How the levels combine.
+    pub cascade: Cascade,
+    /// What happens at joint limits.
+    pub limits: LimitHandling,
+}
+
+impl Default for SolverParams {
+    fn default() -> Self {
+        Self {
+            max_iterations: 50,
+            tolerance: 1e-6,
+            step_tolerance: 1e-9,
+            max_linear_step: 0.05,
+            max_angular_step: 0.5,
+            damping_threshold: 1e-2,
+            max_damping: 2e-2,
+            rank_tolerance: 1e-8,
+            cascade: Cascade::Compensated,
+            limits: LimitHandling::NullSpace,
+        }
+    }
+}
+
+/// How a solve ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Status {
+    /// Every level within tolerance (and the secondary behaviours settled).
+    Converged,
+    /// The iteration budget ran out while still moving.
+    IterationBudget,
+    /// Stopped short of a level's goal where that level's own Jacobian is (near) singular,
+    /// e.g. an arm stretched towards an out-of-reach target: the best reachable is held.
+    Singular,
+    /// Stopped short of a level's goal with its own Jacobian of full rank: the goal conflicts
+    /// with higher priorities or with joint limits.
+    Infeasible,
+}
+
+/// The result of a solve: a status plus figures, never an error.
+#[derive(Clone, Copy, Debug)]
+pub struct IkReport {
+    /// How it ended.
+    pub status: Status,
+    /// Steps applied.
+    pub iterations: usize,
+    /// Joints exactly at a limit at the end.
+    pub joints_at_limits: usize,
+    /// Wall time of the call.
+    pub elapsed: Duration,
+    residuals: [f64; MAX_LEVELS],
+    nlevels: usize,
+}
+
+impl IkReport {
+    /// Residual norm per level at the returned `q` (weighted, before the step clamp; m or rad).
+    pub fn residuals(&self) -> &[f64] {
+        &self.residuals[..self.nlevels]
+    }
+}
+
+/// Why a solver cannot be built.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum BuildError {
+    /// A task names a body the model does not have.
+    #[error("level {level}, task {task}: body index {body} does not exist (the model has {nbody} bodies)")]
+    UnknownBody {
+        /// Level index.
+        level: usize,
+        /// Task index in the level.
+        task: usize,
+        /// The offending body index.
+        body: usize,
+        /// Bodies in the model.
+        nbody: usize,
+    },
+    /// A joint task names a joint the model does not have.
+    #[error("level {level}, task {task}: joint index {joint} does not exist (the model has nq = {nq})")]
+    UnknownJoint {
+        /// Level index.
+        level: usize,
+        /// Task index in the level.
+        task: usize,
+        /// The offending joint index.
+        joint: usize,
+        /// Joints in the model.
+        nq: usize,
+    },
+    /// More levels than [`MAX_LEVELS`].
+    #[error("expected at most {MAX_LEVELS} levels, found {0}")]
+    TooManyLevels(usize),
+    /// A behaviour vector does not have `nq` entries.
+    #[error("behaviour {index}: {what} has {found} entries, expected nq = {expected}")]
+    WrongLength {
+        /// Behaviour index.
+        index: usize,
+        /// Which vector.
+        what: &'static str,
+        /// nq.
+        expected: usize,
+        /// Its length.
+        found: usize,
+    },
+    /// A manipulability behaviour names a level that does not exist.
+    #[error("behaviour {index}: manipulability of level {level}, but there are {nlevels} levels")]
+    NoSuchLevel {
+        /// Behaviour index.
+        index: usize,
+        /// Requested level.
+        level: usize,
+        /// Levels given.
+        nlevels: usize,
+    },
+    /// A parameter is out of range.
+    #[error("parameter `{name}`: expected {expected}, found {found}")]
+    InvalidParameter {
+        /// Field of [`SolverParams`] or of a task.
+        name: &'static str,
+        /// What is allowed.
+        expected: &'static str,
+        /// The value given.
+        found: f64,
+    },
+}
+
+/// State of the running null-space projector.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Projector {
+    /// `P = I`.
+    Identity,
+    /// `P = diag(free)`.
+    Diagonal,
+    /// `P` in the dense buffer.
+    Dense,
+}
+
+/// Scratch of the manipulability gradient.
+#[derive(Clone, Debug)]
+struct ManipulabilityScratch {
+    data: Data,
+    q: Vec<f64>,
+    jt: Vec<f64>,
+    err: Vec<f64>,
+    gram: Vec<f64>,
+}
+
+/// The cascaded solver for one model and one list of priority levels. Every buffer is sized
+/// by [`Solver::new`]; [`Solver::solve`] never allocates.
+#[derive(Clone, Debug)]
+pub struct Solver {
+    nq: usize,
+    params: SolverParams,
+    levels: Vec<Vec<Task>>,
+    behaviours: Vec<Behaviour>,
+    needs_com: bool,
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+    // per level: transposed Jacobian (nq × rows, column-major), error, rows, residual
+    jt: Vec<Vec<f64>>,
+    err: Vec<Vec<f64>>,
+    rows: Vec<usize>,
+    residual: Vec<f64>,
+    sigma_min: Vec<f64>,
+    // cascade scratch
+    g: Vec<f64>,
+    g_full: Vec<f64>,
+    v: Vec<f64>,
+    v_full: Vec<f64>,
+    sigma: Vec<f64>,
+    sigma_full: Vec<f64>,
+    r: Vec<f64>,
+    proj: Vec<f64>,
+    proj_state: Projector,
+    free: Vec<bool>,
+    dq: Vec<f64>,
+    z: Vec<f64>,
+    has_z: bool,
+    tasks: TaskScratch,
+    manip: Option<ManipulabilityScratch>,
+}
+
+impl Solver {
+    /// Builds a solver for `model`: `levels[0]` has the highest priority; each level stacks
+    /// its tasks' weighted rows. `behaviours` are summed into the secondary vector `z`.
+    pub fn new(
+        model: &Model,
+        levels: Vec<Vec<Task>>,
+        behaviours: Vec<Behaviour>,
+        params: SolverParams,
+    ) -> Result<Self, BuildError> {
+        let n = model.nq;
+        if levels.len() > MAX_LEVELS {
+            return Err(BuildError::TooManyLevels(levels.len()));
+        }
+        for (name, value, expected) in [
+            ("max_linear_step", params.max_linear_step, "a value > 0"),
+            ("max_angular_step", params.max_angular_step, "a value > 0"),
+            ("damping_threshold", params.damping_threshold, "a value > 0"),
+        ] {
+            if !(value > 0.0) {
+                return Err(BuildError::InvalidParameter { name, expected, found: value });
+            }
+        }
+        for (name, value) in [
+            ("tolerance", params.tolerance),
+            ("step_tolerance", params.step_tolerance),
+            ("max_damping", params.max_damping),
+            ("rank_tolerance", params.rank_tolerance),
+        ] {
+            if !(value >= 0.0) {
+                return Err(BuildError::InvalidParameter { name, expected: "a value ≥ 0", found: value });
+            }
+        }
+        let mut needs_com = false;
+        for (l, level) in levels.iter().enumerate() {
+            for (t, task) in level.iter().enumerate() {
+                for body in task.bodies().into_iter().flatten() {
+                    if body >= model.nbody {
+                        return Err(BuildError::UnknownBody { level: l, task: t, body, nbody: model.nbody });
+                    }
+                }
+                if !task.weight.is_finite() {
+                    return Err(BuildError::InvalidParameter {
+                        name: "weight",
+                        expected: "a finite weight",
+                        found: task.weight,
+                    });
+                }
+                if let crate::task::TaskKind::Joint { joint, .. } = task.kind {
+                    if joint >= n {
+                        return Err(BuildError::UnknownJoint { level: l, task: t, joint, nq: n });
+                    }
+                }
+                needs_com |= task.needs_com();
+            }
+        }
+        let mut manip_level = None;
+        for (i, b) in behaviours.iter().enumerate() {
+            for (what, found) in b.vectors().into_iter().flatten() {
+                if found != n {
+                    return Err(BuildError::WrongLength { index: i, what, expected: n, found });
+                }
+            }
+            if let Behaviour::Manipulability { level, .. } = b {
+                if *level >= levels.len() {
+                    return Err(BuildError::NoSuchLevel { index: i, level: *level, nlevels: levels.len() });
+                }
+                manip_level = Some(*level);
+            }
+            needs_com |= b.needs_com();
+        }
+        let max_rows: Vec<usize> = levels.iter().map(|l| l.iter().map(Task::max_rows).sum()).collect();
+        let m_max = max_rows.iter().copied().max().unwrap_or(0).max(1);
+        let manip = manip_level.map(|_| ManipulabilityScratch {
+            data: Data::new(model),
+            q: vec![0.0; n],
+            jt: vec![0.0; n * m_max],
+            err: vec![0.0; m_max],
+            gram: vec![0.0; m_max * m_max],
+        });
+        let nl = levels.len();
+        Ok(Self {
+            nq: n,
+            params,
+            lower: model.joint_limits.iter().map(|l| l[0]).collect(),
+            upper: model.joint_limits.iter().map(|l| l[1]).collect(),
+            jt: max_rows.iter().map(|&m| vec![0.0; n * m]).collect(),
+            err: max_rows.iter().map(|&m| vec![0.0; m]).collect(),
+            rows: vec![0; nl],
+            residual: vec![0.0; nl],
+            sigma_min: vec![0.0; nl],
+            g: vec![0.0; n * m_max],
+            g_full: vec![0.0; n * m_max],
+            v: vec![0.0; m_max * m_max],
+            v_full: vec![0.0; m_max * m_max],
+            sigma: vec![0.0; m_max],
+            sigma_full: vec![0.0; m_max],
+            r: vec![0.0; m_max],
+            proj: vec![0.0; n * n],
+            proj_state: Projector::Identity,
+            free: vec![true; n],
+            dq: vec![0.0; n],
+            z: vec![0.0; n],
+            has_z: !behaviours.is_empty(),
+            tasks: TaskScratch::new(n),
+            manip,
+            needs_com,
+            levels,
+            behaviours,
+        })
+    }
+
+    /// The options.
+    pub fn params(&self) -> &SolverParams {
+        &self.params
+    }
+
+    /// The options, to change between solves (sizes are fixed; every field may change).
+    pub fn params_mut(&mut self) -> &mut SolverParams {
+        &mut self.params
+    }
+
+    /// Number of levels.
+    pub fn nlevels(&self) -> usize {
+        self.levels.len()
+    }
+
+    /// The tasks of `level`.
+    pub fn tasks(&self, level: usize) -> &[Task] {
+        &self.levels[level]
+    }
+
+    /// Task `index` of `level`, to move its target between solves. Its kind must keep the
+    /// same number of rows or fewer (an axis subset may shrink, not grow).
+    pub fn task_mut(&mut self, level: usize, index: usize) -> &mut Task {
+        &mut self.levels[level][index]
+    }
+
+    /// Behaviour `index`, e.g. to change the reference posture every tick.
+    pub fn behaviour_mut(&mut self, index: usize) -> &mut Behaviour {
+        &mut self.behaviours[index]
+    }
+
+    /// Rows of `level` at the last evaluation.
+    pub fn level_rows(&self, level: usize) -> usize {
+        self.rows[level]
+    }
+
+    /// Row `row` of `level`'s weighted Jacobian at the last evaluation (nq).
+    pub fn jacobian_row(&self, level: usize, row: usize) -> &[f64] {
+        let n = self.nq;
+        &self.jt[level][row * n..(row + 1) * n]
+    }
+
+    /// `level`'s weighted error at the last evaluation, after the step clamp (rows).
+    pub fn level_error(&self, level: usize) -> &[f64] {
+        &self.err[level][..self.rows[level]]
+    }
+
+    /// The final null-space projector `P_N` of the last step (nq × nq, column-major; rows and
+    /// columns of joints held at a limit are zero). Meaningful for [`Cascade::Compensated`].
+    pub fn projector(&self) -> &[f64] {
+        &self.proj
+    }
+
+    /// Joints held at a limit during the last step (`true` = held).
+    pub fn held_joints(&self) -> impl Iterator<Item = bool> + '_ {
+        self.free.iter().map(|f| !f)
+    }
+
+    /// The secondary vector `z` of the last step (nq), before projection.
+    pub fn secondary(&self) -> &[f64] {
+        &self.z
+    }
+
+    /// Evaluates every task at `q` and computes one step `Δq` (nq) without applying it,
+    /// joint limits included. Forward kinematics (and the centre of mass) at `q` are left in
+    /// `data`.
+    pub fn step(&mut self, model: &Model, data: &mut Data, q: &[f64]) -> &[f64] {
+        self.evaluate(model, data, q);
+        self.compute_step(model, data, q);
+        &self.dq
+    }
+
+    /// Iterates from `q` until converged or the budget is spent, writing the result into `q`
+    /// and leaving forward kinematics at the result in `data`. `q` is first brought inside
+    /// the joint limits. Set a support body on `data` first to root the tree at a foot.
+    pub fn solve(&mut self, model: &Model, data: &mut Data, q: &mut [f64]) -> IkReport {
+        let start = Instant::now();
+        assert_eq!(q.len(), self.nq, "q has {} entries, the solver was built for nq = {}", q.len(), self.nq);
+        if self.params.limits != LimitHandling::Ignore {
+            for j in 0..self.nq {
+                q[j] = q[j].clamp(self.lower[j], self.upper[j]);
+            }
+        }
+        let mut last_step = f64::INFINITY;
+        let mut iterations = 0;
+        let status = loop {
+            self.evaluate(model, data, q);
+            let reached = self.residual.iter().all(|&r| r <= self.params.tolerance);
+            let still = last_step <= self.params.step_tolerance;
+            if reached && (!self.has_z || still) {
+                break Status::Converged;
+            }
+            if still && !reached {
+                break self.stall_status();
+            }
+            if iterations >= self.params.max_iterations {
+                break Status::IterationBudget;
+            }
+            self.compute_step(model, data, q);
+            last_step = 0.0;
+            for j in 0..self.nq {
+                let mut next = q[j] + self.dq[j];
+                if self.params.limits != LimitHandling::Ignore {
+                    next = next.clamp(self.lower[j], self.upper[j]);
+                }
+                last_step = f64::max(last_step, (next - q[j]).abs());
+                q[j] = next;
+            }
+            iterations += 1;
+        };
+        let joints_at_limits = (0..self.nq).filter(|&j| q[j] <= self.lower[j] || q[j] >= self.upper[j]).count();
+        let mut residuals = [0.0; MAX_LEVELS];
+        residuals[..self.residual.len()].copy_from_slice(&self.residual);
+        IkReport {
+            status,
+            iterations,
+            joints_at_limits,
+            elapsed: start.elapsed(),
+            residuals,
+            nlevels: self.residual.len(),
+        }
+    }
+
+    /// Forward kinematics at `q`, then every task's rows, errors and residuals.
+    fn evaluate(&mut self, model: &Model, data: &mut Data, q: &[f64]) {
+        forward_kinematics(model, data, q);
+        if self.needs_com {
+            center_of_mass(model, data);
+        }
+        let limits = StepLimits { linear: self.params.max_linear_step, angular: self.params.max_angular_step };
+        for (k, level) in self.levels.iter().enumerate() {
+            let mut rows = 0;
+            let mut error_sq = 0.0;
+            for task in level {
+                let out =
+                    evaluate(task, model, data, q, &mut self.tasks, limits, &mut self.jt[k], &mut self.err[k], rows);
+                rows += out.rows;
+                error_sq += out.error_sq;
+            }
+            self.rows[k] = rows;
+            self.residual[k] = error_sq.sqrt();
+        }
+    }
+
+    /// The status when the steps stopped short of a goal: singular if the first unreached
+    /// level's own Jacobian has a singular value below the damping threshold.
+    fn stall_status(&mut self) -> Status {
+        let n = self.nq;
+        let Some(k) = self.residual.iter().position(|&r| r > self.params.tolerance) else {
+            return Status::Converged;
+        };
+        let m = self.rows[k];
+        if m > n {
+            return Status::Singular;
+        }
+        self.g[..n * m].copy_from_slice(&self.jt[k][..n * m]);
+        jacobi_svd(&mut self.g, n, m, &mut self.v);
+        let smin = (0..m)
+            .map(|i| dot(&self.g[i * n..(i + 1) * n], &self.g[i * n..(i + 1) * n]).sqrt())
+            .fold(f64::INFINITY, f64::min);
+        if smin < self.params.damping_threshold {
+            Status::Singular
+        } else {
+            Status::Infeasible
+        }
+    }
+
+    /// `z`, then the cascade under the chosen limit handling, into `self.dq`.
+    fn compute_step(&mut self, model: &Model, data: &Data, q: &[f64]) {
+        self.z.fill(0.0);
+        for b in &self.behaviours {
+            b.add_gradient(model, data, q, &mut self.z);
+        }
+        self.add_manipulability(model, data, q);
+        self.free.fill(true);
+        loop {
+            match self.params.cascade {
+                Cascade::Compensated => self.cascade_compensated(),
+                Cascade::Nested => self.cascade_nested(),
+            }
+            if self.params.limits != LimitHandling::NullSpace {
+                return;
+            }
+            let mut new_hit = false;
+            for j in 0..self.nq {
+                if self.free[j] {
+                    let next = q[j] + self.dq[j];
+                    if next < self.lower[j] || next > self.upper[j] {
+                        self.free[j] = false;
+                        new_hit = true;
+                    }
+                }
+            }
+            if !new_hit {
+                return;
+            }
+        }
+    }
+
+    /// The adaptive damping `λ²` for a smallest singular value `smin`.
+    fn damping(&self, smin: f64) -> f64 {
+        let eps = self.params.damping_threshold;
+        if smin >= eps {
+            0.0
+        } else {
+            (1.0 - (smin / eps).powi(2)) * self.params.max_damping.powi(2)
+        }
+    }
+
+    fn all_free(&self) -> bool {
+        self.free.iter().all(|&f| f)
+    }
+
+    /// Strict priorities with compensation (MATH.md "The hierarchy").
+    fn cascade_compensated(&mut self) {
+        let n = self.nq;
+        let tau = self.params.rank_tolerance;
+        self.dq.fill(0.0);
+        self.proj_state = if self.all_free() { Projector::Identity } else { Projector::Diagonal };
+        if self.proj_state == Projector::Diagonal {
+            self.fill_diagonal_projector();
+        }
+        for k in 0..self.levels.len() {
+            let m = self.rows[k];
+            if m == 0 {
+                self.sigma_min[k] = f64::INFINITY;
+                continue;
+            }
+            if k > 0 && self.nullity() < 0.5 {
+                self.sigma_min[k] = 0.0;
+                continue;
+            }
+            // Ĵᵀ = P J_kᵀ
+            project_columns(self.proj_state, &self.proj, &self.free, &self.jt[k], m, n, &mut self.g);
+            // compensated error r = e − J Δq_{k−1}
+            for i in 0..m {
+                self.r[i] = self.err[k][i] - dot(&self.jt[k][i * n..(i + 1) * n], &self.dq);
+            }
+            jacobi_svd(&mut self.g, n, m, &mut self.v);
+            let smin = column_norms(&self.g, n, m, &mut self.sigma);
+            self.sigma_min[k] = smin;
+            if k == 0 && self.proj_state != Projector::Identity {
+                // the top level keeps every joint: its solution from the full Jacobian
+                self.solve_full_top(n, m, tau);
+            } else {
+                let lambda2 = self.damping(smin);
+                add_damped_solution(&self.g, &self.v, &self.sigma, n, m, &self.r, lambda2, tau, &mut self.dq);
+            }
+            // P_k = P_{k−1} − Ĵ⁺Ĵ
+            self.materialise_projector();
+            subtract_range(&mut self.proj, &self.g, &self.sigma, n, m, tau);
+        }
+        self.materialise_projector();
+        if self.has_z && self.nullity() >= 0.5 {
+            for i in 0..n {
+                let col = &self.proj[i * n..(i + 1) * n];
+                axpy(self.z[i], col, &mut self.dq);
+            }
+        }
+    }
+
+    /// The paper's eq. 16, from the innermost level outwards.
+    fn cascade_nested(&mut self) {
+        let n = self.nq;
+        let tau = self.params.rank_tolerance;
+        let limited = !self.all_free();
+        // acc ← z on the free joints
+        for j in 0..n {
+            self.dq[j] = if self.has_z && self.free[j] { self.z[j] } else { 0.0 };
+        }
+        for k in (0..self.levels.len()).rev() {
+            let m = self.rows[k];
+            if m == 0 {
+                self.sigma_min[k] = f64::INFINITY;
+                continue;
+            }
+            let state = if limited { Projector::Diagonal } else { Projector::Identity };
+            project_columns(state, &self.proj, &self.free, &self.jt[k], m, n, &mut self.g);
+            jacobi_svd(&mut self.g, n, m, &mut self.v);
+            let smin = column_norms(&self.g, n, m, &mut self.sigma);
+            self.sigma_min[k] = smin;
+            // acc ← P_k acc
+            for j in 0..n {
+                if !self.free[j] {
+                    self.dq[j] = 0.0;
+                }
+            }
+            for i in 0..m {
+                if self.sigma[i] > tau {
+                    let gi = &self.g[i * n..(i + 1) * n];
+                    let c = dot(gi, &self.dq) / (self.sigma[i] * self.sigma[i]);
+                    axpy(-c, gi, &mut self.dq);
+                }
+            }
+            // acc ← J_k⁺ e_k + acc
+            self.r[..m].copy_from_slice(&self.err[k][..m]);
+            if k == 0 && limited {
+                self.solve_full_top(n, m, tau);
+            } else {
+                let lambda2 = self.damping(smin);
+                add_damped_solution(&self.g, &self.v, &self.sigma, n, m, &self.r, lambda2, tau, &mut self.dq);
+            }
+        }
+        self.proj_state = Projector::Diagonal;
+        self.fill_diagonal_projector();
+    }
+
+    /// `dq += J_1⁺ r` with the top level's full Jacobian (every joint, held or not).
+    fn solve_full_top(&mut self, n: usize, m: usize, tau: f64) {
+        self.g_full[..n * m].copy_from_slice(&self.jt[0][..n * m]);
+        jacobi_svd(&mut self.g_full, n, m, &mut self.v_full);
+        let smin = column_norms(&self.g_full, n, m, &mut self.sigma_full);
+        let lambda2 = self.damping(smin);
+        add_damped_solution(&self.g_full, &self.v_full, &self.sigma_full, n, m, &self.r, lambda2, tau, &mut self.dq);
+    }
+
+    fn fill_diagonal_projector(&mut self) {
+        let n = self.nq;
+        self.proj.fill(0.0);
+        for j in 0..n {
+            if self.free[j] {
+                self.proj[j * n + j] = 1.0;
+            }
+        }
+    }
+
+    fn materialise_projector(&mut self) {
+        match self.proj_state {
+            Projector::Identity => self.fill_diagonal_projector(),
+            Projector::Diagonal | Projector::Dense => {}
+        }
+        self.proj_state = Projector::Dense;
+    }
+
+    /// Dimension of the remaining null space, `trace(P)`.
+    fn nullity(&self) -> f64 {
+        let n = self.nq;
+        match self.proj_state {
+            Projector::Identity => n as f64,
+            Projector::Diagonal => self.free.iter().filter(|&&f| f).count() as f64,
+            Projector::Dense => (0..n).map(|j| self.proj[j * n + j]).sum(),
+        }
+    }
+
+    /// Adds `gain · ∇ sqrt(det(J Jᵀ))` of the measured level to `z`, by forward differences.
+    fn add_manipulability(&mut self, model: &Model, data: &Data, q: &[f64]) {
+        let Some(scratch) = self.manip.as_mut() else {
+            return;
+        };
+        let n = self.nq;
+        let limits = StepLimits { linear: self.params.max_linear_step, angular: self.params.max_angular_step };
+        for b in &self.behaviours {
+            let Behaviour::Manipulability { gain, level } = *b else {
+                continue;
+            };
+            let m = self.rows[level];
+            let w0 = manipulability(&self.jt[level], n, m, &mut scratch.gram);
+            let support = data.support_body().map(|s| (s, data.body_rotation[s], data.body_position[s]));
+            set_support(model, &mut scratch.data, support);
+            const H: f64 = 1e-6;
+            for j in 0..n {
+                scratch.q.copy_from_slice(q);
+                scratch.q[j] += H;
+                forward_kinematics(model, &mut scratch.data, &scratch.q);
+                if self.needs_com {
+                    center_of_mass(model, &mut scratch.data);
+                }
+                let mut rows = 0;
+                for task in &self.levels[level] {
+                    rows += evaluate(
+                        task,
+                        model,
+                        &scratch.data,
+                        &scratch.q,
+                        &mut self.tasks,
+                        limits,
+                        &mut scratch.jt,
+                        &mut scratch.err,
+                        rows,
+                    )
+                    .rows;
+                }
+                let w = manipulability(&scratch.jt, n, rows.min(m), &mut scratch.gram);
+                self.z[j] += gain * (w - w0) / H;
+            }
+        }
+    }
+}
+
+/// `sqrt(det(J Jᵀ))` of the `m` rows stored as columns of `jt` (nq × m).
+fn manipulability(jt: &[f64], n: usize, m: usize, gram: &mut [f64]) -> f64 {
+    for a in 0..m {
+        for b in 0..m {
+            gram[a * m + b] = dot(&jt[a * n..(a + 1) * n], &jt[b * n..(b + 1) * n]);
+        }
+    }
+    spd_determinant(gram, m).max(0.0).sqrt()
+}
+
+/// `g = P · jt` for the `m` columns of `jt` (nq × m), with `P` identity, diagonal or dense.
+fn project_columns(state: Projector, proj: &[f64], free: &[bool], jt: &[f64], m: usize, n: usize, g: &mut [f64]) {
+    match state {
+        Projector::Identity => g[..n * m].copy_from_slice(&jt[..n * m]),
+        Projector::Diagonal => {
+            for i in 0..m {
+                for j in 0..n {
+                    g[i * n + j] = if free[j] { jt[i * n + j] } else { 0.0 };
+                }
+            }
+        }
+        Projector::Dense => {
+            for i in 0..m {
+                let out = &mut g[i * n..(i + 1) * n];
+                out.fill(0.0);
+                let col = &jt[i * n..(i + 1) * n];
+                for (l, &c) in col.iter().enumerate() {
+                    if c != 0.0 {
+                        axpy(c, &proj[l * n..(l + 1) * n], out);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Singular values `‖g_i‖` into `sigma`; returns the smallest.
+fn column_norms(g: &[f64], n: usize, m: usize, sigma: &mut [f64]) -> f64 {
+    let mut smin = f64::INFINITY;
+    for i in 0..m {
+        let gi = &g[i * n..(i + 1) * n];
+        sigma[i] = dot(gi, gi).sqrt();
+        smin = smin.min(sigma[i]);
+    }
+    // a wide task (more rows than joints) has rank at most nq
+    if m > n {
+        smin = 0.0;
+    }
+    smin
+}
+
+/// `dq += Σ_i σ_i/(σ_i² + λ²) ũ_i (v_iᵀ r)` over singular values above `tau`, with
+/// `g_i = σ_i ũ_i` from [`jacobi_svd`].
+#[allow(clippy::too_many_arguments)]
+fn add_damped_solution(
+    g: &[f64],
+    v: &[f64],
+    sigma: &[f64],
+    n: usize,
+    m: usize,
+    r: &[f64],
+    lambda2: f64,
+    tau: f64,
+    dq: &mut [f64],
+) {
+    for i in 0..m {
+        let s = sigma[i];
+        if s <= tau {
+            continue;
+        }
+        let coef = dot(&v[i * m..(i + 1) * m], &r[..m]) / (s * s + lambda2);
+        axpy(coef, &g[i * n..(i + 1) * n], dq);
+    }
+}
+
+/// `P −= Σ_{σ_i > tau} ũ_i ũ_iᵀ`.
+fn subtract_range(proj: &mut [f64], g: &[f64], sigma: &[f64], n: usize, m: usize, tau: f64) {
+    for i in 0..m {
+        let s = sigma[i];
+        if s <= tau {
+            continue;
+        }
+        let gi = &g[i * n..(i + 1) * n];
+        let inv = 1.0 / (s * s);
+        for c in 0..n {
+            let f = gi[c] * inv;
+            if f != 0.0 {
+                axpy(-f, gi, &mut proj[c * n..(c + 1) * n]);
+            }
+        }
+    }
+}
