@@ -156,8 +156,8 @@ impl Writer<'_> {
                     format!("expected one body under the root `world` to float, found {}", kids.len()),
                 ));
             }
-            self.sites(0, 2);
             let (r0, p0) = (m.body_rotation0[0], m.body_translation0[0]);
+            self.sites(0, 2, (r0, p0));
             for c in kids {
                 let (r, p) = (r0 * m.body_rotation0[c], r0 * m.body_translation0[c] + p0);
                 self.body(c, 2, Some((r, p)), self.options.floating_base);
@@ -218,7 +218,7 @@ impl Writer<'_> {
             let line = sole_box(sole, self.options.sole_thickness);
             let _ = writeln!(self.out, "{inner}{line}");
         }
-        self.sites(last, depth + 1);
+        self.sites(last, depth + 1, (Matrix3::identity(), Vector3::zeros()));
         for c in self.children(last) {
             self.body(c, depth + 1, None, false);
         }
@@ -263,17 +263,15 @@ impl Writer<'_> {
         self.out.push_str(&line);
     }
 
-    fn sites(&mut self, b: usize, depth: usize) {
+    /// The sites of the frames on body `b`, placed by `(rotation, translation)` · frame.
+    fn sites(&mut self, b: usize, depth: usize, (r0, p0): (Matrix3<f64>, Vector3<f64>)) {
         let m = self.model;
         let pad = "  ".repeat(depth);
         for f in (0..m.frame_name.len()).filter(|&f| m.frame_body[f] == b) {
-            let mut line = format!(
-                "{pad}<site name=\"{}\" pos=\"{}\"",
-                esc(&m.frame_name[f]),
-                nums(m.frame_translation[f].as_slice())
-            );
-            if !is_identity(&m.frame_rotation[f]) {
-                let _ = write!(line, " quat=\"{}\"", nums(&quat_of(&m.frame_rotation[f])));
+            let (r, p) = (r0 * m.frame_rotation[f], r0 * m.frame_translation[f] + p0);
+            let mut line = format!("{pad}<site name=\"{}\" pos=\"{}\"", esc(&m.frame_name[f]), nums(p.as_slice()));
+            if !is_identity(&r) {
+                let _ = write!(line, " quat=\"{}\"", nums(&quat_of(&r)));
             }
             line.push_str(" size=\"0.005\"/>\n");
             self.out.push_str(&line);

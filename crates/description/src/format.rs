@@ -90,7 +90,8 @@
 //! | `direction` | 1 \| -1 | sign between joint and servo angle; default 1 |
 //! | `gear_ratio` | number | servo turns per joint turn, > 0; default 1 |
 //!
-//! servo angle = `zero_offset` + `direction` · `gear_ratio` · joint angle.
+//! servo angle = `zero_offset` + `direction` · `gear_ratio` · joint angle. Two servos on
+//! the same bus never share an id (imported servos included).
 //!
 //! # Effectors
 //! | key | type | meaning |

@@ -174,6 +174,15 @@ impl<'a> Mj<'a> {
     fn span_of(&self, doc: usize, pos: usize) -> Option<SourceSpan> {
         pos_span(&self.docs[doc], pos)
     }
+    /// The span recorded in the spec: only for elements of the main file, the one
+    /// `ModelSpec::source_file` names (errors found here name the included file themselves).
+    fn spec_span(&self, el: El) -> Option<SourceSpan> {
+        if el.doc == 0 {
+            self.span_of(el.doc, el.node.range().start)
+        } else {
+            None
+        }
+    }
     fn err_el(&self, el: El, path: &str, message: impl Into<String>) -> DescriptionError {
         DescriptionError::invalid(
             &self.sources[el.doc].name,
@@ -472,7 +481,7 @@ impl<'a> Mj<'a> {
                     let c = self.class_of(child, class)?;
                     if let Some(n) = child.own("name") {
                         let p = self.pose(child, &c, &format!("worldbody/site[{}]", n.value))?;
-                        sites.push((n.value.to_owned(), frame * p, self.span_of(child.doc, child.node.range().start)));
+                        sites.push((n.value.to_owned(), frame * p, self.spec_span(child)));
                     }
                 }
                 _ => {}
@@ -503,7 +512,7 @@ impl<'a> Mj<'a> {
             None => inherited.to_owned(),
         };
         let parent_from_body = frame * self.pose(el, &class, &path)?;
-        let span = self.span_of(el.doc, el.node.range().start);
+        let span = self.spec_span(el);
 
         // children, with <frame> offsets flattened
         let mut items: Vec<(El<'a>, Isometry3<f64>, String)> = Vec::new();
@@ -570,7 +579,7 @@ impl<'a> Mj<'a> {
                     name: n.value.to_owned(),
                     body: name.clone(),
                     body_from_frame: f * p,
-                    source: self.span_of(s.doc, s.node.range().start),
+                    source: self.spec_span(*s),
                 });
             }
         }
@@ -687,7 +696,7 @@ impl<'a> Mj<'a> {
                 joint.effort_limit = Some(lo.abs().max(hi.abs()));
             }
         }
-        joint.source = self.span_of(el.doc, el.node.range().start);
+        joint.source = self.spec_span(el);
         Ok(Some(joint))
     }
 
