@@ -3,7 +3,9 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use aplomb_hal::{ErrorKind, ErrorType, FaultFlags, ServoBus, ServoCommand, ServoId, ServoInfo, ServoReading, ServoState};
+use aplomb_hal::{
+    ErrorKind, ErrorType, FaultFlags, ServoBus, ServoCommand, ServoId, ServoInfo, ServoReading, ServoState,
+};
 
 use crate::error::fault_flags;
 use crate::link::{Link, LinkConfig, LinkStats};
@@ -157,7 +159,8 @@ impl<T: Transport> DynamixelBus<T> {
     /// writes Return Delay Time, Operating Mode and the indirect addresses of the state
     /// block, and reads Profile Velocity. Torque stays off until [`ServoBus::set_torque`].
     pub fn with_transport(transport: T, config: BusConfig) -> Result<Self, Error> {
-        let link = Link::new(transport, &config.port, LinkConfig { baud: config.baud, reply_timeout: config.reply_timeout });
+        let link =
+            Link::new(transport, &config.port, LinkConfig { baud: config.baud, reply_timeout: config.reply_timeout });
         let port = Arc::clone(link.port());
         let config_error = |what: String| Error::Config { port: Arc::clone(&port), what };
         let Some(first) = config.servos.first() else {
@@ -206,9 +209,22 @@ impl<T: Transport> DynamixelBus<T> {
         Ok(bus)
     }
 
+    /// Runs `op` up to three times while it fails with a missing or damaged reply.
+    fn retried<R>(&mut self, mut op: impl FnMut(&mut Link<T>) -> Result<R, Error>) -> Result<R, Error> {
+        let mut attempt = 0;
+        loop {
+            match op(&mut self.link) {
+                Err(Error::NoResponse { .. } | Error::Timeout { .. } | Error::Checksum { .. }) if attempt < 2 => {
+                    attempt += 1
+                }
+                result => return result,
+            }
+        }
+    }
+
     fn set_up(&mut self, k: usize, operating_mode: u8, return_delay: u8) -> Result<(), Error> {
         let servo = self.servos[k];
-        let info = self.link.ping(servo.id)?;
+        let info = self.retried(|link| link.ping(servo.id))?;
         if info.model != servo.model.number {
             return Err(Error::ModelMismatch {
                 port: Arc::clone(self.link.port()),
@@ -217,16 +233,21 @@ impl<T: Transport> DynamixelBus<T> {
                 expected: servo.model.number,
             });
         }
-        self.link.write(servo.id, addr::TORQUE_ENABLE, &[0])?;
-        self.link.write(servo.id, addr::RETURN_DELAY_TIME, &[return_delay])?;
-        self.link.write(servo.id, addr::OPERATING_MODE, &[operating_mode])?;
         let mut sources = [0u8; 2 * STATE_SOURCES.len()];
         for (pair, source) in sources.chunks_exact_mut(2).zip(STATE_SOURCES) {
             pair.copy_from_slice(&source.to_le_bytes());
         }
-        self.link.write(servo.id, addr::INDIRECT_ADDRESS, &sources)?;
+        // Torque off first: Operating Mode and Return Delay are EEPROM.
+        for (address, data) in [
+            (addr::TORQUE_ENABLE, &[0u8][..]),
+            (addr::RETURN_DELAY_TIME, &[return_delay][..]),
+            (addr::OPERATING_MODE, &[operating_mode][..]),
+            (addr::INDIRECT_ADDRESS, &sources[..]),
+        ] {
+            self.retried(|link| link.write(servo.id, address, data))?;
+        }
         let mut velocity = [0u8; 4];
-        self.link.read(servo.id, addr::PROFILE_VELOCITY, &mut velocity)?;
+        self.retried(|link| link.read(servo.id, addr::PROFILE_VELOCITY, &mut velocity))?;
         self.profile_velocity[k] = u32::from_le_bytes(velocity);
         Ok(())
     }

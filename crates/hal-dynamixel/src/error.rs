@@ -143,7 +143,10 @@ mod tests {
     #[test]
     fn hardware_error_bits_map_to_their_flags() {
         assert_eq!(fault_flags(hw_error::OVERLOAD), FaultFlags::OVERLOAD);
-        assert_eq!(fault_flags(hw_error::OVERHEATING | hw_error::INPUT_VOLTAGE), FaultFlags::OVERHEAT | FaultFlags::INPUT_VOLTAGE);
+        assert_eq!(
+            fault_flags(hw_error::OVERHEATING | hw_error::INPUT_VOLTAGE),
+            FaultFlags::OVERHEAT | FaultFlags::INPUT_VOLTAGE
+        );
         assert_eq!(fault_flags(hw_error::ENCODER), FaultFlags::ENCODER);
         assert_eq!(fault_flags(hw_error::ELECTRICAL_SHOCK), FaultFlags::ELECTRICAL);
         assert_eq!(fault_flags(0x02), FaultFlags::OTHER);

@@ -48,6 +48,9 @@ pub struct LinkStats {
     pub checksum_errors: u64,
     /// Bytes dropped while looking for a header.
     pub garbage_bytes: u64,
+    /// Bytes that arrived after their transaction had stopped waiting (replies later than
+    /// the reply timeout: raise it, or lower the adapter's latency timer).
+    pub late_bytes: u64,
     /// Bytes sent.
     pub bytes_sent: u64,
     /// Bytes received.
@@ -122,6 +125,14 @@ impl<T: Transport> Link<T> {
 
     /// Sends the packet in `tx` after dropping stale input.
     fn send_tx(&mut self) -> Result<(), Error> {
+        // Count what arrived after the previous transaction stopped waiting, then drop it.
+        loop {
+            let n = self.transport.receive(&mut self.rx, Duration::ZERO).map_err(|e| self.io(e))?;
+            if n == 0 {
+                break;
+            }
+            self.stats.late_bytes += n as u64;
+        }
         self.transport.discard_input().map_err(|e| self.io(e))?;
         self.rx_start = 0;
         self.rx_end = 0;
@@ -159,7 +170,9 @@ impl<T: Transport> Link<T> {
             match protocol::decode(&self.rx[self.rx_start..self.rx_end], &mut self.params) {
                 Decoded::Packet { consumed, id: got, instruction: ins, param_len } => {
                     self.rx_start += consumed;
-                    if got == id && ins == Instruction::Status as u8 && param_len >= 1 {
+                    // A status of the wrong length is a late reply to something else.
+                    let fits = param_len == 1 + expected_data || (param_len == 1 && self.params[0] & 0x7F != 0);
+                    if got == id && ins == Instruction::Status as u8 && fits {
                         self.stats.replies += 1;
                         let err = self.params[0];
                         self.params.copy_within(1..param_len, 0);
@@ -203,7 +216,11 @@ impl<T: Transport> Link<T> {
             return Err(Error::Status { port: Arc::clone(&self.port), id, number: err & 0x7F, alert: err & 0x80 != 0 });
         }
         if n != expected_data {
-            return Err(Error::Protocol { port: Arc::clone(&self.port), id, what: "reply length does not match the request" });
+            return Err(Error::Protocol {
+                port: Arc::clone(&self.port),
+                id,
+                what: "reply length does not match the request",
+            });
         }
         Ok(&self.params[..n])
     }
@@ -255,7 +272,11 @@ impl<T: Transport> Link<T> {
                     self.rx_start += consumed;
                     if instruction == Instruction::Status as u8 && param_len == 4 {
                         let p = &self.params;
-                        found.push(ServoInfo { id: id as u16, model: u16::from_le_bytes([p[1], p[2]]), firmware: p[3] });
+                        found.push(ServoInfo {
+                            id: id as u16,
+                            model: u16::from_le_bytes([p[1], p[2]]),
+                            firmware: p[3],
+                        });
                     } else {
                         damaged += 1;
                     }
@@ -276,7 +297,8 @@ impl<T: Transport> Link<T> {
                     if self.rx_end == self.rx.len() {
                         break;
                     }
-                    let n = self.transport.receive(&mut self.rx[self.rx_end..], deadline - now).map_err(|e| self.io(e))?;
+                    let n =
+                        self.transport.receive(&mut self.rx[self.rx_end..], deadline - now).map_err(|e| self.io(e))?;
                     self.rx_end += n;
                 }
             }
@@ -288,7 +310,13 @@ impl<T: Transport> Link<T> {
 
     /// Sync Write of `len` bytes at `address` to every id of `ids`; `fill(k, data)` writes
     /// the `k`-th servo's bytes. No reply is expected.
-    pub fn sync_write(&mut self, address: u16, len: u16, ids: &[u8], mut fill: impl FnMut(usize, &mut [u8])) -> Result<(), Error> {
+    pub fn sync_write(
+        &mut self,
+        address: u16,
+        len: u16,
+        ids: &[u8],
+        mut fill: impl FnMut(usize, &mut [u8]),
+    ) -> Result<(), Error> {
         protocol::begin(&mut self.tx, BROADCAST_ID, Instruction::SyncWrite as u8);
         self.tx.extend_from_slice(&address.to_le_bytes());
         self.tx.extend_from_slice(&len.to_le_bytes());
@@ -342,7 +370,13 @@ impl<T: Transport> Link<T> {
         let n = len as usize;
         let mut partial = false;
         if fast {
-            self.fast_reply(ids.len(), n, &slot_of, &mut |k, result| report(k, result, &mut done, &mut remaining), &mut partial)?;
+            self.fast_reply(
+                ids.len(),
+                n,
+                &slot_of,
+                &mut |k, result| report(k, result, &mut done, &mut remaining),
+                &mut partial,
+            )?;
         } else {
             let per_status = protocol::OVERHEAD + 1 + n;
             while remaining > 0 {
@@ -440,12 +474,16 @@ impl<T: Transport> Link<T> {
             }
         }
         let reply = &self.rx[start..self.rx_end];
-        let mut anchors = [protocol::crc(&reply[..8]); 2];
+        // Candidate CRC registers before the next block: exactly one after a valid block;
+        // after a damaged one, every register it may have started from (see
+        // `protocol::fast_block_anchors`), at most four.
+        let mut anchors = [protocol::crc(&reply[..8]); 4];
+        let mut candidates = 1;
         let mut offset = 8;
         let mut seen = 0;
         while offset + block_len <= reply.len() && seen < count {
             let block = &reply[offset..offset + block_len];
-            let valid = anchors.iter().find_map(|&a| protocol::check_fast_block(a, block).map(|_| a));
+            let valid = anchors[..candidates].iter().find_map(|&a| protocol::check_fast_block(a, block).map(|_| a));
             let k = slot_of[block[1] as usize];
             match valid {
                 Some(anchor) => {
@@ -453,16 +491,27 @@ impl<T: Transport> Link<T> {
                         self.stats.replies += 1;
                         report(k as usize, Ok((block[0], &block[2..2 + n])));
                     }
-                    let next = protocol::fast_block_anchors(anchor, block);
-                    anchors = [next[0], next[0]];
+                    anchors[0] = protocol::fast_block_anchors(anchor, block)[0];
+                    candidates = 1;
                 }
                 None => {
                     if k != u8::MAX {
                         self.stats.checksum_errors += 1;
                         report(k as usize, Err(ErrorKind::Checksum));
                     }
-                    // Either the data or the CRC of this block was damaged: try both.
-                    anchors = protocol::fast_block_anchors(anchors[0], block);
+                    // The data or the CRC of this block was damaged: keep both possibilities.
+                    let mut next = [0u16; 4];
+                    let mut m = 0;
+                    for &a in &anchors[..candidates] {
+                        for candidate in protocol::fast_block_anchors(a, block) {
+                            if m < next.len() && !next[..m].contains(&candidate) {
+                                next[m] = candidate;
+                                m += 1;
+                            }
+                        }
+                    }
+                    anchors = next;
+                    candidates = m;
                 }
             }
             offset += block_len;

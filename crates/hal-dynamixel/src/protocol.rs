@@ -230,7 +230,12 @@ fn destuff(packet: &[u8], start: usize, count: usize, out: &mut [u8]) -> Option<
         let byte = packet[i];
         *out.get_mut(written)? = byte;
         written += 1;
-        if byte == 0xFD && i >= 2 && packet[i - 1] == 0xFF && packet[i - 2] == 0xFF && i + 1 < end && packet[i + 1] == 0xFD
+        if byte == 0xFD
+            && i >= 2
+            && packet[i - 1] == 0xFF
+            && packet[i - 2] == 0xFF
+            && i + 1 < end
+            && packet[i + 1] == 0xFD
         {
             i += 2;
         } else {
@@ -369,7 +374,8 @@ mod tests {
     fn fast_sync_read_example_crcs_chain_as_the_manual_shows() {
         // E-P2 Fast Sync Read example: ids 3, 7, 4 each return 4 bytes of present position.
         let mut reply = vec![0xFF, 0xFF, 0xFD, 0x00, 0xFE, 0x19, 0x00, 0x55];
-        let blocks: [(u8, [u8; 4]); 3] = [(3, [0xA6, 0x00, 0x00, 0x00]), (7, [0x1F, 0x08, 0x00, 0x00]), (4, [0xFF, 0x03, 0x00, 0x00])];
+        let blocks: [(u8, [u8; 4]); 3] =
+            [(3, [0xA6, 0x00, 0x00, 0x00]), (7, [0x1F, 0x08, 0x00, 0x00]), (4, [0xFF, 0x03, 0x00, 0x00])];
         let mut crcs = Vec::new();
         for (id, data) in blocks {
             reply.push(0x00);

@@ -235,7 +235,9 @@ impl Model {
     /// to the datasheet stall point (an approximation: it ignores the no-load current).
     pub fn torque_estimate(&self, raw: i16) -> f64 {
         match self.current {
-            CurrentRegister::Current { amp_per_unit } => raw as f64 * amp_per_unit * self.stall_torque / self.stall_current,
+            CurrentRegister::Current { amp_per_unit } => {
+                raw as f64 * amp_per_unit * self.stall_torque / self.stall_current
+            }
             CurrentRegister::Load { fraction_per_unit } => raw as f64 * fraction_per_unit * self.stall_torque,
         }
     }

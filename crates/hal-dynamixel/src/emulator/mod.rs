@@ -119,7 +119,13 @@ struct Servo {
 
 impl Servo {
     fn new(id: u8, model: Model) -> Self {
-        let mut servo = Self { model, table: [0; TABLE_LEN], faults: Faults::default(), counts: ReplyCounts::default(), registered: None };
+        let mut servo = Self {
+            model,
+            table: [0; TABLE_LEN],
+            faults: Faults::default(),
+            counts: ReplyCounts::default(),
+            registered: None,
+        };
         servo.factory_defaults(id, 1);
         servo
     }
@@ -566,7 +572,8 @@ impl Emulator {
                     self.index_of(id).into_iter().collect()
                 };
                 for k in targets {
-                    if self.fate(k) == Fate::Drop {
+                    let fate = self.fate(k);
+                    if fate == Fate::Drop {
                         continue;
                     }
                     let servo = &self.servos[k];
@@ -575,6 +582,10 @@ impl Emulator {
                     data[2] = servo.u8_at(addr::FIRMWARE_VERSION);
                     let (sid, err) = (servo.id(), servo.err_byte(0));
                     self.status(out, sid, err, &data);
+                    if fate == Fate::Corrupt {
+                        let last = out.len() - 1;
+                        out[last] ^= 0x5A;
+                    }
                 }
             }
             x if x == Instruction::Read as u8 => {
@@ -663,7 +674,11 @@ impl Emulator {
                 }
                 let mut rest = params;
                 while rest.len() >= 5 {
-                    let (sid, address, len) = (rest[0], u16::from_le_bytes([rest[1], rest[2]]), u16::from_le_bytes([rest[3], rest[4]]) as usize);
+                    let (sid, address, len) = (
+                        rest[0],
+                        u16::from_le_bytes([rest[1], rest[2]]),
+                        u16::from_le_bytes([rest[3], rest[4]]) as usize,
+                    );
                     let Some(data) = rest.get(5..5 + len) else { break };
                     if let Some(k) = self.present(sid) {
                         let _ = self.servos[k].write(address, data);
@@ -681,7 +696,7 @@ impl Emulator {
                 self.group_read(out, &entries, x == Instruction::FastSyncRead as u8);
             }
             x if x == Instruction::BulkRead as u8 || x == Instruction::FastBulkRead as u8 => {
-                if params.len() < 5 || params.len() % 5 != 0 || id != BROADCAST_ID {
+                if params.len() < 5 || !params.len().is_multiple_of(5) || id != BROADCAST_ID {
                     return self.reject();
                 }
                 let entries: Vec<(u8, u16, u16)> = params

@@ -85,7 +85,8 @@ impl Plant for FirstOrderPlant {
             }
             output.position += step;
             output.velocity = step / dt;
-            output.torque = (self.stiffness * (input.goal_position - output.position)).clamp(-self.max_torque, self.max_torque);
+            output.torque =
+                (self.stiffness * (input.goal_position - output.position)).clamp(-self.max_torque, self.max_torque);
         }
     }
 }

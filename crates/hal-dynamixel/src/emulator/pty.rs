@@ -42,8 +42,8 @@ impl PtyServer {
     /// Creates a pty and serves `emulator` on it.
     pub fn spawn(emulator: Emulator, config: PtyServerConfig) -> std::io::Result<Self> {
         let (master, slave) = TTYPort::pair().map_err(std::io::Error::from)?;
-        let path = serialport::SerialPort::name(&slave)
-            .ok_or_else(|| std::io::Error::other("pty slave has no name"))?;
+        let path =
+            serialport::SerialPort::name(&slave).ok_or_else(|| std::io::Error::other("pty slave has no name"))?;
         let emulator = Arc::new(Mutex::new(emulator));
         let stop = Arc::new(AtomicBool::new(false));
         let thread = {
