@@ -1,0 +1,140 @@
+"""The official ROBOTIS DynamixelSDK (PyPI `dynamixel-sdk`) as an independent client of the
+Dynamixel emulator (`aplomb-dxl-emulator`, crates/hal-dynamixel).
+
+Nobody here wrote the SDK, so every instruction it gets right against the emulator is one the
+emulator speaks as the servos' own client library expects.
+"""
+
+import json
+import subprocess
+
+import pytest
+from conftest import cargo_bin
+
+sdk = pytest.importorskip("dynamixel_sdk")
+
+IDS = [1, 2, 3]
+XM430_W350 = 1020
+ADDR_TORQUE_ENABLE = 64
+ADDR_PROFILE_VELOCITY = 112
+ADDR_GOAL_POSITION = 116
+ADDR_PRESENT_POSITION = 132
+ADDR_HARDWARE_ERROR = 70
+
+
+@pytest.fixture(scope="module")
+def emulator():
+    """The emulator binary serving servos 1–3 (XM430-W350, ideal plant) on one pty."""
+    binary = cargo_bin("aplomb-dxl-emulator", "aplomb-hal-dynamixel")
+    process = subprocess.Popen(
+        [str(binary), "--bus", "1-3", "--model", "XM430-W350", "--time-constant", "0"],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    first = json.loads(process.stdout.readline())
+    assert first["ids"] == [IDS]
+    yield first["ports"][0]
+    process.stdin.close()
+    try:
+        process.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
+
+
+@pytest.fixture()
+def link(emulator):
+    """An SDK port handler (1 Mbps) and a Protocol 2.0 packet handler."""
+    port = sdk.PortHandler(emulator)
+    assert port.openPort(), f"SDK cannot open {emulator}"
+    assert port.setBaudRate(1_000_000)
+    yield port, sdk.PacketHandler(2.0)
+    port.closePort()
+
+
+def ok(result, error=0):
+    assert result == sdk.COMM_SUCCESS, f"communication: {result}"
+    assert error == 0, f"status error {error:#04x}"
+
+
+def test_ping_answers_with_the_model_and_an_absent_id_times_out(link):
+    port, packet = link
+    for dxl_id in IDS:
+        model, result, error = packet.ping(port, dxl_id)
+        ok(result, error)
+        assert model == XM430_W350
+    _, result, _ = packet.ping(port, 9)
+    assert result == sdk.COMM_RX_TIMEOUT
+
+
+def test_broadcast_ping_finds_every_servo(link):
+    port, packet = link
+    found, result = packet.broadcastPing(port)
+    ok(result)
+    assert sorted(found) == IDS
+    assert all(found[i][0] == XM430_W350 for i in IDS)
+
+
+def test_read_and_write_one_servo(link):
+    port, packet = link
+    ok(*packet.write4ByteTxRx(port, 2, ADDR_GOAL_POSITION, 3000))
+    value, result, error = packet.read4ByteTxRx(port, 2, ADDR_GOAL_POSITION)
+    ok(result, error)
+    assert value == 3000
+    # Read-only register: the emulator answers with an Access Error (7), as a servo does.
+    _, error = packet.write1ByteTxRx(port, 2, ADDR_HARDWARE_ERROR, 1)
+    assert error & 0x7F == 7
+
+
+def test_a_value_holding_the_header_bytes_goes_through_both_ways(link):
+    # 0x00FDFFFF is FF FF FD 00 on the wire: the SDK sends it unstuffed (servo-buses.md 2.2),
+    # the emulator sends it back stuffed.
+    port, packet = link
+    ok(*packet.write4ByteTxRx(port, 1, ADDR_PROFILE_VELOCITY, 0x00FDFFFF))
+    value, result, error = packet.read4ByteTxRx(port, 1, ADDR_PROFILE_VELOCITY)
+    ok(result, error)
+    assert value == 0x00FDFFFF
+    ok(*packet.write4ByteTxRx(port, 1, ADDR_PROFILE_VELOCITY, 0))
+
+
+def sync_write_goals(port, packet, goals):
+    for dxl_id in IDS:
+        ok(*packet.write1ByteTxRx(port, dxl_id, ADDR_TORQUE_ENABLE, 1))
+    writer = sdk.GroupSyncWrite(port, packet, ADDR_GOAL_POSITION, 4)
+    for dxl_id, goal in zip(IDS, goals):
+        assert writer.addParam(dxl_id, list(goal.to_bytes(4, "little")))
+    ok(writer.txPacket())
+
+
+def test_sync_write_then_sync_read(link):
+    port, packet = link
+    goals = [1000, 2000, 3000]
+    sync_write_goals(port, packet, goals)
+    reader = sdk.GroupSyncRead(port, packet, ADDR_PRESENT_POSITION, 4)
+    for dxl_id in IDS:
+        assert reader.addParam(dxl_id)
+    ok(reader.txRxPacket())
+    assert [reader.getData(i, ADDR_PRESENT_POSITION, 4) for i in IDS] == goals
+
+
+def test_sync_write_then_fast_sync_read(link):
+    port, packet = link
+    goals = [1500, 2500, 3500]
+    sync_write_goals(port, packet, goals)
+    reader = sdk.GroupSyncRead(port, packet, ADDR_PRESENT_POSITION, 4)
+    for dxl_id in IDS:
+        assert reader.addParam(dxl_id)
+    ok(reader.fastSyncRead())
+    assert [reader.getData(i, ADDR_PRESENT_POSITION, 4) for i in IDS] == goals
+
+
+def test_bulk_read_of_different_blocks(link):
+    port, packet = link
+    ok(*packet.write4ByteTxRx(port, 3, ADDR_GOAL_POSITION, 2222))
+    reader = sdk.GroupBulkRead(port, packet)
+    assert reader.addParam(1, ADDR_TORQUE_ENABLE, 1)
+    assert reader.addParam(3, ADDR_GOAL_POSITION, 4)
+    ok(reader.txRxPacket())
+    assert reader.getData(3, ADDR_GOAL_POSITION, 4) == 2222
+    assert reader.getData(1, ADDR_TORQUE_ENABLE, 1) in (0, 1)
