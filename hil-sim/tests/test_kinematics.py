@@ -118,6 +118,47 @@ def test_config_exported_to_mjcf_agrees_with_mujoco(robot, aplomb_bin, tmp_path)
     check(f"configs/{robot.name}", ours, oracle.kinematics(model, configurations))
 
 
+# Every MJCF feature the importer has to get right for kinematics: orientation forms, a body
+# with several joints (split by the importer), joint anchors, a slide joint, a free root
+# held at qpos0, geom-derived inertia, frames.
+FEATURES_MJCF = """<mujoco model="features">
+  <compiler angle="degree" eulerseq="zyx"/>
+  <worldbody>
+    <body name="torso" pos="0.1 -0.2 0.8" euler="10 -20 30">
+      <freejoint/>
+      <geom type="box" size="0.1 0.08 0.15" density="900"/>
+      <body name="shoulder" pos="0 0.12 0.1" axisangle="1 1 0 35">
+        <joint name="sh_x" axis="1 0 0" range="-90 90"/>
+        <joint name="sh_y" axis="0 1 0" pos="0 0.01 0.02"/>
+        <joint name="sh_z" axis="0.2 0 1"/>
+        <geom type="capsule" fromto="0 0 0 0 0 -0.25" size="0.03"/>
+        <frame pos="0 0 -0.25" zaxis="0 1 1">
+          <body name="forearm">
+            <joint name="elbow" axis="0 1 0" pos="0.01 0 0" range="0 150"/>
+            <inertial pos="0.02 0 -0.1" mass="0.7" diaginertia="0.004 0.004 0.001"/>
+            <body name="slider" xyaxes="0 1 0 -1 0 1">
+              <joint name="extend" type="slide" axis="0 0 -1" range="0 0.1"/>
+              <geom type="sphere" size="0.03" pos="0 0 -0.05" mass="0.2"/>
+            </body>
+          </body>
+        </frame>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def test_mjcf_features_agree_with_mujoco(aplomb_bin, tmp_path):
+    robot = tmp_path / "features.xml"
+    robot.write_text(FEATURES_MJCF)
+    model = oracle.load_model(robot)
+    configurations = random_configurations(model, N_CONFIGURATIONS, SEED)
+    ours = run_aplomb(aplomb_bin, robot, configurations, tmp_path)
+    assert not any("/" in b for b in ours["configurations"][0]["bodies"]), "helper bodies are left out"
+    check("inline MJCF features", ours, oracle.kinematics(model, configurations))
+
+
 def test_configs_are_present():
     names = {p.stem for p in CONFIGS.glob("*.yaml")}
     assert {"op3", "so_arm100", "fern", "bird", "human"} <= names, f"configs/ holds {sorted(names)}"

@@ -29,7 +29,7 @@ use std::fs;
 use std::io::{self, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use aplomb_description::{load_robot, write_mjcf, MjcfOptions, Robot};
 use aplomb_model::{body_jacobian, center_of_mass, com_jacobian, forward_kinematics, Data, Model};
 use nalgebra::{Matrix3, Matrix3xX, Matrix6xX, Vector3};
@@ -61,8 +61,9 @@ pub fn run(args: Args) -> Result<()> {
         return Ok(());
     };
     let text = read_configs(configs_path)?;
-    let name = configs_path.display().to_string();
-    let configurations = parse_configurations(&model, &text).context(name)?;
+    let name =
+        if configs_path.as_os_str() == "-" { "standard input".to_owned() } else { configs_path.display().to_string() };
+    let configurations = parse_configurations(&model, &text).map_err(|e| anyhow!("{name}: {e:#}"))?;
     let report = Report::compute(&model, &configurations);
     let stdout = io::stdout();
     let mut out = BufWriter::new(stdout.lock());

@@ -304,3 +304,108 @@ fn a_missing_or_broken_robot_file_is_named() {
     let err = stderr_of(&aplomb(&["kinematics", broken.to_str().unwrap(), "--configs", configs.to_str().unwrap()]));
     assert!(err.contains("broken.yaml") && err.contains("mass"), "{err}");
 }
+
+#[test]
+fn numbers_are_printed_with_full_precision_and_match_the_model() {
+    use aplomb_model::{center_of_mass, forward_kinematics, Data};
+    let robot = temp_file("tiny_precision.yaml", ROBOT);
+    let q = [0.123456789012345, -1.1, 0.0333, 2.5];
+    let out = kinematics(&robot, &Value::Array(vec![config_json(&q)]).to_string(), "precision.json");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let json: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let model = aplomb_description::Robot::from_yaml_str(ROBOT, "tiny.yaml").unwrap().compile().unwrap();
+    let mut data = Data::new(&model);
+    let mut qm = model.zero_configuration();
+    for (name, a) in JOINTS.iter().zip(q) {
+        qm[model.joint(name).unwrap()] = a;
+    }
+    forward_kinematics(&model, &mut data, &qm);
+    center_of_mass(&model, &mut data);
+    // within 1 ulp (serde_json's float parser may round the last bit): no digits are lost
+    let same = |printed: f64, computed: f64| (printed - computed).abs() <= 2.0 * f64::EPSILON * computed.abs();
+    let c = &json["configurations"][0];
+    for (b, name) in model.body_name.iter().enumerate() {
+        let p = vec3(&c["bodies"][name]["position"]);
+        for (i, (&printed, &computed)) in p.iter().zip(data.body_position[b].iter()).enumerate() {
+            assert!(same(printed, computed), "{name}[{i}]: printed {printed} vs {computed}");
+        }
+    }
+    let com = vec3(&c["com"]);
+    assert!((0..3).all(|i| same(com[i], data.com[i])), "{com:?} vs {:?}", data.com);
+}
+
+#[test]
+fn configurations_can_come_from_standard_input() {
+    use std::io::Write;
+    use std::process::Stdio;
+    let robot = temp_file("tiny_stdin.yaml", ROBOT);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_aplomb"))
+        .args(["kinematics", robot.to_str().unwrap(), "--configs", "-"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child.stdin.take().unwrap().write_all(br#"[{"twist": 0.5}, {}]"#).unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let json: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(json["configurations"].as_array().unwrap().len(), 2);
+}
+
+#[test]
+fn the_mjcf_export_reloads_with_the_same_kinematics() {
+    let robot = temp_file("tiny_export.yaml", ROBOT);
+    let exported = std::env::temp_dir().join(format!("aplomb-tiny-export-{}.xml", std::process::id()));
+    let out = aplomb(&["kinematics", robot.to_str().unwrap(), "--export-mjcf", exported.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(out.stdout.is_empty(), "without --configs nothing is printed");
+    let mut rng = Lcg(3);
+    let configs: Vec<Value> =
+        (0..5).map(|_| config_json(&[rng.next(), rng.next(), 0.05 * rng.next(), rng.next()])).collect();
+    let configs = Value::Array(configs).to_string();
+    let from_yaml: Value = serde_json::from_slice(&kinematics(&robot, &configs, "export_a.json").stdout).unwrap();
+    let out = kinematics(&exported, &configs, "export_b.json");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let from_mjcf: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!((from_yaml["mass"].as_f64().unwrap() - from_mjcf["mass"].as_f64().unwrap()).abs() < 1e-12);
+    for (a, b) in
+        from_yaml["configurations"].as_array().unwrap().iter().zip(from_mjcf["configurations"].as_array().unwrap())
+    {
+        let (pa, pb) = (vec3(&a["com"]), vec3(&b["com"]));
+        assert!((0..3).all(|i| (pa[i] - pb[i]).abs() < 1e-12), "com {pa:?} vs {pb:?}");
+        for (name, ..) in MASSES {
+            let (pa, pb) = (vec3(&a["bodies"][name]["position"]), vec3(&b["bodies"][name]["position"]));
+            assert!((0..3).all(|i| (pa[i] - pb[i]).abs() < 1e-12), "{name}: {pa:?} vs {pb:?}");
+        }
+    }
+}
+
+#[test]
+fn bodies_split_by_the_mjcf_importer_are_left_out() {
+    // a body with two joints becomes a massless `ball/swing_x` body plus `ball` in the model
+    let robot = temp_file(
+        "two_joints.xml",
+        r#"<mujoco model="two">
+  <compiler angle="radian"/>
+  <worldbody>
+    <body name="base" pos="0 0 0.5">
+      <body name="ball" pos="0 0 -0.1">
+        <joint name="swing_x" axis="1 0 0"/>
+        <joint name="swing_y" axis="0 1 0" pos="0 0 0.02"/>
+        <inertial pos="0 0 -0.1" mass="0.5" diaginertia="0.001 0.001 0.001"/>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>"#,
+    );
+    let out = kinematics(&robot, r#"[{"swing_x": 0.3, "swing_y": -0.7}]"#, "two_joints.json");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let json: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let bodies: Vec<&String> = json["configurations"][0]["bodies"].as_object().unwrap().keys().collect();
+    assert_eq!(bodies, ["ball", "base"], "the helper body is not reported (keys sorted by the parser)");
+    // both joints still move `ball`: its Jacobian has two non-zero columns
+    let ja = rows(&json["configurations"][0]["bodies"]["ball"]["jacobian_angular"], 2);
+    assert!((ja[0][0] - 1.0).abs() < 1e-12, "swing_x turns about world x: {ja:?}");
+    assert!(ja[1][1].abs() > 0.9, "swing_y turns about the swung y axis: {ja:?}");
+}

@@ -140,3 +140,43 @@ fn human_has_at_least_42_joints_soles_and_hands() {
     assert!((0.85..1.10).contains(&com.z), "standing CoM height {} m (≈ 55 % of 1.75 m)", com.z);
     assert!(com.y.abs() < 1e-9, "left-right symmetric: CoM y {}", com.y);
 }
+
+/// configs/op3.yaml uses the published OP3 offsets, axes and masses: its forward kinematics
+/// relative to the torso must equal that of the ROBOTIS OP3 model of ../shared.
+#[test]
+fn op3_config_matches_the_shared_op3_model() {
+    let shared = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/models/robotis_op3/op3_nomesh.xml"));
+    if !shared.exists() {
+        println!("skipped: ../shared not found");
+        return;
+    }
+    let (_, ours) = load("op3.yaml");
+    let theirs = load_robot(shared).and_then(|r| r.compile()).unwrap_or_else(|e| panic!("{e}"));
+    assert!((ours.mass - theirs.mass).abs() < 1e-12, "mass {} vs {}", ours.mass, theirs.mass);
+    let (mut a, mut b) = (Data::new(&ours), Data::new(&theirs));
+    let mut seed = 11u64;
+    for _ in 0..20 {
+        let mut qa = ours.zero_configuration();
+        let mut qb = theirs.zero_configuration();
+        for (j, name) in ours.joint_name.iter().enumerate() {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            let angle = ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 3.0;
+            qa[j] = angle;
+            qb[theirs.joint(name).unwrap_or_else(|| panic!("joint {name} not in the shared OP3"))] = angle;
+        }
+        forward_kinematics(&ours, &mut a, &qa);
+        forward_kinematics(&theirs, &mut b, &qb);
+        center_of_mass(&ours, &mut a);
+        center_of_mass(&theirs, &mut b);
+        let (ta, tb) = (ours.body("body_link").unwrap(), theirs.body("body_link").unwrap());
+        for (i, name) in ours.body_name.iter().enumerate() {
+            let k = theirs.body(name).unwrap_or_else(|| panic!("body {name} not in the shared OP3"));
+            let pa = a.body_position[i] - a.body_position[ta];
+            let pb = b.body_position[k] - b.body_position[tb];
+            assert!((pa - pb).norm() < 1e-12, "{name}: {pa:?} vs {pb:?} relative to the torso");
+        }
+        let ca = a.com - a.body_position[ta];
+        let cb = b.com - b.body_position[tb];
+        assert!((ca - cb).norm() < 1e-12, "CoM {ca:?} vs {cb:?} relative to the torso");
+    }
+}
