@@ -51,9 +51,9 @@ pub fn write_mjcf(robot: &Robot, path: impl AsRef<Path>, options: &MjcfOptions) 
 ///
 /// Angles are in radian (`<compiler angle="radian">`), masses come from the inertials only
 /// (`inertiafromgeom="false"`), and `boundmass="1e-9" boundinertia="1e-12"` lets MuJoCo
-/// accept the massless or point-mass moving bodies that aplomb allows. A chain of massless
-/// bodies placed at the identity, each with one joint (what the MJCF importer makes of a body
-/// with several joints), is written back as one body with several joints. A root called
+/// accept the massless or point-mass moving bodies that aplomb allows. The chain of massless
+/// `<body>/<joint>` bodies that the MJCF importer makes of a body with several joints is
+/// written back as one body with several joints. A root called
 /// `world` (the implicit root of an MJCF with several top-level bodies) is not written:
 /// its children go straight into `<worldbody>`.
 ///
@@ -118,13 +118,16 @@ impl Writer<'_> {
         (b + 1..self.model.subtree_end[b]).filter(|&c| self.model.body_parent[c] == b).collect()
     }
 
-    /// `b` is a massless joint carrier whose only child continues the same MJCF body.
+    /// `b` is a massless joint carrier that the MJCF importer made (named `<child>/<joint>`)
+    /// and its only child continues the same MJCF body.
     fn merges_into_child(&self, b: usize) -> Option<usize> {
         let m = self.model;
         let kids = self.children(b);
         let &[c] = kids.as_slice() else { return None };
-        let empty = m.body_mass[b] == 0.0
-            && m.body_joint[b].is_some()
+        let made_by_import =
+            m.body_joint[b].is_some_and(|j| m.body_name[b] == format!("{}/{}", m.body_name[c], m.joint_name[j]));
+        let empty = made_by_import
+            && m.body_mass[b] == 0.0
             && m.body_joint[c].is_some()
             && is_identity(&m.body_rotation0[c])
             && m.body_translation0[c] == Vector3::zeros()
