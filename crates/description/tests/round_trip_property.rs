@@ -10,8 +10,11 @@ fn vec3(range: f64) -> impl Strategy<Value = Vector3<f64>> {
     (-range..range, -range..range, -range..range).prop_map(|(x, y, z)| Vector3::new(x, y, z))
 }
 
-fn body(
-) -> impl Strategy<Value = (usize, Isometry3<f64>, u8, Vector3<f64>, Vector3<f64>, f64, Vector3<f64>, Vector3<f64>)> {
+/// Parent seed, placement, joint kind, axis, anchor (also the com), mass, principal moments,
+/// rpy of the principal axes.
+type RandomBody = (usize, Isometry3<f64>, u8, Vector3<f64>, Vector3<f64>, f64, Vector3<f64>, Vector3<f64>);
+
+fn body() -> impl Strategy<Value = RandomBody> {
     (
         0usize..100,
         (vec3(0.3), vec3(3.0)),
