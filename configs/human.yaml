@@ -6,7 +6,9 @@
 # A 1.75 m, 75 kg adult: segment masses from the de Leva (1996) fractions, lengths from
 # Winter's fractions of the height (thigh 0.429 m, shank 0.43 m, upper arm 0.326 m, forearm
 # 0.256 m), centres of mass at the tabulated fraction of each segment, inertias of boxes and rods.
-# A joint of several dof is a chain of massless links `<joint>_link`, one dof each.
+# A joint of several dof is a chain of massless links `<joint>_link`, one dof each. Angles follow
+# the right-hand rule about each axis: trunk, neck and head flexion, knee flexion and ankle
+# plantar flexion are positive; hip, shoulder and elbow flexion and toe extension negative.
 # Standing at q = 0: x forward, y to the left, z up, arms hanging, soles on z = 0. The root
 # `pelvis` is fixed in the world at hip height (a controller re-roots at the support foot).
 name: human
@@ -73,7 +75,7 @@ links:
     inertial: {mass: 3.4875, com: [0, 0, -0.18619], inertia: {ixx: 0.0559162, iyy: 0.0559162, izz: 0.00435938}}
   l_ankle_link:
     parent: l_shank
-    joint: {name: l_ankle_flex, type: revolute, origin: {xyz: [0, 0, -0.43]}, axis: [0, 1, 0], limits: [-0.9, 0.4]}
+    joint: {name: l_ankle_flex, type: revolute, origin: {xyz: [0, 0, -0.43]}, axis: [0, 1, 0], limits: [-0.4, 0.9]}
   l_foot:
     parent: l_ankle_link
     joint: {name: l_ankle_inv, type: revolute, origin: {xyz: [0, 0, 0]}, axis: [1, 0, 0], limits: [-0.4, 0.6]}
@@ -125,7 +127,7 @@ links:
     inertial: {mass: 3.4875, com: [0, 0, -0.18619], inertia: {ixx: 0.0559162, iyy: 0.0559162, izz: 0.00435938}}
   r_ankle_link:
     parent: r_shank
-    joint: {name: r_ankle_flex, type: revolute, origin: {xyz: [0, 0, -0.43]}, axis: [0, 1, 0], limits: [-0.9, 0.4]}
+    joint: {name: r_ankle_flex, type: revolute, origin: {xyz: [0, 0, -0.43]}, axis: [0, 1, 0], limits: [-0.4, 0.9]}
   r_foot:
     parent: r_ankle_link
     joint: {name: r_ankle_inv, type: revolute, origin: {xyz: [0, 0, 0]}, axis: [-1, 0, 0], limits: [-0.4, 0.6]}
