@@ -17,6 +17,7 @@ import json
 import pathlib
 import subprocess
 import sys
+from xml.etree import ElementTree
 
 import numpy as np
 import pytest
@@ -115,7 +116,22 @@ def test_config_exported_to_mjcf_agrees_with_mujoco(robot, aplomb_bin, tmp_path)
     model = oracle.load_model(exported)
     configurations = random_configurations(model, N_CONFIGURATIONS, SEED)
     ours = run_aplomb(aplomb_bin, robot, configurations, tmp_path)
-    check(f"configs/{robot.name}", ours, oracle.kinematics(model, configurations))
+    theirs = oracle.kinematics(model, configurations)
+    # MuJoCo refuses massless moving bodies, so the export sets <compiler boundmass>: every body
+    # that is massless in aplomb weighs exactly that much in MuJoCo. That mass is the export's,
+    # not a kinematic disagreement: take it off MuJoCo's total (its effect on the CoM, about
+    # n · boundmass · 1 m / M, stays inside the tolerance and is still compared).
+    bound = boundmass(exported)
+    raised = int(np.sum(model.body_mass == bound)) if bound > 0 else 0
+    theirs["mass"] -= raised * bound
+    note = f" ({raised} massless bodies at MuJoCo's boundmass {bound:g} kg taken off its mass)" if raised else ""
+    check(f"configs/{robot.name}{note}", ours, theirs)
+
+
+def boundmass(mjcf: pathlib.Path) -> float:
+    """The `<compiler boundmass>` of an MJCF file, 0 when absent."""
+    compiler = ElementTree.parse(mjcf).getroot().find("compiler")
+    return float(compiler.get("boundmass", "0")) if compiler is not None else 0.0
 
 
 # Every MJCF feature the importer has to get right for kinematics: orientation forms, a body
