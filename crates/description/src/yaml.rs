@@ -247,7 +247,10 @@ fn syntax_error(file: &str, error: &serde_yaml::Error) -> DescriptionError {
             kind = ErrorKind::Invalid;
         }
     }
-    if message.starts_with("invalid") || message.starts_with("missing") || message.starts_with("unknown") {
+    if let Some(field) = message.strip_prefix("missing field ") {
+        message = format!("expected the field {field}, found none");
+    }
+    if message.starts_with("invalid") || message.starts_with("expected the field") || message.starts_with("unknown") {
         kind = ErrorKind::Invalid;
     }
     DescriptionError::new(kind, file, span, path, message)

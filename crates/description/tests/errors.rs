@@ -59,6 +59,7 @@ const CASES: &[Case] = &[
         &["expected one of `revolute`, `prismatic`, `fixed`", "`ball`"],
     ),
     (Format::Yaml, "truncated.yaml", "links:\n  base:\n    inertial: {mass: 1, com: [0, 0\n", 4, "", &["expected"]),
+    (Format::Yaml, "no_mass.yaml", "links:\n  base:\n    inertial: {com: [0, 0, 0]}\n", 3, "links.base.inertial", &["expected the field `mass`, found none"]),
     (Format::Yaml, "typo.yaml", "links:\n  base:\n    inertia: {mass: 1}\n", 3, "links.base", &["unknown field `inertia`", "expected one of"]),
     (Format::Yaml, "sole.yaml", "links:\n  base: {}\nsoles:\n  - body: base\n    polygon: [[0, 0], [1, 0]]\n", 5, "soles[0].polygon", &["expected at least 3 vertices", "found 2"]),
     (Format::Yaml, "number.yaml", "links:\n  base:\n    inertial: {mass: heavy}\n", 3, "links.base.inertial.mass", &["invalid type", "heavy", "expected f64"]),
