@@ -1,5 +1,8 @@
 //! The solver: tasks in priority levels, the cascade, joint limits, the solve loop.
 
+// joint-indexed loops run over several nq-long arrays at once
+#![allow(clippy::needless_range_loop)]
+
 use std::time::{Duration, Instant};
 
 use aplomb_model::{center_of_mass, forward_kinematics, set_support, Data, Model};
@@ -27,9 +30,16 @@ pub enum Cascade {
 /// What happens at joint limits.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum LimitHandling {
-    /// Boulic et al. 1994b (MATH.md "Joint limits"): a joint that would pass its limit is set
-    /// to it, the projectors are rebuilt over the free joints and the step recomputed until no
-    /// new joint hits; the top level keeps every joint. The default.
+    /// Boulic et al. 1994b (MATH.md "Joint limits"): a joint that would pass its limit is
+    /// held, the projectors are rebuilt over the free joints (so lower levels and `z` have no
+    /// component on it) and the step is recomputed until no new joint hits; the top level
+    /// keeps every joint, so a joint can leave its limit, and `z` is skipped when no null
+    /// space remains. One addition to MATH.md: if the top level's own step still pushes a
+    /// held joint out, that joint is set exactly at its limit and leaves the top level too,
+    /// the other joints compensating — otherwise truncating the top level's minimum-norm
+    /// step can move the effector away from its goal (pinned by the test
+    /// `top_level_truncation_would_walk_away_from_the_goal`). Every iteration starts with all
+    /// joints free again. The default.
     #[default]
     NullSpace,
     /// Blind truncation of the whole step, for comparison only: it can stall in a local
@@ -74,8 +84,8 @@ impl Default for SolverParams {
             step_tolerance: 1e-9,
             max_linear_step: 0.05,
             max_angular_step: 0.5,
-            damping_threshold: 1e-2,
-            max_damping: 2e-2,
+            damping_threshold: 5e-2,
+            max_damping: 1e-1,
             rank_tolerance: 1e-8,
             cascade: Cascade::Compensated,
             limits: LimitHandling::NullSpace,
@@ -233,6 +243,8 @@ pub struct Solver {
     proj: Vec<f64>,
     proj_state: Projector,
     free: Vec<bool>,
+    top_free: Vec<bool>,
+    hold_at: Vec<f64>,
     dq: Vec<f64>,
     z: Vec<f64>,
     has_z: bool,
@@ -258,7 +270,7 @@ impl Solver {
             ("max_angular_step", params.max_angular_step, "a value > 0"),
             ("damping_threshold", params.damping_threshold, "a value > 0"),
         ] {
-            if !(value > 0.0) {
+            if value.is_nan() || value <= 0.0 {
                 return Err(BuildError::InvalidParameter { name, expected, found: value });
             }
         }
@@ -268,7 +280,7 @@ impl Solver {
             ("max_damping", params.max_damping),
             ("rank_tolerance", params.rank_tolerance),
         ] {
-            if !(value >= 0.0) {
+            if value.is_nan() || value < 0.0 {
                 return Err(BuildError::InvalidParameter { name, expected: "a value ≥ 0", found: value });
             }
         }
@@ -340,6 +352,8 @@ impl Solver {
             proj: vec![0.0; n * n],
             proj_state: Projector::Identity,
             free: vec![true; n],
+            top_free: vec![true; n],
+            hold_at: vec![0.0; n],
             dq: vec![0.0; n],
             z: vec![0.0; n],
             has_z: !behaviours.is_empty(),
@@ -484,11 +498,17 @@ impl Solver {
         for (k, level) in self.levels.iter().enumerate() {
             let mut rows = 0;
             let mut error_sq = 0.0;
+            let mut scale = 1.0f64;
             for task in level {
                 let out =
                     evaluate(task, model, data, q, &mut self.tasks, limits, &mut self.jt[k], &mut self.err[k], rows);
                 rows += out.rows;
                 error_sq += out.error_sq;
+                scale = scale.min(out.scale);
+            }
+            // one factor for the whole level keeps the weighted compromise unbiased
+            if scale < 1.0 {
+                self.err[k][..rows].iter_mut().for_each(|e| *e *= scale);
             }
             self.rows[k] = rows;
             self.residual[k] = error_sq.sqrt();
@@ -526,20 +546,28 @@ impl Solver {
         }
         self.add_manipulability(model, data, q);
         self.free.fill(true);
+        self.top_free.fill(true);
         loop {
             match self.params.cascade {
-                Cascade::Compensated => self.cascade_compensated(),
+                Cascade::Compensated => self.cascade_compensated(q),
                 Cascade::Nested => self.cascade_nested(),
             }
             if self.params.limits != LimitHandling::NullSpace {
                 return;
             }
+            // a joint that would pass its limit is held: first out of the projectors (the top
+            // level keeps it); if the top level alone still pushes it out, out of the top level
+            // too, set exactly at its limit with the other joints compensating
             let mut new_hit = false;
             for j in 0..self.nq {
-                if self.free[j] {
-                    let next = q[j] + self.dq[j];
-                    if next < self.lower[j] || next > self.upper[j] {
+                let next = q[j] + self.dq[j];
+                if next < self.lower[j] || next > self.upper[j] {
+                    self.hold_at[j] = if next < self.lower[j] { self.lower[j] } else { self.upper[j] };
+                    if self.free[j] {
                         self.free[j] = false;
+                        new_hit = true;
+                    } else if self.top_free[j] {
+                        self.top_free[j] = false;
                         new_hit = true;
                     }
                 }
@@ -565,10 +593,13 @@ impl Solver {
     }
 
     /// Strict priorities with compensation (MATH.md "The hierarchy").
-    fn cascade_compensated(&mut self) {
+    fn cascade_compensated(&mut self, q: &[f64]) {
         let n = self.nq;
         let tau = self.params.rank_tolerance;
-        self.dq.fill(0.0);
+        // joints held out of the top level move exactly to their limit
+        for j in 0..n {
+            self.dq[j] = if self.top_free[j] { 0.0 } else { self.hold_at[j] - q[j] };
+        }
         self.proj_state = if self.all_free() { Projector::Identity } else { Projector::Diagonal };
         if self.proj_state == Projector::Diagonal {
             self.fill_diagonal_projector();
@@ -658,9 +689,10 @@ impl Solver {
         self.fill_diagonal_projector();
     }
 
-    /// `dq += J_1⁺ r` with the top level's full Jacobian (every joint, held or not).
+    /// `dq += J_1⁺ r` with the top level's Jacobian over every joint not held out of it.
     fn solve_full_top(&mut self, n: usize, m: usize, tau: f64) {
-        self.g_full[..n * m].copy_from_slice(&self.jt[0][..n * m]);
+        let top_state = if self.top_free.iter().all(|&f| f) { Projector::Identity } else { Projector::Diagonal };
+        project_columns(top_state, &self.proj, &self.top_free, &self.jt[0], m, n, &mut self.g_full);
         jacobi_svd(&mut self.g_full, n, m, &mut self.v_full);
         let smin = column_norms(&self.g_full, n, m, &mut self.sigma_full);
         let lambda2 = self.damping(smin);

@@ -349,11 +349,14 @@ pub(crate) struct Evaluated {
     pub rows: usize,
     /// ‖weighted error‖² before the step clamp.
     pub error_sq: f64,
+    /// The factor (≤ 1) that brings the linear and angular parts within the step limits.
+    pub scale: f64,
 }
 
 /// Writes the task's rows: row `r` of its Jacobian into column `offset + r` of `jt`
-/// (column-major `nq × rows`, i.e. the transposed Jacobian) and its clamped error into
-/// `err[offset + r]`. Needs forward kinematics (and the centre of mass for CoM tasks).
+/// (column-major `nq × rows`, i.e. the transposed Jacobian) and its error into
+/// `err[offset + r]`; the caller applies the step clamp. Needs forward kinematics (and the centre of mass for CoM tasks).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn evaluate(
     task: &Task,
     model: &Model,
@@ -455,20 +458,22 @@ pub(crate) fn evaluate(
         }
     }
     let raw = sum_sq(&err[offset..offset + rows]);
-    clamp_norm(&mut err[offset..offset + linear_rows], w.abs() * limits.linear);
-    clamp_norm(&mut err[offset + linear_rows..offset + rows], w.abs() * limits.angular);
-    Evaluated { rows, error_sq: raw }
+    let scale = clamp_factor(&err[offset..offset + linear_rows], w.abs() * limits.linear)
+        .min(clamp_factor(&err[offset + linear_rows..offset + rows], w.abs() * limits.angular));
+    Evaluated { rows, error_sq: raw, scale }
 }
 
 fn sum_sq(x: &[f64]) -> f64 {
     x.iter().map(|v| v * v).sum()
 }
 
-fn clamp_norm(x: &mut [f64], max: f64) {
+/// The factor (≤ 1) that brings the norm of `x` down to `max`.
+fn clamp_factor(x: &[f64], max: f64) -> f64 {
     let norm = sum_sq(x).sqrt();
-    if norm > max && norm > 0.0 {
-        let s = max / norm;
-        x.iter_mut().for_each(|v| *v *= s);
+    if norm > max {
+        max / norm
+    } else {
+        1.0
     }
 }
 
