@@ -1,0 +1,151 @@
+//! Classic CAN frames and their time on the wire.
+
+/// A classic CAN 2.0 frame (at most 8 data bytes), copied by value: no allocation.
+#[derive(Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct CanFrame {
+    id: u32,
+    extended: bool,
+    remote: bool,
+    len: u8,
+    data: [u8; 8],
+}
+
+impl CanFrame {
+    /// The largest standard (11-bit) id.
+    pub const MAX_STANDARD_ID: u32 = 0x7FF;
+    /// The largest extended (29-bit) id.
+    pub const MAX_EXTENDED_ID: u32 = 0x1FFF_FFFF;
+
+    /// A standard-id data frame; `None` when `id > 0x7FF` or `data` is longer than 8 bytes.
+    pub fn standard(id: u16, data: &[u8]) -> Option<Self> {
+        Self::new(id as u32, false, false, data)
+    }
+
+    /// A data or remote frame; `None` when the id does not fit its format or `data` is longer
+    /// than 8 bytes. A remote frame carries `data.len()` as its DLC and no data.
+    pub fn new(id: u32, extended: bool, remote: bool, data: &[u8]) -> Option<Self> {
+        let max = if extended { Self::MAX_EXTENDED_ID } else { Self::MAX_STANDARD_ID };
+        if id > max || data.len() > 8 {
+            return None;
+        }
+        let mut frame = Self { id, extended, remote, len: data.len() as u8, data: [0; 8] };
+        if !remote {
+            frame.data[..data.len()].copy_from_slice(data);
+        }
+        Some(frame)
+    }
+
+    /// A remote frame with data length code `len` (≤ 8).
+    pub fn remote(id: u32, extended: bool, len: u8) -> Option<Self> {
+        if len > 8 {
+            return None;
+        }
+        let max = if extended { Self::MAX_EXTENDED_ID } else { Self::MAX_STANDARD_ID };
+        (id <= max).then_some(Self { id, extended, remote: true, len, data: [0; 8] })
+    }
+
+    /// The 11- or 29-bit identifier.
+    pub fn id(&self) -> u32 {
+        self.id
+    }
+    /// `true` for a 29-bit identifier.
+    pub fn is_extended(&self) -> bool {
+        self.extended
+    }
+    /// `true` for a remote (RTR) frame.
+    pub fn is_remote(&self) -> bool {
+        self.remote
+    }
+    /// The data length code (0–8).
+    pub fn len(&self) -> usize {
+        self.len as usize
+    }
+    /// `true` when the frame carries no data.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+    /// The data bytes (empty for a remote frame).
+    pub fn data(&self) -> &[u8] {
+        if self.remote {
+            &[]
+        } else {
+            &self.data[..self.len as usize]
+        }
+    }
+    /// Bits on the wire of this frame, see [`frame_bits`].
+    pub fn bits(&self, stuffing: Stuffing) -> u32 {
+        frame_bits(self.extended, if self.remote { 0 } else { self.len as usize }, stuffing)
+    }
+}
+
+impl core::fmt::Debug for CanFrame {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        if self.extended {
+            write!(f, "CanFrame({:08X}", self.id)?;
+        } else {
+            write!(f, "CanFrame({:03X}", self.id)?;
+        }
+        if self.remote {
+            write!(f, " R{})", self.len)
+        } else {
+            write!(f, " [{}]", self.len)?;
+            for b in self.data() {
+                write!(f, " {b:02X}")?;
+            }
+            write!(f, ")")
+        }
+    }
+}
+
+/// Which bit-stuffing assumption a bit count makes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stuffing {
+    /// No stuff bits (the best case).
+    None,
+    /// One stuff bit per 4 bits after the first of the stuffed region (the worst case).
+    WorstCase,
+}
+
+/// Bits on the wire of a classic CAN data frame with `len` data bytes, including the
+/// 3-bit interframe space.
+///
+/// Standard frame: SOF 1, id 11, RTR 1, IDE 1, r0 1, DLC 4, data 8·len and CRC 15 make
+/// 34 + 8·len stuffed bits; CRC delimiter 1, ACK 2, EOF 7 and IFS 3 make 13 unstuffed bits:
+/// 111 bits for 8 bytes. Extended: SOF 1, id 11, SRR 1, IDE 1, id 18, RTR 1, r1 r0 2, DLC 4,
+/// data and CRC 15 make 54 + 8·len stuffed bits. Worst-case stuffing adds ⌊(n − 1) / 4⌋ bits
+/// to a stuffed region of n bits (135 bits for a standard 8-byte frame).
+pub const fn frame_bits(extended: bool, len: usize, stuffing: Stuffing) -> u32 {
+    let stuffed = if extended { 54 } else { 34 } + 8 * len as u32;
+    let stuff = match stuffing {
+        Stuffing::None => 0,
+        Stuffing::WorstCase => (stuffed - 1) / 4,
+    };
+    stuffed + stuff + 13
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frame_bit_counts_match_the_can_2_0_layout() {
+        // servo-buses.md 3.4: 111 bits unstuffed, ≈ 135 worst case for 8 bytes.
+        assert_eq!(frame_bits(false, 8, Stuffing::None), 111);
+        assert_eq!(frame_bits(false, 8, Stuffing::WorstCase), 135);
+        assert_eq!(frame_bits(false, 0, Stuffing::None), 47);
+        // Extended 8-byte frame: 131 bits + ⌊117/4⌋ = 29 stuff bits.
+        assert_eq!(frame_bits(true, 8, Stuffing::None), 131);
+        assert_eq!(frame_bits(true, 8, Stuffing::WorstCase), 160);
+    }
+
+    #[test]
+    fn frames_refuse_ids_and_lengths_that_do_not_fit() {
+        assert!(CanFrame::standard(0x800, &[]).is_none());
+        assert!(CanFrame::standard(0x7FF, &[0; 9]).is_none());
+        assert!(CanFrame::new(0x1FFF_FFFF, true, false, &[1, 2]).is_some());
+        let rtr = CanFrame::remote(0x123, false, 8).unwrap();
+        assert!(rtr.data().is_empty());
+        assert_eq!(rtr.len(), 8);
+        assert_eq!(format!("{:?}", CanFrame::standard(0x1, &[0xAB]).unwrap()), "CanFrame(001 [1] AB)");
+    }
+}

@@ -1,0 +1,110 @@
+//! The transport seam: anything that sends and receives classic CAN frames.
+//!
+//! Two transports ship: [`SlcanTransport`](crate::slcan::SlcanTransport) (a Lawicel-ASCII USB
+//! adapter such as CANable, or the emulator's pseudo-terminal) and, on Linux with the
+//! `socketcan` feature, [`SocketCanTransport`](crate::socketcan::SocketCanTransport). A third
+//! (gs_usb / candleLight) implements [`CanTransport`] and nothing else changes.
+
+use std::time::Duration;
+
+use crate::frame::CanFrame;
+
+/// Why a transport failed. Every variant is a bus-level failure ([`aplomb_hal::ErrorKind::Bus`]).
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum TransportError {
+    /// Opening the interface or port failed.
+    #[error("cannot open CAN interface {interface}: {source}")]
+    Open {
+        /// The interface name or port path.
+        interface: String,
+        /// What the operating system said.
+        source: std::io::Error,
+    },
+    /// Reading or writing failed after opening.
+    #[error("CAN interface I/O failed while {doing}: {source}")]
+    Io {
+        /// `"sending a frame"`, `"receiving"`, …
+        doing: &'static str,
+        /// What the operating system said.
+        source: std::io::Error,
+    },
+    /// The slcan adapter answered a set-up command with BEL (error) or not at all.
+    #[error("slcan adapter refused command {command:?} ({reason})")]
+    Refused {
+        /// The command as sent, without CR (`"S8"`, `"O"`).
+        command: &'static str,
+        /// `"BEL"` or `"no answer"`.
+        reason: &'static str,
+    },
+    /// The configured bitrate has no code in the adapter's table.
+    #[error("slcan has no bitrate code for {bitrate} bit/s (S7 is configured as {s7} bit/s)")]
+    Bitrate {
+        /// Requested bitrate in bit/s.
+        bitrate: u32,
+        /// What S7 means for this adapter.
+        s7: u32,
+    },
+    /// The frame cannot be sent on this transport (e.g. the interface rejects its id).
+    #[error("frame {0:?} cannot be sent on this transport")]
+    Unsendable(CanFrame),
+}
+
+/// Sends and receives classic CAN frames.
+///
+/// Neither method allocates. `receive` returns `Ok(None)` when no frame arrived within
+/// `timeout` (a zero timeout polls).
+pub trait CanTransport {
+    /// Queues one frame for transmission.
+    fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError>;
+    /// The next received frame, waiting at most `timeout`.
+    fn receive(&mut self, timeout: Duration) -> Result<Option<CanFrame>, TransportError>;
+}
+
+impl<T: CanTransport + ?Sized> CanTransport for &mut T {
+    fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
+        T::send(self, frame)
+    }
+    fn receive(&mut self, timeout: Duration) -> Result<Option<CanFrame>, TransportError> {
+        T::receive(self, timeout)
+    }
+}
+
+impl<T: CanTransport + ?Sized> CanTransport for Box<T> {
+    fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
+        T::send(self, frame)
+    }
+    fn receive(&mut self, timeout: Duration) -> Result<Option<CanFrame>, TransportError> {
+        T::receive(self, timeout)
+    }
+}
+
+/// One of the transports this crate ships, chosen by configuration
+/// ([`InterfaceConfig`](crate::config::InterfaceConfig)).
+// The slcan variant holds its receive buffer inline: one value per bus, made once, so the
+// size difference costs nothing and boxing would add an indirection per frame.
+#[allow(clippy::large_enum_variant)]
+pub enum AnyTransport {
+    /// An slcan adapter on a serial port.
+    Slcan(crate::slcan::SlcanTransport),
+    /// A Linux SocketCAN interface.
+    #[cfg(all(feature = "socketcan", target_os = "linux"))]
+    SocketCan(crate::socketcan::SocketCanTransport),
+}
+
+impl CanTransport for AnyTransport {
+    fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
+        match self {
+            AnyTransport::Slcan(t) => t.send(frame),
+            #[cfg(all(feature = "socketcan", target_os = "linux"))]
+            AnyTransport::SocketCan(t) => t.send(frame),
+        }
+    }
+    fn receive(&mut self, timeout: Duration) -> Result<Option<CanFrame>, TransportError> {
+        match self {
+            AnyTransport::Slcan(t) => t.receive(timeout),
+            #[cfg(all(feature = "socketcan", target_os = "linux"))]
+            AnyTransport::SocketCan(t) => t.receive(timeout),
+        }
+    }
+}
