@@ -6,7 +6,7 @@
 //! (`{"slcan": "S8"}`; frames are not echoed). Reads JSON lines on stdin:
 //! `{"fault": {"id": 1, "drop_replies": 5, "error": 11, "temperature": 90.0}}` injects faults,
 //! `{"state": 1}` prints `{"state": {"id": 1, "position": …, "velocity": …, "enabled": …}}`.
-//! Runs until killed.
+//! Exits when stdin closes (as hil-sim's other emulators do).
 
 use std::io::{BufRead, Write};
 use std::time::Duration;
@@ -95,6 +95,7 @@ fn main() -> Result<(), String> {
         let _ = out.flush();
     };
     print(header);
+    let stdin_open = std::sync::atomic::AtomicBool::new(true);
     std::thread::scope(|scope| {
         scope.spawn(|| {
             for line in std::io::stdin().lock().lines() {
@@ -116,12 +117,14 @@ fn main() -> Result<(), String> {
                     Err(e) => print(serde_json::json!({"error": format!("stdin: {e}")})),
                 }
             }
+            stdin_open.store(false, std::sync::atomic::Ordering::Relaxed);
         });
-        loop {
+        while stdin_open.load(std::sync::atomic::Ordering::Relaxed) {
             for command in emulator.take_commands() {
                 print(serde_json::json!({ "slcan": command }));
             }
             std::thread::sleep(Duration::from_millis(10));
         }
-    })
+    });
+    Ok(())
 }
