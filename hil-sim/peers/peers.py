@@ -1,0 +1,298 @@
+"""PlaCo, mink and Pink on aplomb's OP3 peer task; prints one comparison table.
+
+The task (start posture, hand target, CoM and foot placements) is read from the JSON of
+aplomb's `peer_task` example, so every solver gets the same numbers; each peer's own forward
+kinematics of the start posture is checked against aplomb's to 1e-6 m before it runs.
+
+Each peer solves, per iteration, one QP in its idiomatic formulation on the floating-base
+model (both feet are equality constraints — PlaCo "hard" frame tasks, mink and Pink
+`constraints=` — the CoM x, y and the hand position are weighted costs, and posture
+regularisation towards the start posture has weight 1e-3), then integrates the full step
+(dt = 1) and updates its kinematics. Times are medians over many 10-iteration runs from
+the same start, the reset excluded.
+
+    python peers.py AP_JSON [--runs N] [--json OUT]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+SHARED = Path(__file__).resolve().parents[3] / "shared" / "models" / "robotis_op3"
+URDF = SHARED / "urdf" / "robotis_op3.urdf"
+MJCF = SHARED / "bench" / "op3_bench.xml"
+
+ITERATIONS = 10
+# initial torso pose: MJCF body_link pos="0 0 0.3", identity orientation
+BASE_POSITION = np.array([0.0, 0.0, 0.3])
+# weights of the peers' objective, per each library's own API ("cost" in mink/Pink, the
+# objective is ‖cost·e‖²; "weight" in PlaCo)
+POSTURE_WEIGHT = 1e-3
+HAND_WEIGHT = 1.0
+COM_WEIGHT = 1.0
+AGREE = 1e-6  # m, start placements must agree this well across models
+
+
+class Problem:
+    """The task as aplomb printed it."""
+
+    def __init__(self, ap: dict):
+        self.joints = ap["joints"]
+        self.q_start = dict(zip(self.joints, ap["q_start"]))
+        self.hand_start = np.array(ap["hand_start"])
+        self.hand_target = np.array(ap["hand_target"])
+        self.com_start = np.array(ap["com_start"])
+        self.left = (np.array(ap["left_foot_start"]["rotation"]), np.array(ap["left_foot_start"]["position"]))
+        self.right = (np.array(ap["right_foot_start"]["rotation"]), np.array(ap["right_foot_start"]["position"]))
+
+    def pose(self, foot) -> np.ndarray:
+        t = np.eye(4)
+        t[:3, :3], t[:3, 3] = foot
+        return t
+
+    def errors(self, hand, com, left, right) -> dict:
+        """Errors from world placements (hand position, CoM, (R, p) of each foot)."""
+
+        def angle(r0, r):
+            c = (np.trace(r0.T @ r) - 1.0) / 2.0
+            return math.acos(max(-1.0, min(1.0, c)))
+
+        return {
+            "hand_error": float(np.linalg.norm(hand - self.hand_target)),
+            "com_xy_error": float(np.linalg.norm((com - self.com_start)[:2])),
+            "left_foot_error": float(np.linalg.norm(left[1] - self.left[1])),
+            "left_foot_angle": angle(self.left[0], left[0]),
+            "right_foot_error": float(np.linalg.norm(right[1] - self.right[1])),
+            "right_foot_angle": angle(self.right[0], right[0]),
+        }
+
+    def check_start(self, name: str, e: dict, hand) -> None:
+        """The peer's start placements must be aplomb's."""
+        d = float(np.linalg.norm(np.asarray(hand) - self.hand_start))
+        worst = max(d, e["left_foot_error"], e["right_foot_error"], abs(e["com_xy_error"]))
+        if worst > AGREE or e["left_foot_angle"] > AGREE or e["right_foot_angle"] > AGREE:
+            raise SystemExit(f"{name}: start placements differ from aplomb's: hand {d:.3e} m, {e}")
+        print(f"{name}: start agrees with aplomb (hand {d:.1e} m, worst placement {worst:.1e} m)", file=sys.stderr)
+        return d
+
+
+def time_runs(reset, iterate, runs: int) -> float:
+    """Median wall time per iteration over `runs` 10-iteration runs (reset not timed)."""
+    times = []
+    for r in range(runs + runs // 10):
+        reset()
+        t = time.perf_counter()
+        for _ in range(ITERATIONS):
+            iterate()
+        dt = time.perf_counter() - t
+        if r >= runs // 10:
+            times.append(dt / ITERATIONS)
+    return statistics.median(times)
+
+
+def trace(reset, iterate, measure) -> list[dict]:
+    reset()
+    out = []
+    for k in range(1, ITERATIONS + 1):
+        iterate()
+        e = measure()
+        e["k"] = k
+        out.append(e)
+    return out
+
+
+def pin_q(model, p: Problem):
+    import pinocchio as pin
+
+    q = pin.neutral(model)
+    q[:3] = BASE_POSITION
+    q[3:7] = [0.0, 0.0, 0.0, 1.0]
+    for name, value in p.q_start.items():
+        q[model.joints[model.getJointId(name)].idx_q] = value
+    return q
+
+
+def run_placo(p: Problem, runs: int, posture_weight: float) -> dict:
+    import placo
+
+    robot = placo.RobotWrapper(str(URDF), placo.Flags.ignore_collisions)
+    q0 = pin_q(robot.model, p)
+    robot.state.q = q0.copy()
+    robot.update_kinematics()
+    solver = placo.KinematicsSolver(robot)
+    solver.mask_fbase(False)
+    left = solver.add_frame_task("l_ank_roll_link", p.pose(p.left))
+    left.configure("left_foot", "hard", 1.0, 1.0)
+    right = solver.add_frame_task("r_ank_roll_link", p.pose(p.right))
+    right.configure("right_foot", "hard", 1.0, 1.0)
+    com = solver.add_com_task(p.com_start)
+    com.configure("com", "soft", COM_WEIGHT)
+    com.mask.set_axises("xy")
+    hand = solver.add_position_task("r_hand", p.hand_target)
+    hand.configure("hand", "soft", HAND_WEIGHT)
+    posture = solver.add_joints_task()
+    posture.set_joints(dict(p.q_start))
+    posture.configure("posture", "soft", posture_weight)
+
+    def reset():
+        robot.state.q = q0.copy()
+        robot.update_kinematics()
+
+    def iterate():
+        solver.solve(True)
+        robot.update_kinematics()
+
+    def measure():
+        f = lambda n: (robot.get_T_world_frame(n)[:3, :3], robot.get_T_world_frame(n)[:3, 3])
+        return p.errors(robot.get_T_world_frame("r_hand")[:3, 3], robot.com_world(), f("l_ank_roll_link"), f("r_ank_roll_link"))
+
+    reset()
+    p.check_start("placo", measure(), robot.get_T_world_frame("r_hand")[:3, 3])
+    return {"trace": trace(reset, iterate, measure), "us": 1e6 * time_runs(reset, iterate, runs)}
+
+
+def run_pink(p: Problem, runs: int, posture_weight: float) -> dict:
+    import pinocchio as pin
+    import pink
+    from pink.tasks import ComTask, FrameTask, PostureTask
+
+    model = pin.buildModelFromUrdf(str(URDF), pin.JointModelFreeFlyer())
+    data = model.createData()
+    q0 = pin_q(model, p)
+    conf = pink.Configuration(model, data, q0.copy())
+    left = FrameTask("l_ank_roll_link", position_cost=1.0, orientation_cost=1.0)
+    left.set_target(pin.SE3(p.left[0], p.left[1]))
+    right = FrameTask("r_ank_roll_link", position_cost=1.0, orientation_cost=1.0)
+    right.set_target(pin.SE3(p.right[0], p.right[1]))
+    com = ComTask(cost=[COM_WEIGHT, COM_WEIGHT, 0.0])
+    com.set_target(p.com_start)
+    hand = FrameTask("r_hand", position_cost=HAND_WEIGHT, orientation_cost=0.0)
+    hand.set_target(pin.SE3(np.eye(3), p.hand_target))
+    posture = PostureTask(cost=posture_weight)
+    posture.set_target(q0)
+    tasks = [com, hand, posture]
+
+    def reset():
+        conf.update(q0.copy())
+
+    def iterate():
+        v = pink.solve_ik(conf, tasks, 1.0, solver="daqp", constraints=[left, right], safety_break=False)
+        conf.integrate_inplace(v, 1.0)
+
+    def measure():
+        f = lambda n: (conf.get_transform_frame_to_world(n).rotation, conf.get_transform_frame_to_world(n).translation)
+        c = pin.centerOfMass(model, data, conf.q)
+        return p.errors(f("r_hand")[1], c, f("l_ank_roll_link"), f("r_ank_roll_link"))
+
+    reset()
+    p.check_start("pink", measure(), conf.get_transform_frame_to_world("r_hand").translation)
+    return {"trace": trace(reset, iterate, measure), "us": 1e6 * time_runs(reset, iterate, runs)}
+
+
+def run_mink(p: Problem, runs: int, posture_weight: float) -> dict:
+    import mujoco
+    import mink
+
+    model = mujoco.MjModel.from_xml_path(str(MJCF))
+    q0 = np.zeros(model.nq)
+    q0[:3] = BASE_POSITION
+    q0[3:7] = [1.0, 0.0, 0.0, 0.0]
+    for name, value in p.q_start.items():
+        q0[model.joint(name).qposadr[0]] = value
+    conf = mink.Configuration(model, q0.copy())
+    left = mink.FrameTask("l_foot", "site", position_cost=1.0, orientation_cost=1.0)
+    left.set_target(mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(p.left[0]), p.left[1]))
+    right = mink.FrameTask("r_foot", "site", position_cost=1.0, orientation_cost=1.0)
+    right.set_target(mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(p.right[0]), p.right[1]))
+    com = mink.ComTask(cost=[COM_WEIGHT, COM_WEIGHT, 0.0])
+    com.set_target(p.com_start)
+    hand = mink.FrameTask("r_hand", "site", position_cost=HAND_WEIGHT, orientation_cost=0.0)
+    hand.set_target(mink.SE3.from_translation(p.hand_target))
+    posture = mink.PostureTask(model, cost=posture_weight)
+    posture.set_target(q0)
+    tasks = [com, hand, posture]
+
+    def reset():
+        conf.update(q0.copy())
+
+    def iterate():
+        v = mink.solve_ik(conf, tasks, 1.0, solver="daqp", constraints=[left, right])
+        conf.integrate_inplace(v, 1.0)
+
+    def measure():
+        d = conf.data
+        f = lambda n: (d.site(n).xmat.reshape(3, 3).copy(), d.site(n).xpos.copy())
+        return p.errors(d.site("r_hand").xpos.copy(), d.subtree_com[1].copy(), f("l_foot"), f("r_foot"))
+
+    reset()
+    p.check_start("mink", measure(), conf.data.site("r_hand").xpos)
+    return {"trace": trace(reset, iterate, measure), "us": 1e6 * time_runs(reset, iterate, runs)}
+
+
+def first_below(trace: list[dict], bound: float) -> str:
+    for e in trace:
+        if e["hand_error"] < bound:
+            return str(e["k"])
+    return "> 10"
+
+
+def row(name: str, result: dict) -> str:
+    t = result["trace"]
+    last = t[-1]
+    final = max(last["left_foot_error"], last["right_foot_error"])
+    worst = max(max(e["left_foot_error"], e["right_foot_error"]) for e in t)
+    angle = max(max(e["left_foot_angle"], e.get("right_foot_angle", 0.0)) for e in t)
+    return (
+        f"| {name} | {result['us']:.1f} | {first_below(t, 1e-3)} | {first_below(t, 1e-4)} | "
+        f"{last['hand_error'] * 1e3:.4f} | {last['com_xy_error'] * 1e3:.4f} | {final * 1e6:.3f} | "
+        f"{worst * 1e3:.2f} / {angle * 1e3:.2f} |"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("aplomb_json", help="output of `cargo run --release -p aplomb-ik --example peer_task`")
+    ap.add_argument("--runs", type=int, default=300, help="timed 10-iteration runs per peer")
+    ap.add_argument("--json", help="write every trace here")
+    ap.add_argument("--no-equivalents", action="store_true", help="skip the rows with the other library's weight convention")
+    args = ap.parse_args()
+    aplomb = json.loads(Path(args.aplomb_json).read_text())
+    problem = Problem(aplomb)
+    w, w2, root = POSTURE_WEIGHT, POSTURE_WEIGHT**2, math.sqrt(POSTURE_WEIGHT)
+    results = {
+        "aplomb (strict cascade, posture in the null space)": {"trace": aplomb["iterations"], "us": aplomb["us_per_iteration"]},
+        f"PlaCo, posture weight {w:g}": run_placo(problem, args.runs, w),
+        f"Pink + daqp, posture cost {w:g}": run_pink(problem, args.runs, w),
+        f"mink + daqp, posture cost {w:g}": run_mink(problem, args.runs, w),
+    }
+    if not args.no_equivalents:
+        # PlaCo weighs ‖e‖² by `weight`, mink and Pink by cost²: the same objective both ways
+        results[f"PlaCo, posture weight {w2:g} (= cost {w:g})"] = run_placo(problem, args.runs, w2)
+        results[f"Pink + daqp, posture cost {root:.4g} (= weight {w:g})"] = run_pink(problem, args.runs, root)
+        results[f"mink + daqp, posture cost {root:.4g} (= weight {w:g})"] = run_mink(problem, args.runs, root)
+    print(
+        f"OP3 task: right foot fixed, left foot 6-D, CoM xy, r_hand to start + {aplomb['hand_offset']} m "
+        f"({np.linalg.norm(aplomb['hand_offset']) * 1e3:.1f} mm), posture weight {POSTURE_WEIGHT:g}"
+    )
+    print()
+    print(
+        "| solver | µs / iteration (median) | iterations to hand < 1 mm | to < 0.1 mm | hand error after 10 (mm) "
+        "| CoM xy error after 10 (mm) | foot drift after 10 (µm) | worst foot drift in the 10 (mm / mrad) |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for name, r in results.items():
+        print(row(name, r))
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=1))
+
+
+if __name__ == "__main__":
+    main()
