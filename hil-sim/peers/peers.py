@@ -58,6 +58,10 @@ class Problem:
         t[:3, :3], t[:3, 3] = foot
         return t
 
+    def posture_distance(self, q: dict) -> float:
+        """‖q − q_start‖ over the 20 joints, rad."""
+        return math.sqrt(sum((q[n] - self.q_start[n]) ** 2 for n in self.joints))
+
     def errors(self, hand, com, left, right) -> dict:
         """Errors from world placements (hand position, CoM, (R, p) of each foot)."""
 
@@ -156,7 +160,9 @@ def run_placo(p: Problem, runs: int, posture_weight: float) -> dict:
 
     reset()
     p.check_start("placo", measure(), robot.get_T_world_frame("r_hand")[:3, 3])
-    return {"trace": trace(reset, iterate, measure), "us": 1e6 * time_runs(reset, iterate, runs)}
+    t = trace(reset, iterate, measure)
+    qf = {n: robot.get_joint(n) for n in p.joints}
+    return {"trace": t, "posture_distance": p.posture_distance(qf), "us": 1e6 * time_runs(reset, iterate, runs)}
 
 
 def run_pink(p: Problem, runs: int, posture_weight: float) -> dict:
@@ -194,7 +200,9 @@ def run_pink(p: Problem, runs: int, posture_weight: float) -> dict:
 
     reset()
     p.check_start("pink", measure(), conf.get_transform_frame_to_world("r_hand").translation)
-    return {"trace": trace(reset, iterate, measure), "us": 1e6 * time_runs(reset, iterate, runs)}
+    t = trace(reset, iterate, measure)
+    qf = {n: conf.q[model.joints[model.getJointId(n)].idx_q] for n in p.joints}
+    return {"trace": t, "posture_distance": p.posture_distance(qf), "us": 1e6 * time_runs(reset, iterate, runs)}
 
 
 def run_mink(p: Problem, runs: int, posture_weight: float) -> dict:
@@ -219,12 +227,13 @@ def run_mink(p: Problem, runs: int, posture_weight: float) -> dict:
     posture = mink.PostureTask(model, cost=posture_weight)
     posture.set_target(q0)
     tasks = [com, hand, posture]
+    limits = [mink.ConfigurationLimit(model)]  # built once, as mink's examples do
 
     def reset():
         conf.update(q0.copy())
 
     def iterate():
-        v = mink.solve_ik(conf, tasks, 1.0, solver="daqp", constraints=[left, right])
+        v = mink.solve_ik(conf, tasks, 1.0, solver="daqp", limits=limits, constraints=[left, right])
         conf.integrate_inplace(v, 1.0)
 
     def measure():
@@ -234,7 +243,9 @@ def run_mink(p: Problem, runs: int, posture_weight: float) -> dict:
 
     reset()
     p.check_start("mink", measure(), conf.data.site("r_hand").xpos)
-    return {"trace": trace(reset, iterate, measure), "us": 1e6 * time_runs(reset, iterate, runs)}
+    t = trace(reset, iterate, measure)
+    qf = {n: conf.q[model.joint(n).qposadr[0]] for n in p.joints}
+    return {"trace": t, "posture_distance": p.posture_distance(qf), "us": 1e6 * time_runs(reset, iterate, runs)}
 
 
 def first_below(trace: list[dict], bound: float) -> str:
@@ -253,7 +264,7 @@ def row(name: str, result: dict) -> str:
     return (
         f"| {name} | {result['us']:.1f} | {first_below(t, 1e-3)} | {first_below(t, 1e-4)} | "
         f"{last['hand_error'] * 1e3:.4f} | {last['com_xy_error'] * 1e3:.4f} | {final * 1e6:.3f} | "
-        f"{worst * 1e3:.2f} / {angle * 1e3:.2f} |"
+        f"{worst * 1e3:.2f} / {angle * 1e3:.2f} | {result['posture_distance']:.4f} |"
     )
 
 
@@ -261,14 +272,23 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("aplomb_json", help="output of `cargo run --release -p aplomb-ik --example peer_task`")
     ap.add_argument("--runs", type=int, default=300, help="timed 10-iteration runs per peer")
+    ap.add_argument("--aplomb-variant", action="append", default=[], help="more peer_task outputs (other posture gains)")
     ap.add_argument("--json", help="write every trace here")
     ap.add_argument("--no-equivalents", action="store_true", help="skip the rows with the other library's weight convention")
     args = ap.parse_args()
     aplomb = json.loads(Path(args.aplomb_json).read_text())
     problem = Problem(aplomb)
     w, w2, root = POSTURE_WEIGHT, POSTURE_WEIGHT**2, math.sqrt(POSTURE_WEIGHT)
-    results = {
-        "aplomb (strict cascade, posture in the null space)": {"trace": aplomb["iterations"], "us": aplomb["us_per_iteration"]},
+    results = {}
+    for path in [args.aplomb_json, *args.aplomb_variant]:
+        a = json.loads(Path(path).read_text())
+        if a["q_start"] != aplomb["q_start"] or a["hand_target"] != aplomb["hand_target"]:
+            raise SystemExit(f"{path}: not the same task as {args.aplomb_json}")
+        gain = a["posture_gain"]
+        name = f"aplomb, posture gain {gain:g} in the null space" if gain > 0 else "aplomb, no posture behaviour"
+        qf = dict(zip(a["joints"], a["q_final"]))
+        results[name] = {"trace": a["iterations"], "posture_distance": problem.posture_distance(qf), "us": a["us_per_iteration"]}
+    results |= {
         f"PlaCo, posture weight {w:g}": run_placo(problem, args.runs, w),
         f"Pink + daqp, posture cost {w:g}": run_pink(problem, args.runs, w),
         f"mink + daqp, posture cost {w:g}": run_mink(problem, args.runs, w),
@@ -285,9 +305,9 @@ def main() -> None:
     print()
     print(
         "| solver | µs / iteration (median) | iterations to hand < 1 mm | to < 0.1 mm | hand error after 10 (mm) "
-        "| CoM xy error after 10 (mm) | foot drift after 10 (µm) | worst foot drift in the 10 (mm / mrad) |"
+        "| CoM xy error after 10 (mm) | foot drift after 10 (µm) | worst foot drift in the 10 (mm / mrad) | ‖q − q_start‖ after 10 (rad) |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for name, r in results.items():
         print(row(name, r))
     if args.json:

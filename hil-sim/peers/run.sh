@@ -18,6 +18,12 @@ export CARGO_TARGET_DIR=${CARGO_TARGET_DIR:-/work/target-peers}
 (cd "$repo" && cargo build --quiet --release -p aplomb-ik --example peer_task)
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
-"$CARGO_TARGET_DIR/release/examples/peer_task" --runs $((runs * 10)) > "$out/aplomb.json"
-"$here/.venv/bin/python" "$here/peers.py" "$out/aplomb.json" --runs "$runs" --json "$out/traces.json"
-if [ -n "${PEERS_KEEP:-}" ]; then cp "$out/aplomb.json" "$out/traces.json" "$PEERS_KEEP"/; fi
+ex="$CARGO_TARGET_DIR/release/examples/peer_task"
+"$ex" --runs $((runs * 10)) > "$out/aplomb.json"
+"$ex" --runs $((runs * 10)) --posture-gain 0.05 > "$out/aplomb_gain0.05.json"
+"$ex" --runs $((runs * 10)) --posture-gain 0 > "$out/aplomb_gain0.json"
+"$here/.venv/bin/python" "$here/peers.py" "$out/aplomb.json" \
+  --aplomb-variant "$out/aplomb_gain0.05.json" --aplomb-variant "$out/aplomb_gain0.json" \
+  --runs "$runs" --json "$out/traces.json"
+# PEERS_KEEP=DIR keeps the raw JSON (aplomb's outputs and every peer's per-iteration trace)
+if [ -n "${PEERS_KEEP:-}" ]; then cp "$out"/*.json "$PEERS_KEEP"/; fi

@@ -13,7 +13,7 @@
 //! solves from the same start. Run it on a release build:
 //!
 //! ```text
-//! cargo run --release -p aplomb-ik --example peer_task -- [MODEL.xml] [--runs N]
+//! cargo run --release -p aplomb-ik --example peer_task -- [MODEL.xml] [--runs N] [--posture-gain G]
 //! ```
 
 use std::time::Instant;
@@ -46,8 +46,8 @@ const HAND_OFFSET: [f64; 3] = [0.06, 0.0, -0.04];
 /// Iterations reported per run.
 const ITERATIONS: usize = 10;
 
-/// Gain of the posture behaviour: `z = −2·gain·(q − q_start)`, so 0.5 asks for the whole way
-/// back to the start posture in each iteration's remaining null space.
+/// Default gain of the posture behaviour: `z = −2·gain·(q − q_start)`, so 0.5 asks for the
+/// whole way back to the start posture in each iteration's remaining null space.
 const POSTURE_GAIN: f64 = 0.5;
 
 struct Errors {
@@ -106,11 +106,15 @@ fn run() -> Result<(), String> {
     let mut path =
         concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/models/robotis_op3/bench/op3_bench.xml").to_string();
     let mut runs = 2000usize;
+    let mut posture_gain = POSTURE_GAIN;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         if a == "--runs" {
             let v = args.next().ok_or("--runs needs a number")?;
             runs = v.parse().map_err(|e| format!("--runs `{v}`: {e}"))?;
+        } else if a == "--posture-gain" {
+            let v = args.next().ok_or("--posture-gain needs a number")?;
+            posture_gain = v.parse().map_err(|e| format!("--posture-gain `{v}`: {e}"))?;
         } else {
             path = a;
         }
@@ -152,7 +156,7 @@ fn run() -> Result<(), String> {
         max_angular_step: 10.0,
         ..SolverParams::default()
     };
-    let posture = Behaviour::posture(POSTURE_GAIN, q0.clone());
+    let posture = Behaviour::posture(posture_gain, q0.clone());
     let mut solver = Solver::new(&model, levels, vec![posture], params).map_err(|e| e.to_string())?;
     let problem = Problem { hand_frame, left_foot, right_foot, hand_target, com_start, left_start, right_start };
     let start_errors = problem.errors(&model, &mut data, &q0);
@@ -225,7 +229,7 @@ fn run() -> Result<(), String> {
     );
     println!("  \"start_hand_error\": {:.6e},", start_errors.hand);
     println!("  \"start_foot_error\": {:.6e},", start_errors.left_foot_position.max(start_errors.right_foot_position));
-    println!("  \"posture_gain\": {POSTURE_GAIN},");
+    println!("  \"posture_gain\": {posture_gain},");
     println!("  \"iterations\": [");
     println!("{}", per_k.join(",\n"));
     println!("  ],");
