@@ -138,3 +138,17 @@ def test_bulk_read_of_different_blocks(link):
     ok(reader.txRxPacket())
     assert reader.getData(3, ADDR_GOAL_POSITION, 4) == 2222
     assert reader.getData(1, ADDR_TORQUE_ENABLE, 1) in (0, 1)
+
+
+def test_aplomb_scan_lists_the_emulated_servos(emulator, aplomb_bin):
+    """`aplomb scan --port PTY` finds what the SDK finds (broadcast ping, model names)."""
+    result = subprocess.run(
+        [str(aplomb_bin), "scan", "--port", emulator, "--baud", "1000000"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    )
+    lines = [line.split() for line in result.stdout.splitlines() if line.strip().startswith("id ")]
+    assert [int(line[1]) for line in lines] == IDS, result.stdout
+    assert all("XM430-W350" in line for line in lines), result.stdout

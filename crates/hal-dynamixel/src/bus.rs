@@ -133,6 +133,14 @@ pub const STATE_LEN: u16 = STATE_SOURCES.len() as u16;
 /// [`STATE_SOURCES`] block from every servo; [`write_targets`](ServoBus::write_targets) is
 /// one Sync Write of Goal Position (and Profile Velocity when a command sets a speed limit).
 /// Neither allocates.
+///
+/// ## Limitations
+/// - [`ServoCommand::torque_limit`] is not applied yet (it would need Goal Current, 102, in
+///   current-based position mode: a second Sync Write block).
+/// - A non-finite goal keeps the servo's previous goal; goals are clamped to 0–4095 pulses in
+///   position mode and ±1,048,575 in the extended modes.
+/// - Every servo of one bus must keep its indirect data at the same address (X430/X540 at
+///   224, XL330 at 208): one Sync Read cannot cover both; put them on separate buses.
 pub struct DynamixelBus<T = SerialTransport> {
     link: Link<T>,
     servos: Vec<ServoConfig>,
@@ -142,6 +150,7 @@ pub struct DynamixelBus<T = SerialTransport> {
     state_address: u16,
     position_range: (f64, f64),
     profile_velocity: Vec<u32>,
+    last_goal: Vec<i32>,
     torque_enabled: Vec<bool>,
 }
 
@@ -197,6 +206,7 @@ impl<T: Transport> DynamixelBus<T> {
             ids: config.servos.iter().map(|s| s.id as ServoId).collect(),
             raw_ids: config.servos.iter().map(|s| s.id).collect(),
             profile_velocity: vec![0; config.servos.len()],
+            last_goal: vec![0; config.servos.len()],
             torque_enabled: vec![false; config.servos.len()],
             servos: config.servos,
             read_mode: config.read_mode,
@@ -249,6 +259,9 @@ impl<T: Transport> DynamixelBus<T> {
         let mut velocity = [0u8; 4];
         self.retried(|link| link.read(servo.id, addr::PROFILE_VELOCITY, &mut velocity))?;
         self.profile_velocity[k] = u32::from_le_bytes(velocity);
+        let mut position = [0u8; 4];
+        self.retried(|link| link.read(servo.id, addr::PRESENT_POSITION, &mut position))?;
+        self.last_goal[k] = i32::from_le_bytes(position);
         Ok(())
     }
 
@@ -354,18 +367,24 @@ impl<T: Transport> ServoBus for DynamixelBus<T> {
     fn write_targets(&mut self, targets: &[ServoCommand]) -> Result<(), Error> {
         assert_eq!(targets.len(), self.servos.len(), "write_targets: one target per servo");
         let (low, high) = self.position_range;
-        let servos = &self.servos;
-        let goal = |k: usize| (servos[k].calibration.to_pulses(targets[k].position)).clamp(low, high) as i32;
+        // A non-finite target keeps the previous goal rather than sending the servo to a limit.
+        for (k, target) in targets.iter().enumerate() {
+            if target.position.is_finite() {
+                self.last_goal[k] = self.servos[k].calibration.to_pulses(target.position).clamp(low, high) as i32;
+            }
+        }
+        let last_goal = &self.last_goal;
+        let goal = |k: usize| last_goal[k];
         if targets.iter().all(|t| t.velocity_limit.is_none()) {
             return self.link.sync_write(addr::GOAL_POSITION, 4, &self.raw_ids, |k, data| {
                 data.copy_from_slice(&goal(k).to_le_bytes());
             });
         }
         for (k, target) in targets.iter().enumerate() {
-            if let Some(limit) = target.velocity_limit {
-                let c = &servos[k].calibration;
-                let units = (limit.abs() * c.gear_ratio.abs() / RAD_S_PER_VELOCITY_UNIT).ceil();
-                self.profile_velocity[k] = units.clamp(1.0, servos[k].model.velocity_limit as f64) as u32;
+            if let Some(limit) = target.velocity_limit.filter(|v| v.is_finite() && *v > 0.0) {
+                let servo = &self.servos[k];
+                let units = (limit * servo.calibration.gear_ratio.abs() / RAD_S_PER_VELOCITY_UNIT).ceil();
+                self.profile_velocity[k] = units.clamp(1.0, servo.model.velocity_limit as f64) as u32;
             }
         }
         let profile = &self.profile_velocity;

@@ -77,3 +77,6 @@ pub use error::{fault_flags, Error};
 pub use link::{Link, LinkConfig, LinkStats, SlotResult};
 pub use multibus::MultiBus;
 pub use transport::{SerialTransport, Transport};
+
+/// The serial-port crate this backend is built on, for port listing by callers.
+pub use serialport;

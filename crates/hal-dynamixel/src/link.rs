@@ -48,8 +48,10 @@ pub struct LinkStats {
     pub checksum_errors: u64,
     /// Bytes dropped while looking for a header.
     pub garbage_bytes: u64,
-    /// Bytes that arrived after their transaction had stopped waiting (replies later than
-    /// the reply timeout: raise it, or lower the adapter's latency timer).
+    /// Bytes that arrived after their transaction had stopped waiting, or beyond the replies
+    /// a group read expected (replies later than the reply timeout: raise it, or lower the
+    /// adapter's latency timer). Protocol 2.0 has no sequence numbers: a reply this late may
+    /// have been taken for the next transaction's.
     pub late_bytes: u64,
     /// Bytes sent.
     pub bytes_sent: u64,
@@ -419,6 +421,12 @@ impl<T: Transport> Link<T> {
                 }
             }
         }
+        // Bytes beyond the replies expected (a late reply to an earlier transaction, or a
+        // second copy) are counted, not parsed.
+        if !partial {
+            self.stats.late_bytes += (self.rx_end - self.rx_start) as u64;
+            self.rx_start = self.rx_end;
+        }
         // Whoever did not answer: the first of them timed out mid-reply if bytes were left.
         for k in 0..ids.len() {
             if !done[k] {
@@ -518,7 +526,7 @@ impl<T: Transport> Link<T> {
             seen += 1;
         }
         *partial = offset < reply.len() && seen < count;
-        self.rx_start = self.rx_end;
+        self.rx_start = (start + offset).min(self.rx_end);
         Ok(())
     }
 }

@@ -237,9 +237,12 @@ fn no_valid_reading_is_lost(mode: ReadMode, cycles: usize) {
         previous = now;
         record.push(Cycle { readings: out.clone(), sent, late });
     }
-    // Late bytes seen in cycle j belong to cycle j − 1 or j; leave j − 1 … j + 1 out.
+    // Late bytes seen in cycle j belong to cycle j − 1 or j, and an instruction the emulator
+    // handled only after the timeout shows as a cycle in which it sent nothing or twice:
+    // leave j − 1 … j + 1 out.
+    let one_event = |c: &ReplyCounts| c.valid + c.dropped + c.corrupted == 1;
     let mut skip = vec![false; cycles];
-    for j in (0..cycles).filter(|&j| record[j].late) {
+    for j in (0..cycles).filter(|&j| record[j].late || !record[j].sent.iter().all(one_event)) {
         skip[j.saturating_sub(1)..(j + 2).min(cycles)].fill(true);
     }
     let (mut sent_valid, mut dropped, mut corrupted) = (0u64, 0u64, 0u64);
@@ -315,4 +318,16 @@ fn xl430_reports_load_not_current() {
     let state = out[0].unwrap();
     assert_eq!(state.current, None);
     assert!(state.torque.is_some());
+}
+
+#[test]
+fn a_non_finite_target_keeps_the_previous_goal() {
+    let server = serve(&[1, 2], Model::XM430_W350);
+    let mut bus = open(&server, &[1, 2], Model::XM430_W350, ReadMode::FastSyncRead);
+    bus.write_targets(&[ServoCommand::position(0.2), ServoCommand::position(0.0)]).unwrap();
+    bus.write_targets(&[ServoCommand::position(f64::NAN), ServoCommand::position(f64::INFINITY)]).unwrap();
+    bus.ping(1).unwrap();
+    let emulator = server.emulator().lock().unwrap();
+    assert_eq!(emulator.goal_position(1), Some(2048 + (0.2 / RAD_PER_PULSE).round() as i32));
+    assert_eq!(emulator.goal_position(2), Some(2048));
 }
