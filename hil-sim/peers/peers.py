@@ -181,7 +181,10 @@ def run_pink(p: Problem, runs: int, posture_weight: float) -> dict:
     com = ComTask(cost=[COM_WEIGHT, COM_WEIGHT, 0.0])
     com.set_target(p.com_start)
     hand = FrameTask("r_hand", position_cost=HAND_WEIGHT, orientation_cost=0.0)
-    hand.set_target(pin.SE3(np.eye(3), p.hand_target))
+    # the target keeps the hand's start rotation: the task error is the linear part of the
+    # SE(3) log, which an unrelated target rotation would couple to the rotation error
+    hand_rotation = conf.get_transform_frame_to_world("r_hand").rotation.copy()
+    hand.set_target(pin.SE3(hand_rotation, p.hand_target))
     posture = PostureTask(cost=posture_weight)
     posture.set_target(q0)
     tasks = [com, hand, posture]
@@ -223,7 +226,9 @@ def run_mink(p: Problem, runs: int, posture_weight: float) -> dict:
     com = mink.ComTask(cost=[COM_WEIGHT, COM_WEIGHT, 0.0])
     com.set_target(p.com_start)
     hand = mink.FrameTask("r_hand", "site", position_cost=HAND_WEIGHT, orientation_cost=0.0)
-    hand.set_target(mink.SE3.from_translation(p.hand_target))
+    # the hand's start rotation, as for Pink
+    hand_rotation = conf.get_transform_frame_to_world("r_hand", "site").rotation()
+    hand.set_target(mink.SE3.from_rotation_and_translation(hand_rotation, p.hand_target))
     posture = mink.PostureTask(model, cost=posture_weight)
     posture.set_target(q0)
     tasks = [com, hand, posture]
