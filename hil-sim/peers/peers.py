@@ -9,9 +9,10 @@ model (both feet are equality constraints — PlaCo "hard" frame tasks, mink and
 `constraints=` — the CoM x, y and the hand position are weighted costs, and posture
 regularisation towards the start posture has weight 1e-3), then integrates the full step
 (dt = 1) and updates its kinematics. Times are medians over many 10-iteration runs from
-the same start, the reset excluded.
+the same start, the reset excluded. Each peer also runs with the other library's weight
+convention (PlaCo weighs ‖e‖² by `weight`, mink and Pink by cost²) unless --no-equivalents.
 
-    python peers.py AP_JSON [--runs N] [--json OUT]
+    python peers.py AP_JSON [--aplomb-variant AP_JSON2 ...] [--runs N] [--json OUT]
 """
 
 from __future__ import annotations
@@ -78,7 +79,7 @@ class Problem:
             "right_foot_angle": angle(self.right[0], right[0]),
         }
 
-    def check_start(self, name: str, e: dict, hand) -> None:
+    def check_start(self, name: str, e: dict, hand) -> float:
         """The peer's start placements must be aplomb's."""
         d = float(np.linalg.norm(np.asarray(hand) - self.hand_start))
         worst = max(d, e["left_foot_error"], e["right_foot_error"], abs(e["com_xy_error"]))
