@@ -226,9 +226,86 @@ pub trait SlcanPort: Read + Write {
     fn set_read_timeout(&mut self, timeout: Duration) -> std::io::Result<()>;
 }
 
-impl SlcanPort for serialport::TTYPort {
+/// A serial port opened and configured by `serialport`, read and written with `poll(2)`,
+/// `read(2)` and `write(2)` directly: `serialport`'s own `Read` builds a boxed error on every
+/// timeout, which would allocate in the control loop.
+pub struct SerialLine {
+    port: serialport::TTYPort,
+    timeout: Duration,
+}
+
+impl SerialLine {
+    /// Opens `path` at `baud` in raw mode (8N1, no flow control).
+    pub fn open(path: &str, baud: u32) -> Result<Self, TransportError> {
+        let port = serialport::new(path, baud)
+            .timeout(Duration::from_millis(10))
+            .open_native()
+            .map_err(|e| TransportError::Open { interface: path.into(), source: e.into() })?;
+        Ok(Self { port, timeout: Duration::from_millis(10) })
+    }
+
+    fn fd(&self) -> std::os::fd::RawFd {
+        std::os::fd::AsRawFd::as_raw_fd(&self.port)
+    }
+
+    /// Waits until the port is ready for `events`; `false` on timeout.
+    fn wait(&self, events: libc::c_short, timeout: Duration) -> std::io::Result<bool> {
+        let mut pollfd = libc::pollfd { fd: self.fd(), events, revents: 0 };
+        let spec = libc::timespec {
+            tv_sec: timeout.as_secs().min(i32::MAX as u64) as libc::time_t,
+            tv_nsec: timeout.subsec_nanos() as libc::c_long,
+        };
+        // SAFETY: one valid pollfd, a valid timespec, no signal mask.
+        match unsafe { libc::ppoll(&mut pollfd, 1, &spec, std::ptr::null()) } {
+            n if n < 0 => Err(std::io::Error::last_os_error()),
+            0 => Ok(false),
+            _ if pollfd.revents & (libc::POLLHUP | libc::POLLERR | libc::POLLNVAL) != 0
+                && pollfd.revents & events == 0 =>
+            {
+                Err(std::io::ErrorKind::BrokenPipe.into())
+            }
+            _ => Ok(true),
+        }
+    }
+}
+
+impl Read for SerialLine {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        if !self.wait(libc::POLLIN, self.timeout)? {
+            return Err(std::io::ErrorKind::TimedOut.into());
+        }
+        // SAFETY: buf is writable for its length.
+        let n = unsafe { libc::read(self.fd(), buf.as_mut_ptr().cast(), buf.len()) };
+        if n < 0 {
+            Err(std::io::Error::last_os_error())
+        } else {
+            Ok(n as usize)
+        }
+    }
+}
+
+impl Write for SerialLine {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        if !self.wait(libc::POLLOUT, Duration::from_millis(100))? {
+            return Err(std::io::ErrorKind::TimedOut.into());
+        }
+        // SAFETY: buf is readable for its length.
+        let n = unsafe { libc::write(self.fd(), buf.as_ptr().cast(), buf.len()) };
+        if n < 0 {
+            Err(std::io::Error::last_os_error())
+        } else {
+            Ok(n as usize)
+        }
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl SlcanPort for SerialLine {
     fn set_read_timeout(&mut self, timeout: Duration) -> std::io::Result<()> {
-        serialport::SerialPort::set_timeout(self, timeout).map_err(std::io::Error::from)
+        self.timeout = timeout;
+        Ok(())
     }
 }
 
@@ -244,7 +321,7 @@ pub struct SlcanStats {
 }
 
 /// An open slcan adapter.
-pub struct SlcanTransport<P: SlcanPort = serialport::TTYPort> {
+pub struct SlcanTransport<P: SlcanPort = SerialLine> {
     port: P,
     rx: [u8; 256],
     start: usize,
@@ -259,14 +336,11 @@ enum Token {
     Bell,
 }
 
-impl SlcanTransport<serialport::TTYPort> {
+impl SlcanTransport<SerialLine> {
     /// Opens the port, sets the bitrate and opens the CAN channel (`C`, `Sn`, [`Z1`], `O`).
     pub fn open(config: &SlcanConfig) -> Result<Self, TransportError> {
         let command = bitrate_command(config.bitrate, config.s7_bitrate)?;
-        let port = serialport::new(&config.port, config.serial_baud)
-            .timeout(Duration::from_millis(10))
-            .open_native()
-            .map_err(|e| TransportError::Open { interface: config.port.clone(), source: e.into() })?;
+        let port = SerialLine::open(&config.port, config.serial_baud)?;
         Self::start(port, command, config)
     }
 }
