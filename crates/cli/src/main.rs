@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand};
 
+mod check;
 mod ik;
 mod kinematics;
 mod scan;
@@ -16,6 +17,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Validate robot files and print their tree, dof, mass, buses and null-space dimensions.
+    Check(check::Args),
     /// Forward kinematics, Jacobians and centre of mass of a robot at given configurations, as JSON.
     Kinematics(kinematics::Args),
     /// Solve a task set with the cascaded IK solver and print the result as JSON.
@@ -26,6 +29,7 @@ enum Command {
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
+        Command::Check(args) => check::run(args),
         Command::Kinematics(args) => kinematics::run(args),
         Command::Ik(args) => ik::run(args),
         Command::Scan(args) => scan::run(args),

@@ -1,0 +1,726 @@
+//! The controller: one tick = sense → estimate → solve → act.
+
+use std::time::Instant;
+
+use aplomb_balance::SupportPolygon;
+use aplomb_hal::{ContactSet, ErrorKind, ServoCommand, ServoReading};
+use aplomb_ik::{Axes, Behaviour, Cascade, Solver, SolverParams, Status, Task};
+use aplomb_model::{center_of_mass, forward_kinematics, gravity_torques, set_support, BodyId, Data, Model, GRAVITY};
+use nalgebra::{Vector2, Vector3};
+
+use crate::bus::Bus;
+use crate::params::{ControlParams, FaultPolicy};
+use crate::record::{Event, HoldReason, Mode, TickRecord};
+
+/// Where one joint's servo sits: bus index, slot on that bus, and its stiffness.
+///
+/// Calibration (zero offset, direction, gear ratio) belongs to the backend, which is built
+/// from the robot file's servo map and reports joint radians; the controller only routes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JointServo {
+    /// Index into the bus list passed to [`Controller::tick`].
+    pub bus: usize,
+    /// Slot of the servo on that bus (its index in `servo_ids()`).
+    pub slot: usize,
+    /// Position gain of the servo in N·m/rad, for sag compensation; `None` when unknown.
+    pub stiffness: Option<f64>,
+}
+
+/// A sole: a polygon fixed on a foot body.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Sole {
+    /// The foot body.
+    pub body: BodyId,
+    /// Vertices in the body frame, m.
+    pub vertices: Vec<Vector3<f64>>,
+}
+
+/// A way of standing: which body is fixed in the world (the root of the tree), which other
+/// bodies are held at their pose at top priority (the other foot in double support) and
+/// which soles carry the weight.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Stance {
+    /// Name for reports ("double", "right", …).
+    pub name: String,
+    /// The body fixed in the world.
+    pub root: BodyId,
+    /// Bodies held at their pose (6-D task, top level).
+    pub held: Vec<BodyId>,
+    /// Indices into [`ControllerSpec::soles`] of the soles in support.
+    pub soles: Vec<usize>,
+}
+
+/// A point effector the tasks can move (a hand, a tool point).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Effector {
+    /// Name for reports.
+    pub name: String,
+    /// The body it is fixed on.
+    pub body: BodyId,
+    /// The point in the body frame, m.
+    pub point: Vector3<f64>,
+}
+
+/// Everything a controller is built from.
+#[derive(Clone, Debug)]
+pub struct ControllerSpec {
+    /// The servo of each joint (nq).
+    pub joints: Vec<JointServo>,
+    /// The number of servos on each bus, in bus order.
+    pub bus_sizes: Vec<usize>,
+    /// Soles of the feet (may be empty for an arm).
+    pub soles: Vec<Sole>,
+    /// Ways of standing; the first is active at start. An arm has one stance rooted at its base.
+    pub stances: Vec<Stance>,
+    /// Effectors the reach tasks move.
+    pub effectors: Vec<Effector>,
+    /// Rest posture (nq), also the initial posture reference.
+    pub rest: Vec<f64>,
+    /// Whether the centre of mass is controlled (humanoids) or not (arms).
+    pub balance: bool,
+    /// Parameters.
+    pub params: ControlParams,
+}
+
+/// Why a controller cannot be built.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ControlError {
+    /// The spec does not fit the model.
+    #[error("controller spec: {0}")]
+    Spec(String),
+    /// A solver could not be built.
+    #[error("solver for stance `{stance}`: {message}")]
+    Solver {
+        /// The stance.
+        stance: String,
+        /// The solver's message.
+        message: String,
+    },
+}
+
+/// Per stance: the two orderings of the same levels.
+#[derive(Clone, Debug)]
+struct StanceSolvers {
+    /// eq. 16: held > reach > centre of mass.
+    reach_first: Solver,
+    /// eq. 17: held > centre of mass > reach.
+    com_first: Solver,
+    held_level: Option<usize>,
+}
+
+/// The synchronous controller. Build it once; call [`tick`](Self::tick) at a fixed rate.
+/// Nothing allocates inside a tick.
+#[derive(Debug)]
+pub struct Controller {
+    model: Model,
+    data: Data,
+    spec: ControllerSpec,
+    solvers: Vec<StanceSolvers>,
+    stance: usize,
+    polygon: SupportPolygon,
+    readings: Vec<Vec<ServoReading>>,
+    commands: Vec<Vec<ServoCommand>>,
+    bus_errors: Vec<u32>,
+    q_meas: Vec<f64>,
+    fresh_at: Vec<f64>,
+    q_ik: Vec<f64>,
+    q_cmd: Vec<f64>,
+    q_from: Vec<f64>,
+    tau: Vec<f64>,
+    targets: Vec<Option<Vector3<f64>>>,
+    com_target: Option<Vector2<f64>>,
+    mode: Mode,
+    mode_since: f64,
+    last_tick: Option<f64>,
+    guard_active: bool,
+    guard_forced: Option<bool>,
+    policy_reason: Option<HoldReason>,
+    ticks: u64,
+    torque_off_sent: bool,
+    record: TickRecord,
+}
+
+const HOLD_ORIENTATION: Axes = Axes::ALL;
+
+impl Controller {
+    /// Builds the controller: checks the spec against the model and sizes every buffer.
+    pub fn new(model: Model, spec: ControllerSpec) -> Result<Self, ControlError> {
+        let nq = model.nq;
+        let bad = |m: String| Err(ControlError::Spec(m));
+        if spec.joints.len() != nq {
+            return bad(format!("{} joint servos for a model of nq = {nq}", spec.joints.len()));
+        }
+        if spec.rest.len() != nq {
+            return bad(format!("rest posture has {} entries, nq = {nq}", spec.rest.len()));
+        }
+        let mut taken = vec![Vec::new(); spec.bus_sizes.len()];
+        for (j, js) in spec.joints.iter().enumerate() {
+            let name = &model.joint_name[j];
+            let Some(size) = spec.bus_sizes.get(js.bus) else {
+                return bad(format!("joint `{name}`: bus {} does not exist ({} buses)", js.bus, spec.bus_sizes.len()));
+            };
+            if js.slot >= *size {
+                return bad(format!("joint `{name}`: slot {} on bus {} of {size} servos", js.slot, js.bus));
+            }
+            if taken[js.bus].contains(&js.slot) {
+                return bad(format!("joint `{name}`: slot {} on bus {} is already another joint's", js.slot, js.bus));
+            }
+            taken[js.bus].push(js.slot);
+            if let Some(k) = js.stiffness {
+                if !(k.is_finite() && k > 0.0) {
+                    return bad(format!("joint `{name}`: servo stiffness must be > 0, found {k}"));
+                }
+            }
+        }
+        if spec.stances.is_empty() {
+            return bad("at least one stance is needed (an arm: one rooted at its base)".into());
+        }
+        for stance in &spec.stances {
+            for &s in &stance.soles {
+                if s >= spec.soles.len() {
+                    return bad(format!("stance `{}`: sole {s} does not exist", stance.name));
+                }
+            }
+        }
+        for (j, &r) in spec.rest.iter().enumerate() {
+            let [lo, hi] = model.joint_limits[j];
+            if !(r.is_finite() && r >= lo && r <= hi) {
+                return bad(format!("rest posture of `{}` is {r}, outside [{lo}, {hi}]", model.joint_name[j]));
+            }
+        }
+
+        let mut solvers = Vec::with_capacity(spec.stances.len());
+        for stance in &spec.stances {
+            let build = |order_com_first: bool| -> Result<(Solver, Option<usize>), ControlError> {
+                let mut levels: Vec<Vec<Task>> = Vec::new();
+                let mut held_level = None;
+                if !stance.held.is_empty() {
+                    held_level = Some(levels.len());
+                    levels.push(
+                        stance
+                            .held
+                            .iter()
+                            .map(|&b| {
+                                Task::pose(b, Vector3::zeros(), Vector3::zeros(), nalgebra::Matrix3::identity())
+                                    .with_axes(HOLD_ORIENTATION)
+                            })
+                            .collect(),
+                    );
+                }
+                let reach: Vec<Task> = spec
+                    .effectors
+                    .iter()
+                    .map(|e| Task::position(e.body, e.point, Vector3::zeros()).with_weight(0.0))
+                    .collect();
+                let com =
+                    vec![Task::center_of_mass(Axes::parse_linear("xy").unwrap_or(Axes::LINEAR), Vector3::zeros())];
+                match (spec.balance, order_com_first) {
+                    (true, true) => levels.extend([com, reach]),
+                    (true, false) => levels.extend([reach, com]),
+                    (false, _) => levels.push(reach),
+                }
+                let params = SolverParams {
+                    max_iterations: spec.params.iterations_per_tick,
+                    cascade: Cascade::Compensated,
+                    ..SolverParams::default()
+                };
+                let posture = Behaviour::posture(spec.params.posture_gain, spec.rest.clone());
+                let solver = Solver::new(&model, levels, vec![posture], params)
+                    .map_err(|e| ControlError::Solver { stance: stance.name.clone(), message: e.to_string() })?;
+                Ok((solver, held_level))
+            };
+            let (reach_first, held_level) = build(false)?;
+            let (com_first, _) = build(true)?;
+            solvers.push(StanceSolvers { reach_first, com_first, held_level });
+        }
+
+        let nlevels = solvers.iter().map(|s| s.reach_first.nlevels()).max().unwrap_or(0);
+        let record = TickRecord::new(nq, spec.effectors.len(), nlevels);
+        Ok(Self {
+            data: Data::new(&model),
+            readings: spec.bus_sizes.iter().map(|&n| vec![Err(ErrorKind::NoResponse); n]).collect(),
+            commands: spec.bus_sizes.iter().map(|&n| vec![ServoCommand::default(); n]).collect(),
+            bus_errors: vec![0; spec.bus_sizes.len()],
+            q_meas: vec![0.0; nq],
+            fresh_at: vec![f64::NEG_INFINITY; nq],
+            q_ik: vec![0.0; nq],
+            q_cmd: vec![0.0; nq],
+            q_from: vec![0.0; nq],
+            tau: vec![0.0; nq],
+            targets: vec![None; spec.effectors.len()],
+            com_target: None,
+            mode: Mode::WaitingForStates,
+            mode_since: 0.0,
+            last_tick: None,
+            guard_active: false,
+            guard_forced: None,
+            policy_reason: None,
+            ticks: 0,
+            torque_off_sent: false,
+            polygon: SupportPolygon::new(),
+            solvers,
+            stance: 0,
+            model,
+            spec,
+            record,
+        })
+    }
+
+    /// The model the controller was built for.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// The spec the controller was built from.
+    pub fn spec(&self) -> &ControllerSpec {
+        &self.spec
+    }
+
+    /// The current mode.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// Kinematics at the last measured posture (world frame, support fixed).
+    pub fn data(&self) -> &Data {
+        &self.data
+    }
+
+    /// The last tick's record.
+    pub fn record(&self) -> &TickRecord {
+        &self.record
+    }
+
+    /// Sets (or clears, with `None`) the target of effector `index`, world frame, m.
+    pub fn set_effector_target(&mut self, index: usize, target: Option<Vector3<f64>>) {
+        if let Some(slot) = self.targets.get_mut(index) {
+            *slot = target.filter(|t| t.iter().all(|x| x.is_finite()));
+        }
+    }
+
+    /// Sets the horizontal centre-of-mass target (world frame, m); `None` puts it at the centre
+    /// of the support polygon.
+    pub fn set_com_target(&mut self, target: Option<Vector2<f64>>) {
+        self.com_target = target.filter(|t| t.iter().all(|x| x.is_finite()));
+    }
+
+    /// Sets the reference posture of the null-space attraction (nq). Entries outside the joint
+    /// ranges are clamped; non-finite ones keep the previous reference.
+    pub fn set_posture(&mut self, posture: &[f64]) {
+        for stance in &mut self.solvers {
+            for solver in [&mut stance.reach_first, &mut stance.com_first] {
+                if let Behaviour::Posture { target, .. } = solver.behaviour_mut(0) {
+                    for (j, (t, &p)) in target.iter_mut().zip(posture).enumerate() {
+                        let [lo, hi] = self.model.joint_limits[j];
+                        if p.is_finite() {
+                            *t = p.clamp(lo, hi);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Forces the balance guard on or off (`Some`), or lets the margin decide (`None`).
+    pub fn force_guard(&mut self, forced: Option<bool>) {
+        self.guard_forced = forced;
+    }
+
+    /// Index of the active stance.
+    pub fn stance(&self) -> usize {
+        self.stance
+    }
+
+    /// Switches to stance `index`: its root is fixed where the last measured posture puts it,
+    /// its held bodies are held where they are. Allocates nothing. Returns `false` for an
+    /// unknown stance.
+    pub fn set_stance(&mut self, index: usize) -> bool {
+        if index >= self.spec.stances.len() {
+            return false;
+        }
+        self.stance = index;
+        self.fix_stance_here();
+        self.push_event(Event::StanceChanged { stance: index });
+        true
+    }
+
+    fn fix_stance_here(&mut self) {
+        let stance = &self.spec.stances[self.stance];
+        let root = stance.root;
+        // measured pose of the root in the current world frame
+        let pose = (root, self.data.body_rotation[root], self.data.body_position[root]);
+        set_support(&self.model, &mut self.data, Some(pose));
+        let solvers = &mut self.solvers[self.stance];
+        if let Some(level) = solvers.held_level {
+            for (k, &body) in stance.held.iter().enumerate() {
+                let (r, p) = (self.data.body_rotation[body], self.data.body_position[body]);
+                for solver in [&mut solvers.reach_first, &mut solvers.com_first] {
+                    if let aplomb_ik::TaskKind::Frame { target_position, target_rotation, .. } =
+                        &mut solver.task_mut(level, k).kind
+                    {
+                        *target_position = p;
+                        *target_rotation = r;
+                    }
+                }
+            }
+        }
+    }
+
+    fn push_event(&mut self, event: Event) {
+        self.record.push_event(event);
+    }
+
+    fn enter(&mut self, mode: Mode, now: f64) {
+        if mode != self.mode {
+            self.mode = mode;
+            self.mode_since = now;
+            self.q_from.copy_from_slice(&self.q_cmd);
+            self.push_event(Event::ModeChanged { mode });
+        }
+    }
+
+    fn start_policy(&mut self, reason: HoldReason, now: f64) {
+        if self.policy_reason.is_some() {
+            return;
+        }
+        self.policy_reason = Some(reason);
+        self.push_event(Event::PolicyStarted { reason });
+        match self.spec.params.safety.fault_policy {
+            FaultPolicy::HoldOthers => self.enter(Mode::Holding(reason), now),
+            FaultPolicy::RampToRestThenTorqueOff => self.enter(Mode::RampingToRest(reason), now),
+        }
+    }
+
+    /// Asks for the safe stop (Ctrl-C, SIGTERM, end of a run): ramp to rest and torque off,
+    /// or hold, as the fault policy says.
+    pub fn request_stop(&mut self, now: f64) {
+        self.start_policy(HoldReason::StopRequested, now);
+    }
+
+    /// `true` once the torque-off step of the policy has run.
+    pub fn is_torque_off(&self) -> bool {
+        matches!(self.mode, Mode::TorqueOff(_))
+    }
+
+    /// One control tick at time `now` (s, monotonic): reads every bus, estimates from the
+    /// measured joints, solves, limits and writes the commands. `contacts`, when given and not
+    /// empty, are the measured ground contacts; otherwise the stance's soles at their measured
+    /// pose make the support polygon.
+    pub fn tick(&mut self, buses: &mut [&mut dyn Bus], contacts: Option<&ContactSet>, now: f64) -> &TickRecord {
+        let started = Instant::now();
+        let nq = self.model.nq;
+        debug_assert_eq!(buses.len(), self.readings.len());
+        self.record.begin(self.ticks, now);
+        self.ticks += 1;
+        let dt = self.last_tick.map_or(0.0, |t| (now - t).max(0.0));
+        self.last_tick = Some(now);
+        let safety = self.spec.params.safety.clone_small();
+
+        // sense
+        for (b, bus) in buses.iter_mut().enumerate() {
+            match bus.read_states(&mut self.readings[b]) {
+                Ok(()) => self.bus_errors[b] = 0,
+                Err(kind) => {
+                    self.bus_errors[b] += 1;
+                    self.readings[b].fill(Err(kind));
+                    self.record.push_event(Event::BusError { bus: b, kind });
+                }
+            }
+        }
+        let mut fault = None;
+        for j in 0..nq {
+            let js = self.spec.joints[j];
+            match self.readings[js.bus][js.slot] {
+                Ok(state) if state.position.is_finite() => {
+                    self.q_meas[j] = state.position;
+                    self.fresh_at[j] = now;
+                    self.record.joint_error[j] = None;
+                    if !state.fault.is_empty() {
+                        self.record.push_event(Event::ServoFault { joint: j, flags: state.fault });
+                        fault.get_or_insert(HoldReason::ServoFault { joint: j, flags: state.fault });
+                    }
+                }
+                Ok(_) => {
+                    self.record.joint_error[j] = Some(ErrorKind::Protocol);
+                    self.record.push_event(Event::ServoError { joint: j, kind: ErrorKind::Protocol });
+                }
+                Err(kind) => {
+                    self.record.joint_error[j] = Some(kind);
+                    self.record.push_event(Event::ServoError { joint: j, kind });
+                }
+            }
+        }
+        if let Some(b) = self.bus_errors.iter().position(|&n| n >= safety.max_bus_errors) {
+            fault.get_or_insert(HoldReason::BusErrors { bus: b });
+        }
+        if let Some(reason) = fault {
+            self.start_policy(reason, now);
+        }
+        let stale = (0..nq).find(|&j| now - self.fresh_at[j] > safety.stale_timeout);
+
+        // first complete reading: the controller starts from the measured pose
+        if self.mode == Mode::WaitingForStates {
+            if stale.is_some() {
+                self.record.mode = self.mode;
+                self.record.compute_time = started.elapsed().as_secs_f64();
+                return &self.record;
+            }
+            self.q_cmd.copy_from_slice(&self.q_meas);
+            forward_kinematics(&self.model, &mut self.data, &self.q_meas);
+            self.fix_stance_here();
+            self.enter(Mode::SoftStart, now);
+        }
+
+        // estimate, from the measured joints
+        forward_kinematics(&self.model, &mut self.data, &self.q_meas);
+        center_of_mass(&self.model, &mut self.data);
+        gravity_torques(&self.model, &self.data, &GRAVITY, &mut self.tau);
+        self.polygon.clear();
+        let measured = contacts.filter(|c| !c.is_empty());
+        if let Some(contacts) = measured {
+            for c in contacts.as_slice() {
+                self.polygon.add_point(&Vector3::from(c.position));
+            }
+        } else {
+            for &s in &self.spec.stances[self.stance].soles {
+                let sole = &self.spec.soles[s];
+                let (r, p) = (self.data.body_rotation[sole.body], self.data.body_position[sole.body]);
+                for v in &sole.vertices {
+                    self.polygon.add_point(&(r * v + p));
+                }
+            }
+        }
+        self.polygon.build();
+        let balance = self.polygon.margin(&self.data.com);
+        self.record.set_estimate(&self.data.com, &balance, self.polygon.hull(), measured.is_some());
+
+        // balance guard, with hysteresis; every switch is logged
+        if self.spec.balance {
+            let guard = &self.spec.params.guard;
+            let want = match self.guard_forced {
+                Some(forced) => forced,
+                None if !guard.enabled => false,
+                None if self.guard_active => balance.margin < guard.release_margin,
+                None => balance.margin < guard.engage_margin,
+            };
+            if want != self.guard_active {
+                self.guard_active = want;
+                self.record.push_event(if want {
+                    Event::GuardEngaged { margin: balance.margin }
+                } else {
+                    Event::GuardReleased { margin: balance.margin }
+                });
+            }
+        }
+
+        // watchdog: stale states hold the pose until they are fresh again
+        match (self.mode, stale) {
+            (Mode::SoftStart | Mode::Running, Some(j)) => {
+                self.record.push_event(Event::Stale { joint: j });
+                self.enter(Mode::Holding(HoldReason::StaleStates { joint: j }), now);
+            }
+            (Mode::Holding(HoldReason::StaleStates { .. }), None) => self.enter(Mode::Running, now),
+            _ => {}
+        }
+
+        // solve, from the measured joints
+        let mut solved = false;
+        if matches!(self.mode, Mode::SoftStart | Mode::Running) {
+            self.update_task_targets(&balance);
+            self.q_ik.copy_from_slice(&self.q_meas);
+            let solvers = &mut self.solvers[self.stance];
+            let solver = if self.guard_active { &mut solvers.com_first } else { &mut solvers.reach_first };
+            let report = solver.solve(&self.model, &mut self.data, &mut self.q_ik);
+            self.record
+                .set_solve(&report, solver_levels_reach(self.spec.balance, self.guard_active, solvers.held_level));
+            solved = report.status != Status::Infeasible || report.iterations > 0;
+            if self.q_ik.iter().any(|x| !x.is_finite()) {
+                self.record.push_event(Event::NonFinite);
+                solved = false;
+            }
+            // leave the estimate's kinematics in data
+            forward_kinematics(&self.model, &mut self.data, &self.q_meas);
+            center_of_mass(&self.model, &mut self.data);
+        }
+        for (k, e) in self.spec.effectors.iter().enumerate() {
+            let at = self.data.point_in_world(e.body, &e.point);
+            self.record.reach_error[k] = self.targets[k].map_or(f64::NAN, |t| (t - at).norm());
+        }
+
+        // act: desired command per mode, then the limits
+        let elapsed = now - self.mode_since;
+        let torque_off = match self.mode {
+            Mode::SoftStart | Mode::Running if solved => {
+                let s = if self.mode == Mode::SoftStart {
+                    let s = smoothstep(elapsed / safety.soft_start.max(1e-9));
+                    if s >= 1.0 {
+                        self.enter(Mode::Running, now);
+                    }
+                    s
+                } else {
+                    1.0
+                };
+                for j in 0..nq {
+                    let mut want = self.q_ik[j];
+                    if self.spec.params.sag_compensation {
+                        if let Some(k) = self.spec.joints[j].stiffness {
+                            want += self.tau[j] / k;
+                        }
+                    }
+                    self.record.q_desired[j] = self.q_from[j] + s * (want - self.q_from[j]);
+                }
+                false
+            }
+            Mode::RampingToRest(reason) => {
+                let s = smoothstep(elapsed / safety.rest_ramp.max(1e-9));
+                for j in 0..nq {
+                    self.record.q_desired[j] = self.q_from[j] + s * (self.spec.rest[j] - self.q_from[j]);
+                }
+                if s >= 1.0 {
+                    self.enter(Mode::TorqueOff(reason), now);
+                    true
+                } else {
+                    false
+                }
+            }
+            Mode::TorqueOff(_) => true,
+            _ => {
+                self.record.q_desired.copy_from_slice(&self.q_cmd);
+                false
+            }
+        };
+        let max_step = safety.max_step.min(safety.max_velocity * dt);
+        for j in 0..nq {
+            let [lo, hi] = self.model.joint_limits[j];
+            let (lo, hi) = (lo + safety.limit_margin, hi - safety.limit_margin);
+            let mut q = self.record.q_desired[j];
+            if !q.is_finite() {
+                q = self.q_cmd[j];
+            }
+            if lo <= hi {
+                q = q.clamp(lo, hi);
+            }
+            q = q.clamp(self.q_cmd[j] - max_step, self.q_cmd[j] + max_step);
+            self.q_cmd[j] = q;
+        }
+        if torque_off {
+            if !self.torque_off_sent {
+                for (b, bus) in buses.iter_mut().enumerate() {
+                    if let Err(kind) = bus.set_torque(false) {
+                        self.record.push_event(Event::BusError { bus: b, kind });
+                    }
+                }
+                self.record.push_event(Event::TorqueOff);
+                self.torque_off_sent = true;
+            }
+        } else {
+            for j in 0..nq {
+                let js = self.spec.joints[j];
+                self.commands[js.bus][js.slot] = ServoCommand::position(self.q_cmd[j]);
+            }
+            for (b, bus) in buses.iter_mut().enumerate() {
+                if let Err(kind) = bus.write_targets(&self.commands[b]) {
+                    self.bus_errors[b] += 1;
+                    self.record.push_event(Event::BusError { bus: b, kind });
+                }
+            }
+        }
+        self.record.finish(self.mode, self.guard_active, self.stance, &self.q_meas, &self.q_ik, &self.q_cmd, &self.tau);
+        self.record.compute_time = started.elapsed().as_secs_f64();
+        &self.record
+    }
+
+    fn update_task_targets(&mut self, balance: &aplomb_balance::BalanceReport) {
+        let centre = if balance.vertices > 0 {
+            polygon_centre(self.polygon.hull())
+        } else {
+            Vector2::new(self.data.com.x, self.data.com.y)
+        };
+        let com = self.com_target.unwrap_or(centre);
+        let held = self.solvers[self.stance].held_level.is_some() as usize;
+        let balance_on = self.spec.balance;
+        let targets = &self.targets;
+        let solvers = &mut self.solvers[self.stance];
+        for (solver, com_first) in [(&mut solvers.reach_first, false), (&mut solvers.com_first, true)] {
+            let (reach_level, com_level) = match (balance_on, com_first) {
+                (true, true) => (held + 1, held),
+                (true, false) => (held, held + 1),
+                (false, _) => (held, usize::MAX),
+            };
+            for (k, target) in targets.iter().enumerate() {
+                let task = solver.task_mut(reach_level, k);
+                task.weight = if target.is_some() { 1.0 } else { 0.0 };
+                if let (aplomb_ik::TaskKind::Frame { target_position, .. }, Some(t)) = (&mut task.kind, target) {
+                    *target_position = *t;
+                }
+            }
+            if balance_on {
+                if let aplomb_ik::TaskKind::CenterOfMass { target, .. } = &mut solver.task_mut(com_level, 0).kind {
+                    target.x = com.x;
+                    target.y = com.y;
+                }
+            }
+        }
+    }
+}
+
+/// Index of the reach level in the active solver's residuals.
+fn solver_levels_reach(balance: bool, com_first: bool, held: Option<usize>) -> usize {
+    let base = held.is_some() as usize;
+    if balance && com_first {
+        base + 1
+    } else {
+        base
+    }
+}
+
+/// Vertex mean of a convex polygon's hull (its centre for the symmetric soles of a robot).
+fn polygon_centre(hull: &[[f64; 2]]) -> Vector2<f64> {
+    // area centroid; falls back to the vertex mean for degenerate hulls
+    let n = hull.len();
+    let (mut a, mut cx, mut cy) = (0.0, 0.0, 0.0);
+    for i in 0..n {
+        let (p, q) = (hull[i], hull[(i + 1) % n]);
+        let w = p[0] * q[1] - q[0] * p[1];
+        a += w;
+        cx += (p[0] + q[0]) * w;
+        cy += (p[1] + q[1]) * w;
+    }
+    if a.abs() > 1e-12 {
+        Vector2::new(cx / (3.0 * a), cy / (3.0 * a))
+    } else {
+        let s = hull.iter().fold([0.0, 0.0], |s, p| [s[0] + p[0], s[1] + p[1]]);
+        Vector2::new(s[0] / n as f64, s[1] / n as f64)
+    }
+}
+
+fn smoothstep(x: f64) -> f64 {
+    let x = x.clamp(0.0, 1.0);
+    x * x * (3.0 - 2.0 * x)
+}
+
+/// The safety numbers a tick reads, copied out so the borrow of `spec` ends.
+#[derive(Clone, Copy)]
+struct SafetySnapshot {
+    limit_margin: f64,
+    max_velocity: f64,
+    max_step: f64,
+    soft_start: f64,
+    stale_timeout: f64,
+    max_bus_errors: u32,
+    rest_ramp: f64,
+}
+
+impl crate::params::SafetyParams {
+    fn clone_small(&self) -> SafetySnapshot {
+        SafetySnapshot {
+            limit_margin: self.limit_margin,
+            max_velocity: self.max_velocity,
+            max_step: self.max_step,
+            soft_start: self.soft_start,
+            stale_timeout: self.stale_timeout,
+            max_bus_errors: self.max_bus_errors,
+            rest_ramp: self.rest_ramp,
+        }
+    }
+}

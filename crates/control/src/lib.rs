@@ -1,0 +1,75 @@
+//! The synchronous controller of aplomb.
+//!
+//! One [`Controller::tick`] is sense → estimate → solve → act:
+//! - **sense**: one group read per bus; every servo's reading is fresh data or a recorded
+//!   error, never a stale value taken for fresh;
+//! - **estimate**: forward kinematics and centre of mass from the *measured* joints (never
+//!   from the last command), the support polygon from measured contacts when the backend has
+//!   them, otherwise from the soles of the stance at their measured pose, and the margin;
+//! - **solve**: the priority cascade (held feet > reach > centre of mass, or held feet >
+//!   centre of mass > reach while the balance guard is engaged — the paper's eq. 16 and 17
+//!   orderings) from the measured posture, a few iterations per tick, posture attraction in
+//!   the null space;
+//! - **act**: servo sag compensation (gravity torque at the measured posture divided by the
+//!   servo stiffness), soft start, the fault policy, then the limits every command passes —
+//!   joint range with a margin, a velocity limit, a maximum step per tick, no NaN — and one
+//!   group write per bus.
+//!
+//! It is not a scheduler (that is `aplomb-runtime`, which calls `tick` at a fixed rate), it
+//! names no backend (it drives any [`Bus`], which every `aplomb_hal::ServoBus` is), and it
+//! never allocates inside a tick.
+//!
+//! Calibration (zero offset, direction, gear ratio) lives in the backends, which report joint
+//! radians; the controller's joint ↔ servo map ([`JointServo`]) routes joints to bus slots and
+//! carries each servo's stiffness for sag compensation.
+//!
+//! # Example
+//! ```
+//! use aplomb_control::*;
+//! use aplomb_hal_sim::{ServoParams, SimBus, SimParams};
+//! use aplomb_model::*;
+//! use nalgebra::{Isometry3, Vector3};
+//!
+//! // a one-joint arm on one simulated servo
+//! let mut spec = ModelSpec { name: "arm".into(), ..Default::default() };
+//! spec.bodies.push(BodySpec::fixed("base", None, Isometry3::identity()));
+//! let mut link = BodySpec::fixed("link", Some("base"), Isometry3::identity());
+//! link.joint = JointSpec::revolute("shoulder", Vector3::y()).with_limits(-2.0, 2.0);
+//! link.inertial = Inertial::point(0.2, Vector3::new(0.1, 0.0, 0.0));
+//! spec.bodies.push(link);
+//! let model = spec.compile().unwrap();
+//! let tip = model.body("link").unwrap();
+//!
+//! let spec = ControllerSpec {
+//!     joints: vec![JointServo { bus: 0, slot: 0, stiffness: Some(21.1) }],
+//!     bus_sizes: vec![1],
+//!     soles: vec![],
+//!     stances: vec![Stance { name: "base".into(), root: 0, held: vec![], soles: vec![] }],
+//!     effectors: vec![Effector { name: "tip".into(), body: tip, point: Vector3::new(0.2, 0.0, 0.0) }],
+//!     rest: vec![0.0],
+//!     balance: false,
+//!     params: ControlParams::default(),
+//! };
+//! let mut controller = Controller::new(model, spec).unwrap();
+//! let mut bus = SimBus::uniform(SimParams::default(), &[1], ServoParams::default()).unwrap();
+//! controller.set_effector_target(0, Some(Vector3::new(0.1, 0.0, -0.1732)));
+//! for tick in 0..1500 {
+//!     let record = controller.tick(&mut [&mut bus], None, tick as f64 * 0.002);
+//!     assert!(record.q_command[0].abs() <= 2.0);
+//!     bus.step(0.002, &[0.0]).unwrap();
+//! }
+//! let error = controller.record().reach_error[0];
+//! assert!(error < 2e-3, "reach error {error}");
+//! ```
+
+#![deny(missing_docs)]
+
+mod bus;
+mod controller;
+mod params;
+mod record;
+
+pub use bus::Bus;
+pub use controller::{ControlError, Controller, ControllerSpec, Effector, JointServo, Sole, Stance};
+pub use params::{ControlParams, FaultPolicy, GuardParams, SafetyParams};
+pub use record::{Event, HoldReason, Mode, TickRecord, MAX_EVENTS};

@@ -1,0 +1,99 @@
+//! The OP3-class humanoid of `configs/` on the simulated backend: soft start, a reach in
+//! double support with the balance margin watched, every command inside the limits.
+
+use aplomb_control::{ControlParams, Controller, Mode};
+use aplomb_description::load_robot;
+use aplomb_hal_sim::{ServoParams, SimParams};
+use aplomb_runtime::{assemble, SimRobot};
+use nalgebra::Vector3;
+
+const DT: f64 = 0.005;
+
+fn op3() -> (aplomb_description::Robot, aplomb_model::Model) {
+    let robot = load_robot(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/op3.yaml")).unwrap();
+    let model = robot.compile().unwrap();
+    (robot, model)
+}
+
+struct Run {
+    final_error: f64,
+    min_margin: f64,
+    max_step: f64,
+    outside_limits: usize,
+}
+
+fn reach(sag_compensation: bool, target_offset: Vector3<f64>, seconds: f64) -> Run {
+    let (robot, model) = op3();
+    let params = ControlParams { sag_compensation, ..ControlParams::default() };
+    let (spec, plans) = assemble(&robot, &model, params.clone()).unwrap();
+    let stance = &spec.stances[0];
+    let sim_soles = stance.soles.iter().map(|&s| (spec.soles[s].body, spec.soles[s].vertices.clone())).collect();
+    let q0 = vec![0.0; model.nq];
+    let mut sim = SimRobot::new(
+        model.clone(),
+        plans,
+        SimParams::default(),
+        |_| ServoParams::default(),
+        &q0,
+        stance.root,
+        sim_soles,
+    )
+    .unwrap();
+    let hand = spec.effectors.iter().position(|e| e.name == "l_hand").unwrap();
+    let hand_body = spec.effectors[hand].body;
+    let hand_point = spec.effectors[hand].point;
+    let mut controller = Controller::new(model.clone(), spec).unwrap();
+    let limits = model.joint_limits.clone();
+
+    let start = sim.data().point_in_world(hand_body, &hand_point);
+    controller.set_effector_target(hand, Some(start + target_offset));
+    let mut run = Run { final_error: f64::NAN, min_margin: f64::INFINITY, max_step: 0.0, outside_limits: 0 };
+    let mut last_cmd: Option<Vec<f64>> = None;
+    let steps = (seconds / DT) as usize;
+    for k in 0..steps {
+        let now = k as f64 * DT;
+        let record = {
+            let mut buses: Vec<&mut dyn aplomb_control::Bus> =
+                sim.buses.iter_mut().map(|b| b as &mut dyn aplomb_control::Bus).collect();
+            controller.tick(&mut buses, None, now).clone()
+        };
+        if record.mode != Mode::WaitingForStates {
+            if let Some(prev) = &last_cmd {
+                for (a, b) in prev.iter().zip(&record.q_command) {
+                    run.max_step = run.max_step.max((a - b).abs());
+                }
+            }
+            for (j, q) in record.q_command.iter().enumerate() {
+                if *q < limits[j][0] || *q > limits[j][1] || !q.is_finite() {
+                    run.outside_limits += 1;
+                }
+            }
+            last_cmd = Some(record.q_command.clone());
+            run.min_margin = run.min_margin.min(record.margin);
+        }
+        sim.step(DT);
+    }
+    // the hand measured on the simulated (true) posture
+    let reached = sim.data().point_in_world(hand_body, &hand_point);
+    run.final_error = (reached - (start + target_offset)).norm();
+    run
+}
+
+#[test]
+fn op3_reaches_in_double_support_with_sag_compensation() {
+    let offset = Vector3::new(0.06, 0.03, 0.04);
+    let with = reach(true, offset, 6.0);
+    let without = reach(false, offset, 6.0);
+    println!(
+        "OP3 double-support reach: final hand error {:.2} mm with sag compensation, {:.2} mm without; min margin {:.1} mm; largest command step {:.4} rad",
+        with.final_error * 1e3,
+        without.final_error * 1e3,
+        with.min_margin * 1e3,
+        with.max_step
+    );
+    assert_eq!(with.outside_limits, 0);
+    assert!(with.max_step <= ControlParams::default().safety.max_step + 1e-12);
+    assert!(with.min_margin > 0.005, "margin {}", with.min_margin);
+    assert!(with.final_error < 3e-3, "final error {}", with.final_error);
+    assert!(without.final_error > with.final_error, "sag compensation must help");
+}
