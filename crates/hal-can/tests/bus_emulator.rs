@@ -20,7 +20,7 @@ fn bus_config(port: &str, motors: Vec<MotorConfig>, cycle_rate: f64) -> CanBusCo
         cycle_rate,
         max_bus_load: 0.8,
         // Generous: the pty shares two cores with whole-workspace builds.
-        reply_timeout: Some(0.03),
+        reply_timeout: Some(0.1),
         max_temperature: 80.0,
         motors,
     }
@@ -239,8 +239,9 @@ fn velocity_and_torque_limits_are_emulated_on_the_host() {
     let motors = vec![MotorConfig::new(1, MotorModel::DmJ4310, 20.0, 0.5)];
     let emulator = Emulator::spawn(EmulatorConfig::for_motors(&motors)).unwrap();
     let mut bus = CanBus::open(&bus_config(emulator.pty_path(), motors, 400.0)).unwrap();
-    bus.set_torque(true).unwrap();
+    // Taken before set_torque, which starts the bus's clock: elapsed ≥ the bus's dt.
     let start = std::time::Instant::now();
+    bus.set_torque(true).unwrap();
     let target = ServoCommand { position: 2.0, velocity_limit: Some(0.5), torque_limit: None };
     bus.write_targets(&[target]).unwrap();
     let sent = emulator.motor(1).unwrap().command.position;
@@ -298,4 +299,22 @@ impl TransportTimestamp for CanBus<aplomb_hal_can::transport::AnyTransport> {
             _ => None,
         }
     }
+}
+
+#[test]
+fn a_motor_that_misses_the_enable_reads_no_response_and_the_others_carry_on() {
+    let motors = six_motors();
+    let emulator = six_motor_emulator(&motors);
+    let mut bus = CanBus::open(&bus_config(emulator.pty_path(), motors, 400.0)).unwrap();
+    emulator.set_fault(2, Fault { drop_replies: 1, ..Fault::default() });
+    bus.set_torque(true).unwrap();
+    let mut readings = none();
+    bus.read_states(&mut readings).unwrap();
+    assert_eq!(readings[1], Err(ErrorKind::NoResponse));
+    assert!(readings.iter().enumerate().all(|(k, r)| k == 1 || r.is_ok()), "{readings:?}");
+    // The frame itself arrived: the motor is enabled and answers from now on.
+    assert!(emulator.motor(2).unwrap().enabled);
+    bus.write_targets(&[ServoCommand::position(0.05); 6]).unwrap();
+    bus.read_states(&mut readings).unwrap();
+    assert!(readings.iter().all(|r| r.as_ref().is_ok_and(|s| s.torque_enabled)), "{readings:?}");
 }

@@ -53,7 +53,7 @@ fn a_cycle_allocates_nothing_even_with_missing_replies() {
         bitrate: 1_000_000,
         cycle_rate: 500.0,
         max_bus_load: 0.8,
-        reply_timeout: Some(0.03),
+        reply_timeout: Some(0.1),
         max_temperature: 80.0,
         motors,
     };

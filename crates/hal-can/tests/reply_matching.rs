@@ -169,7 +169,7 @@ fn a_pluggable_plant_sags_by_load_over_kp_as_a_pd_law_predicts() {
         serial_baud: 115_200,
         timestamps: false,
     };
-    config.reply_timeout = Some(0.03);
+    config.reply_timeout = Some(0.1);
     let mut bus = CanBus::open(&config).unwrap();
     bus.set_torque(true).unwrap();
     let mut readings: [ServoReading; 1] = [Err(ErrorKind::Other)];
