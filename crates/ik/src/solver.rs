@@ -58,15 +58,23 @@ pub struct SolverParams {
     pub tolerance: f64,
     /// The solve stops when the largest joint step is below this (rad or m).
     pub step_tolerance: f64,
-    /// Largest linear error a task may ask for in one iteration, in m (sec. 2.4.1).
+    /// Largest linear error a task may ask for in one iteration, in m (sec. 2.4.1). The
+    /// tasks of one level share one factor (the smallest), so a weighted compromise is not
+    /// biased by the clamp.
     pub max_linear_step: f64,
     /// Largest angular error a task may ask for in one iteration, in rad.
     pub max_angular_step: f64,
+    /// Largest joint motion of one iteration, in rad (m for prismatic joints): a longer step
+    /// is scaled down as a whole, which keeps the priorities.
+    pub max_joint_step: f64,
     /// `ε` of the adaptive damping: no damping while the level's smallest singular value is
     /// at least this.
     pub damping_threshold: f64,
     /// `λ_max` of the adaptive damping: `λ² = (1 − (σ_min/ε)²) λ_max²` below `ε`.
-    /// Larger is steadier near singularities, slower there.
+    /// Larger is steadier near singularities, slower there; with `λ_max ≥ ε/√2` the damped
+    /// gain `σ/(σ² + λ²)` never exceeds `1/ε`. Too little damping lets a near-singular
+    /// lower level take large null-space steps whose second-order effect disturbs the levels
+    /// above.
     pub max_damping: f64,
     /// Singular values at or below this count as zero in the projectors (rank decision).
     pub rank_tolerance: f64,
@@ -84,6 +92,7 @@ impl Default for SolverParams {
             step_tolerance: 1e-9,
             max_linear_step: 0.05,
             max_angular_step: 0.5,
+            max_joint_step: 0.2,
             damping_threshold: 5e-2,
             max_damping: 1e-1,
             rank_tolerance: 1e-8,
@@ -268,6 +277,7 @@ impl Solver {
         for (name, value, expected) in [
             ("max_linear_step", params.max_linear_step, "a value > 0"),
             ("max_angular_step", params.max_angular_step, "a value > 0"),
+            ("max_joint_step", params.max_joint_step, "a value > 0"),
             ("damping_threshold", params.damping_threshold, "a value > 0"),
         ] {
             if value.is_nan() || value <= 0.0 {
@@ -551,6 +561,12 @@ impl Solver {
             match self.params.cascade {
                 Cascade::Compensated => self.cascade_compensated(q),
                 Cascade::Nested => self.cascade_nested(),
+            }
+            // a uniform scale keeps every level's share of the step
+            let largest = self.dq.iter().fold(0.0f64, |m, d| m.max(d.abs()));
+            if largest > self.params.max_joint_step {
+                let s = self.params.max_joint_step / largest;
+                self.dq.iter_mut().for_each(|d| *d *= s);
             }
             if self.params.limits != LimitHandling::NullSpace {
                 return;

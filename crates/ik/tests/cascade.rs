@@ -80,7 +80,9 @@ fn lower_levels_never_change_a_higher_levels_first_order_result() {
         let q: Vec<f64> = (0..model.nq).map(|_| rng.uniform(-0.5, 0.5)).collect();
         let posture = Behaviour::posture(0.3, (0..model.nq).map(|_| rng.uniform(-1.0, 1.0)).collect());
         for cascade in [Cascade::Compensated, Cascade::Nested] {
-            let params = SolverParams { cascade, limits: LimitHandling::Ignore, ..Default::default() };
+            // no joint-step scaling: it would shorten the two steps differently
+            let params =
+                SolverParams { cascade, limits: LimitHandling::Ignore, max_joint_step: 1e9, ..Default::default() };
             let mut data = Data::new(&model);
             let mut full = Solver::new(&model, levels.clone(), vec![posture.clone()], params).unwrap();
             let dq_full = full.step(&model, &mut data, &q).to_vec();
@@ -170,8 +172,8 @@ fn a_straight_arm_beyond_reach_settles_at_the_best_reachable_without_diverging()
             let before = q.clone();
             let report = solver.solve(&model, &mut data, &mut q);
             let step = before.iter().zip(&q).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-            // |Δq| ≤ max step / ε: the damped gain σ/(σ² + λ²) never exceeds 1/ε
-            let bound = params.max_linear_step / params.damping_threshold;
+            // every step within the joint-step bound
+            let bound = params.max_joint_step;
             assert!(step <= bound + 1e-9, "tick {tick}: step {step} rad > {bound}");
             assert!(q.iter().all(|x| x.is_finite()));
             let residual = report.residuals()[0];
