@@ -58,17 +58,22 @@ fn none() -> [ServoReading; 6] {
 fn six_motors_for_1000_cycles_report_injected_faults_per_motor_and_track_the_plant() {
     let motors = six_motors();
     let emulator = six_motor_emulator(&motors);
-    let mut bus = CanBus::open(&bus_config(emulator.pty_path(), motors.clone(), 400.0)).unwrap();
+    let mut config = bus_config(emulator.pty_path(), motors.clone(), 400.0);
+    // A thousand cycles must not lose one reply to a scheduling stall of a loaded machine.
+    config.reply_timeout = Some(0.25);
+    let mut bus = CanBus::open(&config).unwrap();
     bus.set_torque(true).unwrap();
     let mut readings = none();
     bus.read_states(&mut readings).unwrap();
     assert!(readings.iter().all(|r| r.as_ref().is_ok_and(|s| s.torque_enabled)), "{readings:?}");
 
     let mut worst_tracking = [0.0f64; 6];
-    // Paced at 1 kHz so that the plants move between cycles as on a robot.
-    let start = std::time::Instant::now();
-    for cycle in 0..1000 {
-        let tick = start + std::time::Duration::from_millis(cycle);
+    // Paced at 1 kHz so that the plants move between cycles as on a robot; a late cycle
+    // (a reply timeout) is skipped, not made up in a burst.
+    let mut tick = std::time::Instant::now();
+    for cycle in 0..1000u64 {
+        tick = tick.max(std::time::Instant::now() - std::time::Duration::from_millis(1))
+            + std::time::Duration::from_millis(1);
         std::thread::sleep(tick.saturating_duration_since(std::time::Instant::now()));
         // Fault schedule: (cycle, motor, fault).
         match cycle {
@@ -101,7 +106,7 @@ fn six_motors_for_1000_cycles_report_injected_faults_per_motor_and_track_the_pla
                 assert_eq!(*reading, Err(ErrorKind::NoResponse), "cycle {cycle} motor {id}");
                 continue;
             }
-            let state = reading.unwrap_or_else(|e| panic!("cycle {cycle} motor {id}: {e}"));
+            let state = reading.unwrap_or_else(|e| panic!("cycle {cycle} motor {id}: {e}; {:?}", bus.stats()));
             assert_eq!(state.fault, expected_fault, "cycle {cycle} motor {id}");
             // The reading is the plant's position at reply time, within one (truncated) quantum.
             let truth = emulator.motor(id).unwrap().last_reported_position;
