@@ -152,3 +152,53 @@ def test_aplomb_scan_lists_the_emulated_servos(emulator, aplomb_bin):
     lines = [line.split() for line in result.stdout.splitlines() if line.strip().startswith("id ")]
     assert [int(line[1]) for line in lines] == IDS, result.stdout
     assert all("XM430-W350" in line for line in lines), result.stdout
+
+
+def test_lockstep_mode_hands_the_plant_to_the_parent_process():
+    """With --lockstep the emulator asks its parent for every plant step (JSON lines): the
+    parent sees the goals the SDK wrote and decides the positions the SDK reads back."""
+    import math
+
+    binary = cargo_bin("aplomb-dxl-emulator", "aplomb-hal-dynamixel")
+    process = subprocess.Popen(
+        [str(binary), "--bus", "1,2", "--lockstep", "0.01"],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        port_path = json.loads(process.stdout.readline())["ports"][0]
+        port = sdk.PortHandler(port_path)
+        assert port.openPort() and port.setBaudRate(1_000_000)
+        packet = sdk.PacketHandler(2.0)
+        for dxl_id in (1, 2):
+            ok(*packet.write1ByteTxRx(port, dxl_id, ADDR_TORQUE_ENABLE, 1))
+        writer = sdk.GroupSyncWrite(port, packet, ADDR_GOAL_POSITION, 4)
+        writer.addParam(1, list((1024).to_bytes(4, "little")))
+        writer.addParam(2, list((3072).to_bytes(4, "little")))
+        ok(writer.txPacket())
+        request = json.loads(process.stdout.readline())
+        assert request["dt"] == 0.01
+        rad_per_pulse = 2 * math.pi / 4096
+        goals = [i["goal_position"] / rad_per_pulse for i in request["inputs"]]
+        assert [round(g) for g in goals] == [1024, 3072]
+        assert all(i["torque_enabled"] for i in request["inputs"])
+        # The parent's plant: halfway from the start (pulse 2048) to each goal.
+        outputs = [
+            {"position": (2048 + g) / 2 * rad_per_pulse, "velocity": 0.0, "torque": 0.0, "voltage": 12.0,
+             "temperature": 40.0}
+            for g in goals
+        ]
+        process.stdin.write(json.dumps({"outputs": outputs}) + "\n")
+        process.stdin.flush()
+        for dxl_id, expected in ((1, 1536), (2, 2560)):
+            value, result, error = packet.read4ByteTxRx(port, dxl_id, ADDR_PRESENT_POSITION)
+            ok(result, error)
+            assert value == expected
+        temperature, result, error = packet.read1ByteTxRx(port, 1, 146)
+        ok(result, error)
+        assert temperature == 40
+        port.closePort()
+    finally:
+        process.kill()
+        process.wait()

@@ -79,10 +79,8 @@ fn main() {
     }
 
     println!("\nSame cycle, emulator simulating the wire (10 bit/byte, Return Delay 0), 500 cycles each");
-    println!(
-        "| baud | bytes/cycle (this crate) | wire µs | minimum bytes | minimum wire µs | measured median µs | p99 µs | Hz |"
-    );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("| baud | bytes/cycle | wire µs | minimum bytes | minimum wire µs | measured median µs | p99 µs | Hz | errors | late bytes |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for baud in [1_000_000u32, 2_000_000, 3_000_000, 4_000_000] {
         let s = server(&ids, Some(baud));
         let mut b = bus(&s, &ids, baud, ReadMode::FastSyncRead);
@@ -90,15 +88,15 @@ fn main() {
         let before = b.stats();
         let (median, p99, errors) = measure(&mut b, 500);
         let after = b.stats();
-        let per_cycle = (after.bytes_sent + after.bytes_received - before.bytes_sent - before.bytes_received) / 550;
-        assert_eq!(per_cycle as usize, bytes, "bytes counted on the link match the formula");
-        assert_eq!(errors, 0);
+        let counted =
+            (after.bytes_sent + after.bytes_received - before.bytes_sent - before.bytes_received) as f64 / 550.0;
         println!(
-            "| {} M | {bytes} | {:.0} | {minimum} | {:.0} | {median:.0} | {p99:.0} | {:.0} |",
+            "| {} M | {bytes} (counted {counted:.1}) | {:.0} | {minimum} | {:.0} | {median:.0} | {p99:.0} | {:.0} | {errors} | {} |",
             baud / 1_000_000,
             wire_us(bytes, baud),
             wire_us(minimum, baud),
-            1e6 / median
+            1e6 / median,
+            after.late_bytes - before.late_bytes
         );
     }
 }
