@@ -784,3 +784,154 @@ impl Emulator {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Sends one instruction, returns every status packet as (id, err, data).
+    fn transact(emulator: &mut Emulator, id: u8, instruction: Instruction, params: &[u8]) -> Vec<(u8, u8, Vec<u8>)> {
+        let mut packet = Vec::new();
+        protocol::encode(&mut packet, id, instruction as u8, params);
+        let mut reply = Vec::new();
+        emulator.handle_bytes(&packet, &mut reply);
+        let mut out = Vec::new();
+        let mut params = [0u8; 512];
+        let mut at = 0;
+        while at < reply.len() {
+            match protocol::decode(&reply[at..], &mut params) {
+                Decoded::Packet { consumed, id, param_len, .. } => {
+                    out.push((id, params[0], params[1..param_len].to_vec()));
+                    at += consumed;
+                }
+                other => panic!("emulator sent a bad packet: {other:?}"),
+            }
+        }
+        out
+    }
+
+    fn emulator() -> Emulator {
+        let mut config = EmulatorConfig::new(&[1, 2, 3], Model::XM430_W350);
+        config.step_mode = StepMode::PerGroupWrite { dt: 0.01 };
+        Emulator::with_plant(config, Box::new(FirstOrderPlant { time_constant: 0.0, ..Default::default() }))
+    }
+
+    #[test]
+    fn eeprom_is_locked_while_torque_is_on_and_read_only_registers_refuse_writes() {
+        let mut e = emulator();
+        assert_eq!(transact(&mut e, 1, Instruction::Write, &[11, 0, 4]), [(1, 0, vec![])]);
+        assert_eq!(transact(&mut e, 1, Instruction::Write, &[64, 0, 1]), [(1, 0, vec![])]);
+        assert_eq!(transact(&mut e, 1, Instruction::Write, &[11, 0, 3]), [(1, error_number::ACCESS, vec![])]);
+        assert_eq!(e.peek(1, 11, 1).unwrap(), [4]);
+        assert_eq!(transact(&mut e, 1, Instruction::Write, &[132, 0, 1, 2, 3, 4]), [(1, error_number::ACCESS, vec![])]);
+        // Reading past the table is an Access Error without data.
+        assert_eq!(transact(&mut e, 1, Instruction::Read, &[0xF0, 0x03, 20, 0]), [(1, error_number::ACCESS, vec![])]);
+    }
+
+    #[test]
+    fn indirect_addresses_map_reads_and_writes() {
+        let mut e = emulator();
+        // Indirect 1 → Goal Position byte 0, Indirect 2 → LED.
+        transact(&mut e, 2, Instruction::Write, &[168, 0, 116, 0, 65, 0]);
+        transact(&mut e, 2, Instruction::Write, &[224, 0, 0x34, 1]);
+        assert_eq!(e.peek(2, 116, 1).unwrap(), [0x34]);
+        assert_eq!(e.peek(2, 65, 1).unwrap(), [1]);
+        assert_eq!(transact(&mut e, 2, Instruction::Read, &[224, 0, 2, 0]), [(2, 0, vec![0x34, 1])]);
+    }
+
+    #[test]
+    fn bulk_write_and_fast_bulk_read_cover_different_blocks() {
+        let mut e = emulator();
+        // Bulk Write: servo 1 torque on; servo 3 Goal Position 1000.
+        let mut params = vec![1, 64, 0, 1, 0, 1];
+        params.extend_from_slice(&[3, 116, 0, 4, 0]);
+        params.extend_from_slice(&1000u32.to_le_bytes());
+        assert!(transact(&mut e, BROADCAST_ID, Instruction::BulkWrite, &params).is_empty());
+        assert_eq!(e.peek(1, 64, 1).unwrap(), [1]);
+        assert_eq!(e.goal_position(3), Some(1000));
+        // Fast Bulk Read: (1, Torque Enable, 1), (3, Goal Position, 4) — one combined status.
+        let mut packet = Vec::new();
+        protocol::encode(
+            &mut packet,
+            BROADCAST_ID,
+            Instruction::FastBulkRead as u8,
+            &[1, 64, 0, 1, 0, 3, 116, 0, 4, 0],
+        );
+        let mut reply = Vec::new();
+        e.handle_bytes(&packet, &mut reply);
+        // 8 header bytes + (1 + 4) + (4 + 4) block bytes; LEN = 1 + 13.
+        assert_eq!(reply.len(), 8 + 5 + 8);
+        assert_eq!(u16::from_le_bytes([reply[5], reply[6]]), 1 + 13);
+        let anchor = protocol::crc(&reply[..8]);
+        assert!(protocol::check_fast_block(anchor, &reply[8..13]).is_some());
+        assert_eq!(&reply[9..11], &[1, 1]);
+        let next = protocol::fast_block_anchors(anchor, &reply[8..13])[0];
+        assert!(protocol::check_fast_block(next, &reply[13..21]).is_some());
+        assert_eq!(&reply[15..19], &1000u32.to_le_bytes());
+        // The packet CRC is the last block's cumulative CRC.
+        assert_eq!(protocol::crc(&reply[..19]), u16::from_le_bytes([reply[19], reply[20]]));
+        // Plain Bulk Read: one status per servo, in list order.
+        let statuses = transact(&mut e, BROADCAST_ID, Instruction::BulkRead, &[3, 116, 0, 4, 0, 1, 64, 0, 1, 0]);
+        assert_eq!(statuses, [(3, 0, 1000u32.to_le_bytes().to_vec()), (1, 0, vec![1])]);
+    }
+
+    #[test]
+    fn reg_write_waits_for_action_and_reboot_clears_a_latched_error() {
+        let mut e = emulator();
+        transact(&mut e, 2, Instruction::RegWrite, &[116, 0, 0xD0, 0x07, 0, 0]);
+        assert_eq!(e.goal_position(2), Some(2048));
+        assert_eq!(e.peek(2, 69, 1).unwrap(), [1]);
+        assert!(transact(&mut e, BROADCAST_ID, Instruction::Action, &[]).is_empty());
+        assert_eq!(e.goal_position(2), Some(2000));
+        // Action without a registered write: Instruction Error.
+        assert_eq!(transact(&mut e, 2, Instruction::Action, &[]), [(2, error_number::INSTRUCTION, vec![])]);
+        transact(&mut e, 2, Instruction::Write, &[64, 0, 1]);
+        e.set_hardware_error(2, hw_error::OVERHEATING);
+        assert_eq!(e.peek(2, 64, 1).unwrap(), [0], "overheating is in Shutdown: torque off");
+        // Alert on every status; torque cannot come back before a reboot.
+        assert_eq!(transact(&mut e, 2, Instruction::Write, &[64, 0, 1]), [(2, ERR_ALERT, vec![])]);
+        assert_eq!(e.peek(2, 64, 1).unwrap(), [0]);
+        assert_eq!(transact(&mut e, 2, Instruction::Reboot, &[]), [(2, ERR_ALERT, vec![])]);
+        assert_eq!(transact(&mut e, 2, Instruction::Ping, &[]), [(2, 0, vec![0xFC, 0x03, FIRMWARE_VERSION])]);
+    }
+
+    #[test]
+    fn a_bad_crc_gets_a_crc_error_and_a_split_packet_is_reassembled() {
+        let mut e = emulator();
+        let mut packet = Vec::new();
+        protocol::encode(&mut packet, 3, Instruction::Ping as u8, &[]);
+        let mut reply = Vec::new();
+        let last = packet.len() - 1;
+        packet[last] ^= 1;
+        e.handle_bytes(&packet, &mut reply);
+        let mut params = [0u8; 8];
+        assert!(matches!(protocol::decode(&reply, &mut params), Decoded::Packet { id: 3, .. }));
+        assert_eq!(params[0], error_number::CRC);
+        packet[last] ^= 1;
+        reply.clear();
+        e.handle_bytes(&packet[..4], &mut reply);
+        assert!(reply.is_empty() && e.has_partial_instruction());
+        e.handle_bytes(&packet[4..], &mut reply);
+        assert_eq!(reply.len(), 14);
+    }
+
+    #[test]
+    fn lock_step_moves_the_plant_once_per_group_write() {
+        let mut e = emulator();
+        transact(&mut e, BROADCAST_ID, Instruction::SyncWrite, &[64, 0, 1, 0, 1, 1, 2, 1, 3, 1]);
+        let mut params = vec![116, 0, 4, 0];
+        for id in 1..=3u8 {
+            params.push(id);
+            params.extend_from_slice(&(1000 + id as u32).to_le_bytes());
+        }
+        transact(&mut e, BROADCAST_ID, Instruction::SyncWrite, &params);
+        // Ideal plant: each servo is at its goal after the step.
+        for id in 1..=3u8 {
+            assert_eq!(e.present_position(id), Some(1000 + id as i32));
+        }
+        // A read does not move it.
+        transact(&mut e, 1, Instruction::Write, &[116, 0, 0, 0, 0, 0]);
+        transact(&mut e, 1, Instruction::Read, &[132, 0, 4, 0]);
+        assert_eq!(e.present_position(1), Some(1001));
+    }
+}
