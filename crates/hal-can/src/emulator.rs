@@ -8,7 +8,7 @@
 //! with `τ = kp·(p* − p) + kd·(v* − v) + τ_ff`, clamped to the torque range.
 //!
 //! The adapter side: `C`, `O`, `L`, `Sn` (refused while open), `s`, `Z0`/`Z1` (receive
-//! timestamps), `V`, `N`, `F`, `M`/`m` answer as a CANable does; an empty line, `Y` (CAN-FD)
+//! timestamps), `V`, `N`, `F`, `M`/`m` answer as the Lawicel protocol describes; an empty line, `Y` (CAN-FD)
 //! and anything unknown answer BEL. Frames are only heard by the motors when the adapter's
 //! bitrate equals [`EmulatorConfig::bitrate`], as on a real bus.
 //!

@@ -59,11 +59,24 @@
 //! assert!(readings.iter().all(|r| r.is_ok()));
 //! ```
 //!
+//! # Timing
+//! [`CanBus::budget`] gives the CAN wire time of one cycle (one command and one reply per
+//! motor, with and without worst-case bit stuffing), checked against the configured cycle rate
+//! at start-up. The host-side cost of a cycle over the emulator's pty (no wire time) is
+//! measured by `cargo run --release -p aplomb-hal-can --example cycle_time` and by the
+//! criterion bench `cargo bench -p aplomb-hal-can --bench cycle`.
+//!
 //! # Limitations
 //! - The emulator and the tests cover slcan only: this machine has no CAN sockets, so the
 //!   SocketCAN transport is compiled and its frame conversion unit-tested, nothing more.
 //! - Reply layouts follow `reference/servo-buses.md` 3.1; the CubeMars temperature byte is
 //!   read as plain °C and the mini-cheetah bus-voltage byte is passed on unscaled.
+//! - A symmetric 12-bit range has no code for 0: a "zero" feed-forward torque or velocity is
+//!   sent as half a quantum (±0.0044 N·m on an AK80-9).
+//! - The budget counts CAN wire time only; an slcan adapter's serial link and USB latency
+//!   come on top (about 1 ms per direction on USB full speed).
+//! - MIT motors report no model number: [`aplomb_hal::ServoInfo::model`] is aplomb's own
+//!   [`motor::MotorModel::code`], `firmware` is 0.
 
 #![deny(missing_docs)]
 

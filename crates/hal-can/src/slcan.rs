@@ -337,7 +337,7 @@ enum Token {
 }
 
 impl SlcanTransport<SerialLine> {
-    /// Opens the port, sets the bitrate and opens the CAN channel (`C`, `Sn`, [`Z1`], `O`).
+    /// Opens the port, sets the bitrate and opens the CAN channel (`C`, `Sn`, `Z1` if asked for, `O`).
     pub fn open(config: &SlcanConfig) -> Result<Self, TransportError> {
         let command = bitrate_command(config.bitrate, config.s7_bitrate)?;
         let port = SerialLine::open(&config.port, config.serial_baud)?;
