@@ -60,8 +60,14 @@ fn parse_motor(spec: &str) -> Result<EmulatedMotorConfig, String> {
     Ok(EmulatedMotorConfig::new(id, model))
 }
 
-fn main() -> Result<(), String> {
-    let args = Args::parse();
+fn main() {
+    if let Err(message) = run(Args::parse()) {
+        eprintln!("aplomb-can-emulator: {message}");
+        std::process::exit(2);
+    }
+}
+
+fn run(args: Args) -> Result<(), String> {
     let config = match &args.config {
         Some(path) => {
             let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
