@@ -331,3 +331,45 @@ fn a_non_finite_target_keeps_the_previous_goal() {
     assert_eq!(emulator.goal_position(1), Some(2048 + (0.2 / RAD_PER_PULSE).round() as i32));
     assert_eq!(emulator.goal_position(2), Some(2048));
 }
+
+/// One command sequence on `aplomb-hal-sim` directly, and over the wire on the emulator with
+/// the same simulator as its plant: the readings agree to one encoder pulse.
+#[test]
+fn the_simulated_servo_reads_the_same_in_process_and_over_the_wire() {
+    use aplomb_hal_dynamixel::emulator::{SimServoPlant, StepMode};
+    use aplomb_hal_sim::{ServoParams, SimBus, SimParams};
+
+    let ids = [1u8, 2];
+    let sim = || SimBus::uniform(SimParams::default(), &[1, 2], ServoParams::default()).unwrap();
+    let mut config = EmulatorConfig::new(&ids, Model::XM430_W350);
+    config.step_mode = StepMode::PerGroupWrite { dt: 0.008 };
+    let server =
+        PtyServer::spawn(Emulator::with_plant(config, Box::new(SimServoPlant::new(sim()))), PtyServerConfig::default())
+            .unwrap();
+    let mut wire = open(&server, &ids, Model::XM430_W350, ReadMode::FastSyncRead);
+    let mut direct = sim();
+    wire.set_torque(true).unwrap();
+    direct.set_torque(true).unwrap();
+    let targets = [ServoCommand::position(0.3), ServoCommand::position(-0.2)];
+    let (mut over_wire, mut in_process) = (readings(2), readings(2));
+    for _ in 0..125 {
+        wire.write_targets(&targets).unwrap();
+        direct.write_targets(&targets).unwrap();
+        direct.step(0.008, &[0.0, 0.0]).unwrap();
+        wire.read_states(&mut over_wire).unwrap();
+        direct.read_states(&mut in_process).unwrap();
+        for k in 0..2 {
+            let (a, b) = (over_wire[k].unwrap(), in_process[k].unwrap());
+            assert!(
+                (a.position - b.position).abs() <= RAD_PER_PULSE * 1.01,
+                "slot {k}: {} vs {}",
+                a.position,
+                b.position
+            );
+        }
+    }
+    // After 1 s both servos sit at their targets, within friction and one pulse.
+    for k in 0..2 {
+        assert!((over_wire[k].unwrap().position - targets[k].position).abs() < 5e-3);
+    }
+}

@@ -1,5 +1,8 @@
 //! `aplomb-dxl-emulator`: X-series Dynamixel servos on pseudo-terminals, for hil-sim.
 //!
+//! The plant is a first-order servo (`--time-constant`, 0 = ideal), `aplomb-hal-sim`'s servo
+//! model (`--plant sim`, wall-clock stepped), or the parent process (`--lockstep`).
+//!
 //! Prints one JSON line on stdout, `{"ports": ["/dev/pts/N", …], "ids": [[1, 2, …], …]}`,
 //! one pty per `--bus`, then serves until stdin closes (or, with `--lockstep`, until killed).
 //!
@@ -13,9 +16,11 @@ use std::io::{BufRead, Write};
 use std::time::Duration;
 
 use aplomb_hal_dynamixel::emulator::{
-    Emulator, EmulatorConfig, Faults, FirstOrderPlant, LineProcessPlant, PtyServer, PtyServerConfig, StepMode,
+    Emulator, EmulatorConfig, Faults, FirstOrderPlant, LineProcessPlant, PtyServer, PtyServerConfig, SimServoPlant,
+    StepMode,
 };
 use aplomb_hal_dynamixel::table::Model;
+use aplomb_hal_sim::{ServoParams, SimBus, SimParams};
 
 struct Options {
     buses: Vec<Vec<u8>>,
@@ -26,10 +31,12 @@ struct Options {
     drop: f64,
     corrupt: f64,
     time_constant: f64,
+    sim_plant: bool,
 }
 
 const USAGE: &str = "usage: aplomb-dxl-emulator [--bus IDS]... [--model XM430-W350|XL430-W250|XL330-M288] \
-[--wire-baud BAUD] [--lockstep DT] [--seed N] [--drop P] [--corrupt P] [--time-constant S]
+[--wire-baud BAUD] [--lockstep DT] [--seed N] [--drop P] [--corrupt P] [--time-constant S] \
+[--plant first-order|sim]
   IDS: 1-10 or 1,2,7 (default: one bus with ids 1-3)";
 
 fn parse_ids(text: &str) -> Result<Vec<u8>, String> {
@@ -60,6 +67,7 @@ fn parse_options() -> Result<Options, String> {
         drop: 0.0,
         corrupt: 0.0,
         time_constant: FirstOrderPlant::default().time_constant,
+        sim_plant: false,
     };
     let mut args = std::env::args().skip(1);
     while let Some(flag) = args.next() {
@@ -79,6 +87,13 @@ fn parse_options() -> Result<Options, String> {
             "--drop" => options.drop = number(&value)?,
             "--corrupt" => options.corrupt = number(&value)?,
             "--time-constant" => options.time_constant = number(&value)?,
+            "--plant" => {
+                options.sim_plant = match value.as_str() {
+                    "sim" => true,
+                    "first-order" => false,
+                    _ => return Err(format!("--plant {value}: first-order or sim")),
+                }
+            }
             _ => return Err(format!("unknown option {flag}\n{USAGE}")),
         }
     }
@@ -109,6 +124,12 @@ fn main() {
                 config.step_mode = StepMode::PerGroupWrite { dt };
                 let plant = LineProcessPlant::new(std::io::BufReader::new(std::io::stdin()), std::io::stdout());
                 Emulator::with_plant(config, Box::new(plant))
+            }
+            None if options.sim_plant => {
+                let sim_ids: Vec<u16> = ids.iter().map(|&id| id as u16).collect();
+                let bus = SimBus::uniform(SimParams::default(), &sim_ids, ServoParams::default())
+                    .expect("default simulator parameters are valid");
+                Emulator::with_plant(config, Box::new(SimServoPlant::new(bus)))
             }
             None => {
                 let plant = FirstOrderPlant { time_constant: options.time_constant, ..Default::default() };

@@ -2,7 +2,9 @@
 //!
 //! [`Emulator`] is the protocol and the control tables, pure bytes in, bytes out; [`PtyServer`]
 //! serves one on a pseudo-terminal so that real clients (this crate's backend, the ROBOTIS
-//! SDK) open it like a serial port. The dynamics are a [`Plant`].
+//! SDK) open it like a serial port. The dynamics are a [`Plant`]: [`FirstOrderPlant`] (the
+//! default), [`SimServoPlant`] (`aplomb-hal-sim`'s servo model), or [`LineProcessPlant`] (another
+//! process, such as MuJoCo, over JSON lines).
 //!
 //! Served: Ping (unicast and broadcast), Read, Write, Reg Write, Action, Factory Reset,
 //! Reboot, Sync Read, Sync Write, Fast Sync Read, Bulk Read, Bulk Write, Fast Bulk Read.
@@ -33,9 +35,11 @@
 
 mod plant;
 mod pty;
+mod sim_plant;
 
 pub use plant::{FirstOrderPlant, LineProcessPlant, Plant, PlantInput, PlantOutput, StepReply, StepRequest};
 pub use pty::{PtyServer, PtyServerConfig};
+pub use sim_plant::{SimServoPlant, SIM_ZERO};
 
 use std::time::Instant;
 
