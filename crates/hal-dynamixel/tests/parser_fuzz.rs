@@ -76,3 +76,106 @@ proptest! {
         let _ = protocol::fast_block_anchors(anchor, &block);
     }
 }
+
+/// A transport that answers the first instruction with scripted chunks, then stays silent.
+struct Scripted {
+    chunks: std::collections::VecDeque<Vec<u8>>,
+    sent: bool,
+}
+
+impl aplomb_hal_dynamixel::Transport for Scripted {
+    fn send(&mut self, _bytes: &[u8]) -> std::io::Result<()> {
+        self.sent = true;
+        Ok(())
+    }
+    fn receive(&mut self, buf: &mut [u8], _timeout: std::time::Duration) -> std::io::Result<usize> {
+        if !self.sent {
+            return Ok(0);
+        }
+        let Some(mut chunk) = self.chunks.pop_front() else { return Ok(0) };
+        let n = chunk.len().min(buf.len());
+        buf[..n].copy_from_slice(&chunk[..n]);
+        if n < chunk.len() {
+            chunk.drain(..n);
+            self.chunks.push_front(chunk);
+        }
+        Ok(n)
+    }
+    fn discard_input(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 1500, ..ProptestConfig::default() })]
+
+    /// Whatever comes back, a group read reports every slot exactly once and never panics.
+    #[test]
+    fn group_reads_report_every_slot_once_whatever_the_reply(
+        chunks in proptest::collection::vec(proptest::collection::vec(any::<u8>(), 0..64), 0..6),
+        header in any::<bool>(), fast in any::<bool>(), count in 1usize..8)
+    {
+        let ids: Vec<u8> = (1..=count as u8).collect();
+        let mut chunks: std::collections::VecDeque<Vec<u8>> = chunks.into();
+        if header {
+            // Make the noise start like a real reply so that the block parser runs.
+            let prefix = if fast { vec![0xFF, 0xFF, 0xFD, 0x00, 0xFE, 0x20, 0x00, 0x55] } else { vec![0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x07, 0x00, 0x55] };
+            chunks.push_front(prefix);
+        }
+        let config = aplomb_hal_dynamixel::LinkConfig { baud: 1_000_000, reply_timeout: std::time::Duration::ZERO };
+        let mut link = aplomb_hal_dynamixel::Link::new(Scripted { chunks, sent: false }, "scripted", config);
+        let mut seen = vec![0u32; count];
+        link.group_read(fast, 224, 15, &ids, |k, _| seen[k] += 1).unwrap();
+        prop_assert!(seen.iter().all(|&n| n == 1), "{seen:?}");
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 300, ..ProptestConfig::default() })]
+
+    /// The emulator's replies, cut into arbitrary chunks and with arbitrary servos corrupted or
+    /// silent, come out of a group read slot by slot: intact ones as data, the others as errors.
+    #[test]
+    fn replies_split_anywhere_keep_every_intact_servo(
+        fast in any::<bool>(), cuts in proptest::collection::vec(0usize..400, 0..8),
+        fates in proptest::collection::vec(0u8..6, 1..12))
+    {
+        use aplomb_hal::ErrorKind;
+        use aplomb_hal_dynamixel::emulator::{Emulator, EmulatorConfig, Faults};
+        use aplomb_hal_dynamixel::table::Model;
+
+        let ids: Vec<u8> = (1..=fates.len() as u8).collect();
+        let mut emulator = Emulator::new(EmulatorConfig::new(&ids, Model::XM430_W350));
+        for (&id, &fate) in ids.iter().zip(&fates) {
+            // 0: corrupted, 1: silent, otherwise intact.
+            let faults = Faults { corrupt_next: (fate == 0) as u32, drop_next: (fate == 1) as u32, ..Default::default() };
+            emulator.set_faults(id, faults);
+        }
+        let mut instruction = Vec::new();
+        protocol::begin(&mut instruction, 0xFE, if fast { 0x8A } else { 0x82 });
+        instruction.extend_from_slice(&[132, 0, 4, 0]);
+        instruction.extend_from_slice(&ids);
+        protocol::finish(&mut instruction);
+        let mut reply = Vec::new();
+        emulator.handle_bytes(&instruction, &mut reply);
+        let mut points: Vec<usize> = cuts.into_iter().map(|c| c.min(reply.len())).collect();
+        points.push(0);
+        points.push(reply.len());
+        points.sort_unstable();
+        // No empty chunk: that would be silence, which rightly ends the read.
+        points.dedup();
+        let chunks = points.windows(2).map(|w| reply[w[0]..w[1]].to_vec()).collect();
+        let config = aplomb_hal_dynamixel::LinkConfig { baud: 1_000_000, reply_timeout: std::time::Duration::ZERO };
+        let mut link = aplomb_hal_dynamixel::Link::new(Scripted { chunks, sent: false }, "scripted", config);
+        let mut results = vec![None; ids.len()];
+        link.group_read(fast, 132, 4, &ids, |k, r| results[k] = Some(r.map(|(err, data)| (err, data.to_vec())))).unwrap();
+        for (k, &fate) in fates.iter().enumerate() {
+            let result = results[k].clone().unwrap();
+            match fate {
+                0 => prop_assert_eq!(result, Err(ErrorKind::Checksum), "slot {}", k),
+                1 => prop_assert_eq!(result, Err(ErrorKind::NoResponse), "slot {}", k),
+                _ => prop_assert_eq!(result, Ok((0u8, 2048i32.to_le_bytes().to_vec())), "slot {}", k),
+            }
+        }
+    }
+}
