@@ -494,25 +494,6 @@ impl Controller {
         let balance = self.polygon.margin(&self.data.com);
         self.record.set_estimate(&self.data.com, &balance, self.polygon.hull(), measured.is_some());
 
-        // balance guard, with hysteresis; every switch is logged
-        if self.spec.balance {
-            let guard = &self.spec.params.guard;
-            let want = match self.guard_forced {
-                Some(forced) => forced,
-                None if !guard.enabled => false,
-                None if self.guard_active => balance.margin < guard.release_margin,
-                None => balance.margin < guard.engage_margin,
-            };
-            if want != self.guard_active {
-                self.guard_active = want;
-                self.record.push_event(if want {
-                    Event::GuardEngaged { margin: balance.margin }
-                } else {
-                    Event::GuardReleased { margin: balance.margin }
-                });
-            }
-        }
-
         // watchdog: stale states hold the pose until they are fresh again
         match (self.mode, stale) {
             (Mode::SoftStart | Mode::Running, Some(j)) => {
@@ -523,14 +504,40 @@ impl Controller {
             _ => {}
         }
 
-        // solve, from the measured joints
+        // solve, from the measured joints; the balance guard picks the ordering
         let mut solved = false;
         if matches!(self.mode, Mode::SoftStart | Mode::Running) {
             self.update_task_targets(&balance);
             self.q_ik.copy_from_slice(&self.q_meas);
             let solvers = &mut self.solvers[self.stance];
-            let solver = if self.guard_active { &mut solvers.com_first } else { &mut solvers.reach_first };
-            let report = solver.solve(&self.model, &mut self.data, &mut self.q_ik);
+            let mut report = solvers.reach_first.solve(&self.model, &mut self.data, &mut self.q_ik);
+            if self.spec.balance {
+                // the guard looks at the measured margin and at the margin the reach-first
+                // (eq. 16) solution would have; it releases only when both are back above the
+                // release margin, so it does not chatter while the reach pulls the CoM out
+                center_of_mass(&self.model, &mut self.data);
+                let predicted = self.polygon.margin(&self.data.com).margin;
+                let guard = &self.spec.params.guard;
+                let threshold = if self.guard_active { guard.release_margin } else { guard.engage_margin };
+                let margin = balance.margin.min(predicted);
+                let want = match self.guard_forced {
+                    Some(forced) => forced,
+                    None => guard.enabled && margin < threshold,
+                };
+                if want != self.guard_active {
+                    self.guard_active = want;
+                    self.record.push_event(if want {
+                        Event::GuardEngaged { margin }
+                    } else {
+                        Event::GuardReleased { margin }
+                    });
+                }
+                if want {
+                    // eq. 17: centre of mass above the reach
+                    self.q_ik.copy_from_slice(&self.q_meas);
+                    report = solvers.com_first.solve(&self.model, &mut self.data, &mut self.q_ik);
+                }
+            }
             self.record
                 .set_solve(&report, solver_levels_reach(self.spec.balance, self.guard_active, solvers.held_level));
             solved = report.status != Status::Infeasible || report.iterations > 0;

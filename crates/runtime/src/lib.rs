@@ -3,13 +3,19 @@
 //! - [`assemble()`] — the controller spec and the bus layout from a robot file: joint ↔ servo
 //!   map, stances from the soles, effectors.
 //! - [`SimRobot`] — the simulated backend: simulated servos loaded by the robot's gravity.
+//! - [`Scenario`] — timed goals, stance changes, posture keyframes and assertions
+//!   (YAML); [`run_sim`] plays one on the simulated backend and judges it.
 //!
 //! It is where files, clocks and threads meet the synchronous [`aplomb_control::Controller`].
 
 #![deny(missing_docs)]
 
 pub mod assemble;
+mod run;
+pub mod scenario;
 mod sim;
 
 pub use assemble::{assemble, AssembleError, BusPlan};
+pub use run::{run_sim, Run, RunError, RunSummary};
+pub use scenario::{Scenario, ScenarioError};
 pub use sim::SimRobot;

@@ -1,0 +1,370 @@
+//! A scenario run on the simulated backend: the controller, the simulated robot, the scenario
+//! player, the telemetry and the verdict.
+
+use std::collections::BTreeMap;
+
+use aplomb_control::{Bus, ControlParams, Controller, ControllerSpec, Event, Mode, TickRecord};
+use aplomb_description::Robot;
+use aplomb_hal_sim::{ServoParams, SimParams};
+use nalgebra::{Vector2, Vector3};
+
+use crate::assemble::{assemble, AssembleError};
+use crate::scenario::Scenario;
+use crate::sim::SimRobot;
+
+/// Why a run cannot start.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The robot cannot be driven.
+    #[error(transparent)]
+    Assemble(#[from] AssembleError),
+    /// The robot does not compile.
+    #[error(transparent)]
+    Description(#[from] aplomb_description::DescriptionError),
+    /// The controller cannot be built.
+    #[error(transparent)]
+    Control(#[from] aplomb_control::ControlError),
+    /// The simulated servos cannot be built.
+    #[error("simulated servos: {0}")]
+    Sim(String),
+    /// The scenario names something the robot does not have.
+    #[error("scenario `{scenario}`, events[{event}]: {message}")]
+    Scenario {
+        /// Scenario name.
+        scenario: String,
+        /// Event index.
+        event: usize,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// Figures of one run.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct RunSummary {
+    /// Scenario name.
+    pub scenario: String,
+    /// Robot name.
+    pub robot: String,
+    /// Ticks run.
+    pub ticks: usize,
+    /// Control rate, Hz.
+    pub rate: f64,
+    /// Final distance of each effector that has a target, m (measured on the simulated robot).
+    pub final_reach_error: BTreeMap<String, f64>,
+    /// Smallest balance margin after the soft start, m (NaN for robots without soles).
+    pub min_margin: f64,
+    /// Balance-guard engagements.
+    pub guard_engaged: usize,
+    /// Faults, errors and holds, as text, in order.
+    pub faults: Vec<String>,
+    /// Ticks whose compute time exceeded the period.
+    pub overruns: usize,
+    /// Compute time per tick, s: median, 99th percentile, maximum.
+    pub tick_time: [f64; 3],
+    /// Assertions that failed.
+    pub failures: Vec<String>,
+}
+
+impl RunSummary {
+    /// `true` when every assertion held.
+    pub fn passed(&self) -> bool {
+        self.failures.is_empty()
+    }
+}
+
+/// A finished run: figures and every tick's record.
+#[derive(Debug)]
+pub struct Run {
+    /// Figures and verdict.
+    pub summary: RunSummary,
+    /// One record per tick, none missing.
+    pub records: Vec<TickRecord>,
+    /// Joint names in record order.
+    pub joints: Vec<String>,
+    /// Effector names in record order.
+    pub effectors: Vec<String>,
+    /// Joint limits (nq).
+    pub limits: Vec<[f64; 2]>,
+}
+
+struct Player {
+    started: Vec<bool>,
+    from: Vec<Vec<f64>>,
+}
+
+/// Runs `scenario` on the simulated backend with `robot`; `progress(fraction)` is called
+/// about a hundred times.
+pub fn run_sim(robot: &Robot, scenario: &Scenario, mut progress: impl FnMut(f64)) -> Result<Run, RunError> {
+    let model = robot.compile()?;
+    let mut params = ControlParams { sag_compensation: scenario.sag_compensation, ..ControlParams::default() };
+    params.guard.enabled = scenario.balance_guard;
+    let (spec, plans) = assemble(robot, &model, params)?;
+    check_names(scenario, &spec, &model)?;
+
+    let stance = &spec.stances[0];
+    let q0: Vec<f64> = spec.rest.clone();
+    let servo_params = |j: usize| {
+        let servo = robot.servo(&model.joint_name[j]);
+        let mut p = ServoParams::default();
+        if let Some(kp) = servo.and_then(|s| s.kp) {
+            p.kp = kp;
+        }
+        if let Some(limit) = servo.and_then(|s| s.torque_limit) {
+            p.torque_max = limit;
+        }
+        p
+    };
+    let sim_params = SimParams { seed: scenario.seed, ..SimParams::default() };
+    let mut sim =
+        SimRobot::new(model.clone(), plans, sim_params, servo_params, &q0, stance.root, stance_soles(&spec, 0))
+            .map_err(|e| RunError::Sim(e.to_string()))?;
+    let mut controller = Controller::new(model.clone(), spec.clone())?;
+
+    let dt = 1.0 / scenario.rate;
+    let nticks = (scenario.duration * scenario.rate).round() as usize;
+    let mut records = Vec::with_capacity(nticks);
+    let mut player =
+        Player { started: vec![false; scenario.events.len()], from: vec![Vec::new(); scenario.events.len()] };
+    let mut targets: Vec<Option<Vector3<f64>>> = vec![None; spec.effectors.len()];
+    let mut posture = spec.rest.clone();
+    for k in 0..nticks {
+        let now = k as f64 * dt;
+        if controller.mode() != Mode::WaitingForStates {
+            play(scenario, &mut player, &mut controller, &mut sim, &spec, now, &mut targets, &mut posture);
+        }
+        // the simulated backend measures its contacts: the soles in support at the simulated pose
+        let contacts = sim.contacts().clone();
+        let mut buses: Vec<&mut dyn Bus> = sim.buses.iter_mut().map(|b| b as &mut dyn Bus).collect();
+        records.push(controller.tick(&mut buses, Some(&contacts), now).clone());
+        drop(buses);
+        sim.step(dt);
+        if k % (nticks / 100).max(1) == 0 {
+            progress(k as f64 / nticks as f64);
+        }
+    }
+    progress(1.0);
+
+    let mut final_reach_error = BTreeMap::new();
+    for (e, target) in spec.effectors.iter().zip(&targets) {
+        if let Some(t) = target {
+            let at = sim.data().point_in_world(e.body, &e.point);
+            final_reach_error.insert(e.name.clone(), (at - t).norm());
+        }
+    }
+    let summary = summarise(scenario, &model.name, &records, final_reach_error, spec.balance, dt);
+    Ok(Run {
+        summary,
+        records,
+        joints: model.joint_name.clone(),
+        effectors: spec.effectors.iter().map(|e| e.name.clone()).collect(),
+        limits: model.joint_limits.clone(),
+    })
+}
+
+/// The soles of stance `k` as (body, vertices in the body frame), for the simulated contacts.
+fn stance_soles(spec: &ControllerSpec, k: usize) -> Vec<(usize, Vec<Vector3<f64>>)> {
+    spec.stances[k].soles.iter().map(|&s| (spec.soles[s].body, spec.soles[s].vertices.clone())).collect()
+}
+
+fn check_names(scenario: &Scenario, spec: &ControllerSpec, model: &aplomb_model::Model) -> Result<(), RunError> {
+    let fail =
+        |event: usize, message: String| Err(RunError::Scenario { scenario: scenario.name.clone(), event, message });
+    for (k, e) in scenario.events.iter().enumerate() {
+        if let Some(name) = &e.effector {
+            if !spec.effectors.iter().any(|x| &x.name == name) {
+                let known: Vec<_> = spec.effectors.iter().map(|x| x.name.as_str()).collect();
+                return fail(k, format!("unknown effector `{name}` (the robot has {})", known.join(", ")));
+            }
+        }
+        if let Some(name) = &e.stance {
+            if !spec.stances.iter().any(|s| &s.name == name) {
+                let known: Vec<_> = spec.stances.iter().map(|s| s.name.as_str()).collect();
+                return fail(k, format!("unknown stance `{name}` (the robot has {})", known.join(", ")));
+            }
+        }
+        if let Some(goal) = &e.com {
+            if !spec.balance {
+                return fail(k, "a centre-of-mass goal needs a robot with soles".into());
+            }
+            if let Some(sole) = &goal.sole {
+                if !spec.stances.iter().any(|s| &s.name == sole) {
+                    return fail(k, format!("unknown sole `{sole}`"));
+                }
+            }
+        }
+        if let Some(posture) = &e.posture {
+            for name in posture.keys() {
+                if model.joint(name).is_none() {
+                    return fail(k, format!("unknown joint `{name}` in posture"));
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn play(
+    scenario: &Scenario,
+    player: &mut Player,
+    controller: &mut Controller,
+    sim: &mut SimRobot,
+    spec: &ControllerSpec,
+    now: f64,
+    targets: &mut [Option<Vector3<f64>>],
+    posture: &mut [f64],
+) {
+    for (k, e) in scenario.events.iter().enumerate() {
+        if now + 1e-12 < e.at {
+            continue;
+        }
+        let s = if e.over > 0.0 { smoothstep((now - e.at) / e.over) } else { 1.0 };
+        let first = !player.started[k];
+        player.started[k] = true;
+        if let Some(name) = &e.effector {
+            let i = spec.effectors.iter().position(|x| &x.name == name).unwrap_or(0);
+            if first {
+                let effector = &spec.effectors[i];
+                let here =
+                    targets[i].unwrap_or_else(|| controller.data().point_in_world(effector.body, &effector.point));
+                player.from[k] = here.iter().copied().collect();
+            }
+            let from = Vector3::from_column_slice(&player.from[k]);
+            targets[i] = if e.release {
+                None
+            } else {
+                let goal = match (e.offset, e.target) {
+                    (Some(o), _) => from + Vector3::from(o),
+                    (_, Some(t)) => Vector3::from(t),
+                    _ => from,
+                };
+                Some(from + s * (goal - from))
+            };
+            controller.set_effector_target(i, targets[i]);
+        }
+        if let Some(goal) = &e.com {
+            if first {
+                let com = controller.data().com;
+                player.from[k] = vec![com.x, com.y];
+            }
+            let from = Vector2::new(player.from[k][0], player.from[k][1]);
+            let to = if let Some(sole) = &goal.sole {
+                let stance = spec.stances.iter().position(|st| &st.name == sole).unwrap_or(0);
+                sole_centre(controller, spec, stance).unwrap_or(from)
+            } else if let Some(o) = goal.offset {
+                from + Vector2::from(o)
+            } else {
+                goal.target.map(Vector2::from).unwrap_or(from)
+            };
+            controller.set_com_target(Some(from + s * (to - from)));
+        }
+        if let Some(name) = &e.stance {
+            if first {
+                let index = spec.stances.iter().position(|st| &st.name == name).unwrap_or(0);
+                controller.set_stance(index);
+                sim.set_soles(stance_soles(spec, index));
+            }
+        }
+        if let Some(keys) = &e.posture {
+            if first {
+                player.from[k] = posture.to_vec();
+            }
+            for (name, &value) in keys {
+                if let Some(j) = controller.model().joint(name) {
+                    posture[j] = player.from[k][j] + s * (value - player.from[k][j]);
+                }
+            }
+            controller.set_posture(posture);
+        }
+    }
+}
+
+/// Area centroid of the first sole of `stance` at the measured pose (x, y).
+fn sole_centre(controller: &Controller, spec: &ControllerSpec, stance: usize) -> Option<Vector2<f64>> {
+    let sole = &spec.soles[*spec.stances[stance].soles.first()?];
+    let data = controller.data();
+    let pts: Vec<Vector3<f64>> = sole.vertices.iter().map(|v| data.point_in_world(sole.body, v)).collect();
+    let n = pts.len();
+    let (mut a, mut cx, mut cy) = (0.0, 0.0, 0.0);
+    for i in 0..n {
+        let (p, q) = (pts[i], pts[(i + 1) % n]);
+        let w = p.x * q.y - q.x * p.y;
+        a += w;
+        cx += (p.x + q.x) * w;
+        cy += (p.y + q.y) * w;
+    }
+    (a.abs() > 1e-12).then(|| Vector2::new(cx / (3.0 * a), cy / (3.0 * a)))
+}
+
+fn smoothstep(x: f64) -> f64 {
+    let x = x.clamp(0.0, 1.0);
+    x * x * (3.0 - 2.0 * x)
+}
+
+fn summarise(
+    scenario: &Scenario,
+    robot: &str,
+    records: &[TickRecord],
+    final_reach_error: BTreeMap<String, f64>,
+    balance: bool,
+    dt: f64,
+) -> RunSummary {
+    let running: Vec<&TickRecord> = records.iter().filter(|r| r.mode == Mode::Running).collect();
+    let min_margin = if balance { running.iter().map(|r| r.margin).fold(f64::INFINITY, f64::min) } else { f64::NAN };
+    let mut faults = Vec::new();
+    let mut guard_engaged = 0;
+    for r in records {
+        for e in &r.events {
+            match e {
+                Event::GuardEngaged { .. } => guard_engaged += 1,
+                Event::GuardReleased { .. } | Event::ModeChanged { .. } | Event::StanceChanged { .. } => {}
+                other => faults.push(format!("t={:.3} s: {other:?}", r.time)),
+            }
+        }
+        if r.events_dropped > 0 {
+            faults.push(format!("t={:.3} s: {} more events", r.time, r.events_dropped));
+        }
+    }
+    let mut times: Vec<f64> = records.iter().map(|r| r.compute_time).collect();
+    times.sort_by(f64::total_cmp);
+    let pick = |p: f64| times.get(((times.len() as f64 - 1.0) * p).round() as usize).copied().unwrap_or(0.0);
+    let overruns = times.iter().filter(|&&t| t > dt).count();
+    let mut failures = Vec::new();
+    let a = &scenario.assertions;
+    for (name, &limit) in &a.max_reach_error {
+        match final_reach_error.get(name) {
+            Some(&e) if e <= limit => {}
+            Some(&e) => {
+                failures.push(format!("final reach error of `{name}` {:.2} mm > {:.2} mm", e * 1e3, limit * 1e3))
+            }
+            None => failures.push(format!("effector `{name}` never had a target")),
+        }
+    }
+    if let Some(limit) = a.min_margin {
+        if min_margin.is_nan() || min_margin < limit {
+            failures.push(format!("minimum margin {:.2} mm < {:.2} mm", min_margin * 1e3, limit * 1e3));
+        }
+    }
+    if a.no_fault && !faults.is_empty() {
+        failures.push(format!("{} faults (first: {})", faults.len(), faults[0]));
+    }
+    if let Some(limit) = a.max_overruns {
+        if overruns > limit {
+            failures.push(format!("{overruns} tick overruns > {limit}"));
+        }
+    }
+    RunSummary {
+        scenario: scenario.name.clone(),
+        robot: robot.to_owned(),
+        ticks: records.len(),
+        rate: scenario.rate,
+        final_reach_error,
+        min_margin,
+        guard_engaged,
+        faults,
+        overruns,
+        tick_time: [pick(0.5), pick(0.99), pick(1.0)],
+        failures,
+    }
+}
