@@ -34,6 +34,19 @@
 //! stuffing, CRC and resynchronisation are right. The emulator is tested against an
 //! independent client instead: the official ROBOTIS Python SDK (`hil-sim/tests`).
 //!
+//! # Dependencies beyond the design's list
+//! `libc` for `ppoll`/`read`/`write`/`tcflush` on the port's descriptor (µs timeouts, and no
+//! allocation on a timeout, which `serialport`'s `Read` does allocate for); `aplomb-hal-sim`
+//! only for [`emulator::SimServoPlant`], the simulator's servo model behind the emulator.
+//!
+//! # Timing
+//! A group read waits until every expected byte is in, or until the line has been silent for
+//! [`LinkConfig::reply_timeout`] beyond the wire time of what is still expected: one missing
+//! servo costs one timeout per cycle, not one per servo. Protocol 2.0 has no sequence
+//! numbers, so a reply later than the timeout could pass for the next transaction's; input is
+//! flushed before every instruction and such bytes are counted in [`LinkStats::late_bytes`]
+//! (non-zero means: raise the timeout or lower the adapter's latency timer).
+//!
 //! # The state block
 //! Each cycle reads 15 bytes per servo through indirect addresses, written at start-up
 //! ([`bus::STATE_SOURCES`]): Hardware Error Status (70), Torque Enable (64), Present Current
@@ -51,7 +64,9 @@
 //!
 //! let server = PtyServer::spawn(Emulator::new(EmulatorConfig::new(&[1, 2], Model::XM430_W350)),
 //!                               PtyServerConfig::default()).unwrap();
-//! let mut bus = DynamixelBus::open(BusConfig::new(server.path(), 1_000_000, &[1, 2], Model::XM430_W350)).unwrap();
+//! let mut config = BusConfig::new(server.path(), 1_000_000, &[1, 2], Model::XM430_W350);
+//! config.reply_timeout = std::time::Duration::from_millis(50); // a pty on a busy machine
+//! let mut bus = DynamixelBus::open(config).unwrap();
 //! bus.set_torque(true).unwrap();
 //! bus.write_targets(&[ServoCommand::position(0.5), ServoCommand::position(-0.5)]).unwrap();
 //! let mut readings: [ServoReading; 2] = [Err(ErrorKind::NoResponse); 2];

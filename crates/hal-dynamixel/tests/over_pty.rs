@@ -13,7 +13,7 @@ use aplomb_hal_dynamixel::{
 
 const BAUD: u32 = 1_000_000;
 /// Long enough for a loaded machine (the test suite runs in parallel on two shared cores).
-const TIMEOUT: Duration = Duration::from_millis(20);
+const TIMEOUT: Duration = Duration::from_millis(50);
 
 fn serve(ids: &[u8], model: Model) -> PtyServer {
     // An ideal plant: the servo is at its goal after the next instruction.
