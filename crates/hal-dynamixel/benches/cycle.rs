@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use aplomb_hal::{ErrorKind, ServoBus, ServoCommand, ServoReading};
 use aplomb_hal_dynamixel::emulator::{Emulator, EmulatorConfig, PtyServer, PtyServerConfig};
 use aplomb_hal_dynamixel::table::Model;
-use aplomb_hal_dynamixel::{BusConfig, DynamixelBus, MultiBus, ReadMode};
+use aplomb_hal_dynamixel::{BusConfig, DynamixelBus, MultiBus, ReadMode, StateBlock};
 
 const SERVOS: usize = 20;
 
@@ -22,8 +22,13 @@ fn server(ids: &[u8], wire_baud: Option<u32>) -> PtyServer {
 }
 
 fn bus(server: &PtyServer, ids: &[u8], baud: u32, mode: ReadMode) -> DynamixelBus {
+    bus_with(server, ids, baud, mode, StateBlock::Full)
+}
+
+fn bus_with(server: &PtyServer, ids: &[u8], baud: u32, mode: ReadMode, block: StateBlock) -> DynamixelBus {
     let mut config = BusConfig::new(server.path(), baud, ids, Model::XM430_W350);
     config.read_mode = mode;
+    config.state_block = block;
     config.reply_timeout = Duration::from_millis(50);
     DynamixelBus::open(config).unwrap()
 }
@@ -79,11 +84,14 @@ fn main() {
     }
 
     println!("\nSame cycle, emulator simulating the wire (10 bit/byte, Return Delay 0), 500 cycles each");
-    println!("| baud | bytes/cycle | wire µs | minimum bytes | minimum wire µs | measured median µs | p99 µs | Hz | errors | late bytes |");
+    println!("| baud, state block | bytes/cycle | wire µs | minimum bytes | minimum wire µs | measured median µs | p99 µs | Hz | errors | late bytes |");
     println!("|---|---|---|---|---|---|---|---|---|---|");
-    for baud in [1_000_000u32, 2_000_000, 3_000_000, 4_000_000] {
+    for (baud, block) in [1_000_000u32, 2_000_000, 3_000_000, 4_000_000]
+        .into_iter()
+        .flat_map(|baud| [(baud, StateBlock::Full), (baud, StateBlock::Compact)])
+    {
         let s = server(&ids, Some(baud));
-        let mut b = bus(&s, &ids, baud, ReadMode::FastSyncRead);
+        let mut b = bus_with(&s, &ids, baud, ReadMode::FastSyncRead, block);
         let (bytes, minimum) = b.cycle_bytes();
         let before = b.stats();
         let (median, p99, errors) = measure(&mut b, 500);
@@ -91,7 +99,7 @@ fn main() {
         let counted =
             (after.bytes_sent + after.bytes_received - before.bytes_sent - before.bytes_received) as f64 / 550.0;
         println!(
-            "| {} M | {bytes} (counted {counted:.1}) | {:.0} | {minimum} | {:.0} | {median:.0} | {p99:.0} | {:.0} | {errors} | {} |",
+            "| {} M, {block:?} | {bytes} (counted {counted:.1}) | {:.0} | {minimum} | {:.0} | {median:.0} | {p99:.0} | {:.0} | {errors} | {} |",
             baud / 1_000_000,
             wire_us(bytes, baud),
             wire_us(minimum, baud),

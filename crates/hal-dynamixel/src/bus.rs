@@ -87,6 +87,8 @@ pub struct BusConfig {
     pub return_delay: u8,
     /// Silence after which a missing reply is declared missing (see [`LinkConfig`]).
     pub reply_timeout: Duration,
+    /// What each cycle reads from every servo.
+    pub state_block: StateBlock,
 }
 
 impl BusConfig {
@@ -101,6 +103,7 @@ impl BusConfig {
             operating_mode: mode::POSITION,
             return_delay: 0,
             reply_timeout: Duration::from_millis(5),
+            state_block: StateBlock::Full,
         }
     }
 }
@@ -124,8 +127,56 @@ pub const STATE_SOURCES: [u16; 15] = [
     addr::PRESENT_INPUT_VOLTAGE + 1,
     addr::PRESENT_TEMPERATURE,
 ];
-/// Bytes of the state block.
+/// Bytes of the full state block.
 pub const STATE_LEN: u16 = STATE_SOURCES.len() as u16;
+
+/// The compact block: Hardware Error Status, Present Current, Velocity, Position.
+pub const COMPACT_STATE_SOURCES: [u16; 11] = [
+    addr::HARDWARE_ERROR_STATUS,
+    addr::PRESENT_CURRENT,
+    addr::PRESENT_CURRENT + 1,
+    addr::PRESENT_VELOCITY,
+    addr::PRESENT_VELOCITY + 1,
+    addr::PRESENT_VELOCITY + 2,
+    addr::PRESENT_VELOCITY + 3,
+    addr::PRESENT_POSITION,
+    addr::PRESENT_POSITION + 1,
+    addr::PRESENT_POSITION + 2,
+    addr::PRESENT_POSITION + 3,
+];
+
+/// What one cycle reads from each servo (through indirect addresses).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StateBlock {
+    /// [`STATE_SOURCES`], 15 bytes: faults, torque enable, current, velocity, position,
+    /// voltage, temperature.
+    Full,
+    /// [`COMPACT_STATE_SOURCES`], 11 bytes: faults, current, velocity, position. Voltage and
+    /// temperature are `None`; `torque_enabled` is as last commanded, and off while a hardware
+    /// error is latched. 80 bytes less per cycle
+    /// for 20 servos (0.8 ms at 1 Mbps).
+    Compact,
+}
+
+impl StateBlock {
+    /// The control-table address of each byte of the block.
+    pub fn sources(self) -> &'static [u16] {
+        match self {
+            StateBlock::Full => &STATE_SOURCES,
+            StateBlock::Compact => &COMPACT_STATE_SOURCES,
+        }
+    }
+
+    /// Bytes per servo.
+    pub fn len(self) -> u16 {
+        self.sources().len() as u16
+    }
+
+    /// Never empty.
+    pub fn is_empty(self) -> bool {
+        false
+    }
+}
 
 /// One Dynamixel Protocol 2.0 bus as a [`ServoBus`].
 ///
@@ -148,6 +199,7 @@ pub struct DynamixelBus<T = SerialTransport> {
     raw_ids: Vec<u8>,
     read_mode: ReadMode,
     state_address: u16,
+    state_block: StateBlock,
     position_range: (f64, f64),
     profile_velocity: Vec<u32>,
     last_goal: Vec<i32>,
@@ -211,6 +263,7 @@ impl<T: Transport> DynamixelBus<T> {
             servos: config.servos,
             read_mode: config.read_mode,
             state_address,
+            state_block: config.state_block,
             position_range,
         };
         for k in 0..bus.servos.len() {
@@ -243,16 +296,19 @@ impl<T: Transport> DynamixelBus<T> {
                 expected: servo.model.number,
             });
         }
-        let mut sources = [0u8; 2 * STATE_SOURCES.len()];
-        for (pair, source) in sources.chunks_exact_mut(2).zip(STATE_SOURCES) {
+        let block = self.state_block.sources();
+        let mut buffer = [0u8; 2 * STATE_SOURCES.len()];
+        let sources = &mut buffer[..2 * block.len()];
+        for (pair, source) in sources.chunks_exact_mut(2).zip(block) {
             pair.copy_from_slice(&source.to_le_bytes());
         }
+        let sources = &*sources;
         // Torque off first: Operating Mode and Return Delay are EEPROM.
         for (address, data) in [
             (addr::TORQUE_ENABLE, &[0u8][..]),
             (addr::RETURN_DELAY_TIME, &[return_delay][..]),
             (addr::OPERATING_MODE, &[operating_mode][..]),
-            (addr::INDIRECT_ADDRESS, &sources[..]),
+            (addr::INDIRECT_ADDRESS, sources),
         ] {
             self.retried(|link| link.write(servo.id, address, data))?;
         }
@@ -292,8 +348,10 @@ impl<T: Transport> DynamixelBus<T> {
         let n = self.servos.len();
         let write = protocol_len(4 + 5 * n);
         let read = match self.read_mode {
-            ReadMode::FastSyncRead => protocol_len(4 + n) + crate::protocol::fast_sync_reply_len(n, STATE_LEN as usize),
-            ReadMode::SyncRead => protocol_len(4 + n) + n * protocol_len(1 + STATE_LEN as usize),
+            ReadMode::FastSyncRead => {
+                protocol_len(4 + n) + crate::protocol::fast_sync_reply_len(n, self.state_block.len() as usize)
+            }
+            ReadMode::SyncRead => protocol_len(4 + n) + n * protocol_len(1 + self.state_block.len() as usize),
         };
         (write + read, write + protocol_len(4 + n) + crate::protocol::fast_sync_reply_len(n, 4))
     }
@@ -302,23 +360,36 @@ impl<T: Transport> DynamixelBus<T> {
         self.ids.iter().position(|&i| i == id).ok_or(Error::UnknownServo { port: Arc::clone(self.link.port()), id })
     }
 
-    fn decode_state(servo: &ServoConfig, data: &[u8]) -> ServoState {
-        let hw = data[0];
-        let raw_current = i16::from_le_bytes([data[2], data[3]]);
-        let velocity = i32::from_le_bytes([data[4], data[5], data[6], data[7]]);
-        let position = i32::from_le_bytes([data[8], data[9], data[10], data[11]]);
-        let voltage = u16::from_le_bytes([data[12], data[13]]);
+    fn decode_state(servo: &ServoConfig, block: StateBlock, data: &[u8], torque_commanded: bool) -> ServoState {
+        let word = |at: usize| i16::from_le_bytes([data[at], data[at + 1]]);
+        let long = |at: usize| i32::from_le_bytes([data[at], data[at + 1], data[at + 2], data[at + 3]]);
+        // Offsets of current, velocity, position in the block.
+        let (current_at, velocity_at, position_at) = match block {
+            StateBlock::Full => (2, 4, 8),
+            StateBlock::Compact => (1, 3, 7),
+        };
+        let raw_current = word(current_at);
         let c = &servo.calibration;
-        ServoState {
-            position: c.to_joint(position),
-            velocity: c.direction * velocity as f64 * RAD_S_PER_VELOCITY_UNIT / c.gear_ratio,
+        let mut state = ServoState {
+            position: c.to_joint(long(position_at)),
+            velocity: c.direction * long(velocity_at) as f64 * RAD_S_PER_VELOCITY_UNIT / c.gear_ratio,
             torque: Some(c.direction * servo.model.torque_estimate(raw_current) * c.gear_ratio),
             current: servo.model.current_to_amp(raw_current),
-            temperature: Some(data[14] as f64),
-            voltage: Some(voltage as f64 * VOLT_PER_UNIT),
-            fault: fault_flags(hw),
-            torque_enabled: data[1] != 0,
+            temperature: None,
+            voltage: None,
+            fault: fault_flags(data[0]),
+            torque_enabled: torque_commanded,
+        };
+        if block == StateBlock::Compact && !state.fault.is_empty() {
+            // A latched error in the factory Shutdown mask has switched torque off.
+            state.torque_enabled = false;
         }
+        if block == StateBlock::Full {
+            state.torque_enabled = data[1] != 0;
+            state.voltage = Some(word(12) as u16 as f64 * VOLT_PER_UNIT);
+            state.temperature = Some(data[14] as f64);
+        }
+        state
     }
 }
 
@@ -341,10 +412,12 @@ impl<T: Transport> ServoBus for DynamixelBus<T> {
         let fast = self.read_mode == ReadMode::FastSyncRead;
         let servos = &self.servos;
         let torque = &mut self.torque_enabled;
-        self.link.group_read(fast, self.state_address, STATE_LEN, &self.raw_ids, |k, result| {
+        let block = self.state_block;
+        let len = block.len();
+        self.link.group_read(fast, self.state_address, len, &self.raw_ids, |k, result| {
             out[k] = match result {
-                Ok((err, data)) if err & 0x7F == 0 && data.len() == STATE_LEN as usize => {
-                    let mut state = Self::decode_state(&servos[k], data);
+                Ok((err, data)) if err & 0x7F == 0 && data.len() == len as usize => {
+                    let mut state = Self::decode_state(&servos[k], block, data, torque[k]);
                     if err & 0x80 != 0 && state.fault.is_empty() {
                         state.fault = FaultFlags::OTHER;
                     }

@@ -53,6 +53,7 @@
 //! (126–127), Velocity (128–131), Position (132–135), Input Voltage (144–145), Temperature
 //! (146). The contiguous alternative, 126–146, is 21 bytes and still needs a second read for
 //! the Hardware Error Status; the indirect block is smaller and gets every fault every cycle.
+//! [`StateBlock::Compact`] drops Torque Enable, voltage and temperature (11 bytes).
 //!
 //! # Example
 //! Two emulated servos on a pty, read and commanded through the trait:
@@ -87,7 +88,7 @@ pub mod protocol;
 pub mod table;
 pub mod transport;
 
-pub use bus::{BusConfig, Calibration, DynamixelBus, ReadMode, ServoConfig};
+pub use bus::{BusConfig, Calibration, DynamixelBus, ReadMode, ServoConfig, StateBlock};
 pub use error::{fault_flags, Error};
 pub use link::{Link, LinkConfig, LinkStats, SlotResult};
 pub use multibus::MultiBus;

@@ -9,6 +9,7 @@ use aplomb_hal_dynamixel::emulator::{
 use aplomb_hal_dynamixel::table::{hw_error, Model, RAD_PER_PULSE};
 use aplomb_hal_dynamixel::{
     bus, BusConfig, Calibration, DynamixelBus, Link, LinkConfig, MultiBus, ReadMode, SerialTransport, ServoConfig,
+    StateBlock,
 };
 
 const BAUD: u32 = 1_000_000;
@@ -23,8 +24,13 @@ fn serve(ids: &[u8], model: Model) -> PtyServer {
 }
 
 fn open(server: &PtyServer, ids: &[u8], model: Model, mode: ReadMode) -> DynamixelBus {
+    open_with(server, ids, model, mode, StateBlock::Full)
+}
+
+fn open_with(server: &PtyServer, ids: &[u8], model: Model, mode: ReadMode, block: StateBlock) -> DynamixelBus {
     let mut config = BusConfig::new(server.path(), BAUD, ids, model);
     config.read_mode = mode;
+    config.state_block = block;
     config.reply_timeout = TIMEOUT;
     DynamixelBus::open(config).expect("bus opens")
 }
@@ -127,10 +133,10 @@ fn twenty_servos_on_two_buses_move_together() {
 }
 
 /// A missing servo, a corrupted reply and an overload bit, each in its own slot, then recovery.
-fn faults_stay_in_their_slots(mode: ReadMode) {
+fn faults_stay_in_their_slots(mode: ReadMode, block: StateBlock) {
     let ids = [1, 2, 3, 4, 5];
     let server = serve(&ids, Model::XM430_W350);
-    let mut bus = open(&server, &ids, Model::XM430_W350, mode);
+    let mut bus = open_with(&server, &ids, Model::XM430_W350, mode, block);
     bus.set_torque(true).unwrap();
     let mut out = readings(5);
     {
@@ -177,12 +183,17 @@ fn faults_stay_in_their_slots(mode: ReadMode) {
 
 #[test]
 fn faults_stay_in_their_slots_with_fast_sync_read() {
-    faults_stay_in_their_slots(ReadMode::FastSyncRead);
+    faults_stay_in_their_slots(ReadMode::FastSyncRead, StateBlock::Full);
+}
+
+#[test]
+fn faults_stay_in_their_slots_with_the_compact_block() {
+    faults_stay_in_their_slots(ReadMode::FastSyncRead, StateBlock::Compact);
 }
 
 #[test]
 fn faults_stay_in_their_slots_with_sync_read() {
-    faults_stay_in_their_slots(ReadMode::SyncRead);
+    faults_stay_in_their_slots(ReadMode::SyncRead, StateBlock::Full);
 }
 
 /// Random drops and corruptions over many cycles: every reply the emulator sent intact
@@ -307,6 +318,29 @@ fn a_wrong_model_or_a_missing_servo_stops_the_set_up_with_its_id() {
     config.servos[1] = ServoConfig::new(2, Model::XL330_M288);
     let error = DynamixelBus::open(config).err().unwrap();
     assert!(error.to_string().contains("indirect data"), "{error}");
+}
+
+#[test]
+fn the_compact_block_reads_position_velocity_and_current_in_fewer_bytes() {
+    let server = serve(&[1, 2], Model::XL330_M288);
+    let mut full = open(&server, &[1, 2], Model::XL330_M288, ReadMode::FastSyncRead);
+    let mut out_full = readings(2);
+    full.read_states(&mut out_full).unwrap();
+    let full_bytes = full.cycle_bytes().0;
+    drop(full);
+    let mut compact = open_with(&server, &[1, 2], Model::XL330_M288, ReadMode::FastSyncRead, StateBlock::Compact);
+    assert_eq!(server.emulator().lock().unwrap().peek(1, 168, 4).unwrap(), [70, 0, 126, 0]);
+    let mut out = readings(2);
+    compact.read_states(&mut out).unwrap();
+    let (a, b) = (out[0].unwrap(), out_full[0].unwrap());
+    assert_eq!((a.position, a.velocity, a.current), (b.position, b.velocity, b.current));
+    assert_eq!((a.voltage, a.temperature), (None, None));
+    assert!(!a.torque_enabled);
+    compact.set_torque(true).unwrap();
+    compact.read_states(&mut out).unwrap();
+    assert!(out[0].unwrap().torque_enabled);
+    // 2 servos × 4 bytes less in the reply.
+    assert_eq!(compact.cycle_bytes().0 + 8, full_bytes);
 }
 
 #[test]
