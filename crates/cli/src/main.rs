@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 
 mod check;
 mod ik;
+mod jobs;
 mod kinematics;
 mod scan;
 
@@ -17,6 +18,12 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The OP3-class humanoid on the simulated backend shifts onto one foot and reaches front-left while balanced.
+    Demo(jobs::DemoArgs),
+    /// Run a robot with a scenario (progress, summary, report folder).
+    Run(jobs::RunArgs),
+    /// Run every scenario of a folder on the simulated backend (JSON + JUnit reports; shards; merge).
+    Regress(jobs::RegressArgs),
     /// Validate robot files and print their tree, dof, mass, buses and null-space dimensions.
     Check(check::Args),
     /// Forward kinematics, Jacobians and centre of mass of a robot at given configurations, as JSON.
@@ -30,6 +37,9 @@ enum Command {
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Check(args) => check::run(args),
+        Command::Demo(args) => jobs::demo(args),
+        Command::Run(args) => jobs::run(args),
+        Command::Regress(args) => jobs::regress(args),
         Command::Kinematics(args) => kinematics::run(args),
         Command::Ik(args) => ik::run(args),
         Command::Scan(args) => scan::run(args),

@@ -4,18 +4,23 @@
 //!   map, stances from the soles, effectors.
 //! - [`SimRobot`] — the simulated backend: simulated servos loaded by the robot's gravity.
 //! - [`Scenario`] — timed goals, stance changes, posture keyframes and assertions
-//!   (YAML); [`run_sim`] plays one on the simulated backend and judges it.
+//!   (YAML); [`run_sim`] plays one on the simulated backend and judges it;
+//!   [`write_report`] writes its summary, lossless telemetry and plots.
+//! - [`regress`] — every scenario of a folder, in parallel, sharded, merged.
 //!
 //! It is where files, clocks and threads meet the synchronous [`aplomb_control::Controller`].
 
 #![deny(missing_docs)]
 
 pub mod assemble;
+pub mod regress;
+mod report;
 mod run;
 pub mod scenario;
 mod sim;
 
 pub use assemble::{assemble, AssembleError, BusPlan};
+pub use report::{line_chart, summary_table, write_report};
 pub use run::{run_sim, Run, RunError, RunSummary};
 pub use scenario::{Scenario, ScenarioError};
 pub use sim::SimRobot;

@@ -1,0 +1,210 @@
+//! `aplomb demo`, `aplomb run` and `aplomb regress`: the simulated jobs.
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use aplomb_control::GuardParams;
+use aplomb_description::{load_robot, Robot};
+use aplomb_runtime::regress::{run_batch, scenario_files, BatchSummary};
+use aplomb_runtime::{run_sim, scenario::DEMO, summary_table, write_report, Scenario};
+
+/// The OP3-class humanoid of `configs/`, built into the binary.
+const OP3: &str = include_str!("../../../configs/op3.yaml");
+
+/// Arguments of `aplomb demo`.
+#[derive(clap::Args)]
+pub struct DemoArgs {
+    /// Folder for the report (summary, telemetry, plots).
+    #[arg(long, default_value = "reports/demo")]
+    report: PathBuf,
+    /// Switch servo sag compensation off.
+    #[arg(long)]
+    no_sag_compensation: bool,
+}
+
+/// The OP3-class humanoid on the simulated backend shifts onto its right foot and reaches
+/// front-left with its left hand while balanced.
+pub fn demo(args: DemoArgs) -> Result<()> {
+    let robot = Robot::from_yaml_str(OP3, "configs/op3.yaml (built in)").map_err(anyhow::Error::new)?;
+    let mut scenario = Scenario::from_yaml_str(DEMO, "built-in demo scenario")?;
+    scenario.sag_compensation = !args.no_sag_compensation;
+    run_and_report(&robot, &scenario, &args.report)
+}
+
+fn run_and_report(robot: &Robot, scenario: &Scenario, report: &Path) -> Result<()> {
+    let started = std::time::Instant::now();
+    let run = run_sim(robot, scenario, progress_line)?;
+    eprintln!();
+    write_report(&run, report, GuardParams::default().engage_margin)
+        .with_context(|| format!("writing the report to {}", report.display()))?;
+    print!("{}", summary_table(&run.summary));
+    println!("report        {} ({:.1} s)", report.display(), started.elapsed().as_secs_f64());
+    if !run.summary.passed() {
+        bail!("{} assertion(s) failed", run.summary.failures.len());
+    }
+    Ok(())
+}
+
+/// A progress bar on standard error, drawn only when it is a terminal.
+fn progress_line(fraction: f64) {
+    use std::io::IsTerminal as _;
+    if !std::io::stderr().is_terminal() {
+        return;
+    }
+    let width = 30;
+    let filled = (fraction * width as f64).round() as usize;
+    eprint!("\r[{}{}] {:3.0} %", "#".repeat(filled), "-".repeat(width - filled), fraction * 100.0);
+    let _ = std::io::stderr().flush();
+}
+
+/// The backend a run drives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Backend {
+    /// The in-process simulated servos.
+    Sim,
+    /// Dynamixel Protocol 2.0 servos on serial ports.
+    Dynamixel,
+    /// MIT-mode CAN motors.
+    Can,
+}
+
+/// Arguments of `aplomb run`.
+#[derive(clap::Args)]
+pub struct RunArgs {
+    /// The robot file.
+    robot: PathBuf,
+    /// Which servos to drive.
+    #[arg(long, value_enum, default_value = "sim")]
+    backend: Backend,
+    /// A scenario file; without one the robot stands still for 5 s.
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// Folder for the report.
+    #[arg(long, default_value = "reports/run")]
+    report: PathBuf,
+}
+
+/// Runs a robot file with a scenario.
+pub fn run(args: RunArgs) -> Result<()> {
+    let robot = load_robot(&args.robot).map_err(anyhow::Error::new)?;
+    let scenario = match &args.scenario {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            Scenario::from_yaml_str(&text, &path.display().to_string())?
+        }
+        None => Scenario::from_yaml_str("name: stand\nduration: 5.0\n", "built-in standing scenario")?,
+    };
+    match args.backend {
+        Backend::Sim => run_and_report(&robot, &scenario, &args.report),
+        other => bail!(
+            "backend `{other:?}`: the real-time loop that drives hardware is not part of this build yet; \
+             use --backend sim (nothing was sent to any servo)"
+        ),
+    }
+}
+
+/// Arguments of `aplomb regress`.
+#[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct RegressArgs {
+    #[command(subcommand)]
+    merge: Option<RegressCommand>,
+    /// Folder of scenario files (`*.yaml`), each naming its `robot:`.
+    dir: Option<PathBuf>,
+    /// Run only shard K of N (`K/N`, 1-based), for batch engines.
+    #[arg(long, value_parser = parse_shard, default_value = "1/1")]
+    shard: [usize; 2],
+    /// Where to write the JSON summary.
+    #[arg(long, default_value = "reports/regress/summary.json")]
+    json: PathBuf,
+    /// Where to write the JUnit XML report.
+    #[arg(long, default_value = "reports/regress/junit.xml")]
+    junit: PathBuf,
+    /// Worker threads (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+}
+
+#[derive(clap::Subcommand)]
+enum RegressCommand {
+    /// Merge the JSON summaries of shards into one summary and JUnit report.
+    Merge {
+        /// Partial JSON summaries.
+        #[arg(required = true)]
+        parts: Vec<PathBuf>,
+        /// Where to write the merged JSON summary.
+        #[arg(long, default_value = "reports/regress/summary.json")]
+        json: PathBuf,
+        /// Where to write the merged JUnit XML report.
+        #[arg(long, default_value = "reports/regress/junit.xml")]
+        junit: PathBuf,
+    },
+}
+
+fn parse_shard(text: &str) -> Result<[usize; 2], String> {
+    let (k, n) = text.split_once('/').ok_or_else(|| format!("expected K/N, found `{text}`"))?;
+    let (k, n): (usize, usize) =
+        (k.parse().map_err(|_| format!("bad K in `{text}`"))?, n.parse().map_err(|_| format!("bad N in `{text}`"))?);
+    if n == 0 || k == 0 || k > n {
+        return Err(format!("expected 1 ≤ K ≤ N, found {k}/{n}"));
+    }
+    Ok([k, n])
+}
+
+/// Runs every scenario of a folder, or merges shard reports.
+pub fn regress(args: RegressArgs) -> Result<()> {
+    let summary = match args.merge {
+        Some(RegressCommand::Merge { parts, json, junit }) => {
+            let mut summaries = Vec::new();
+            for part in &parts {
+                let text = std::fs::read_to_string(part).with_context(|| format!("reading {}", part.display()))?;
+                summaries.push(
+                    serde_json::from_str(&text)
+                        .with_context(|| format!("{}: not a regress summary", part.display()))?,
+                );
+            }
+            let merged = BatchSummary::merge(summaries).map_err(anyhow::Error::msg)?;
+            write_batch(&merged, &json, &junit)?;
+            merged
+        }
+        None => {
+            let Some(dir) = args.dir else { bail!("give a folder of scenarios, or `merge` and partial reports") };
+            let files = scenario_files(&dir, args.shard).with_context(|| format!("reading {}", dir.display()))?;
+            if files.is_empty() {
+                bail!("{}: no scenario files (*.yaml) in shard {}/{}", dir.display(), args.shard[0], args.shard[1]);
+            }
+            let summary = run_batch(&files, args.threads, args.shard, |done, total| {
+                progress_line(done as f64 / total as f64);
+            });
+            eprintln!();
+            write_batch(&summary, &args.json, &args.junit)?;
+            summary
+        }
+    };
+    for s in &summary.scenarios {
+        println!(
+            "{} {}{}",
+            if s.passed { "PASS" } else { "FAIL" },
+            s.file,
+            if s.passed { String::new() } else { format!(": {}", s.failures.join("; ")) }
+        );
+    }
+    println!("{} passed, {} failed", summary.passed, summary.failed);
+    if summary.failed > 0 {
+        bail!("{} scenario(s) failed", summary.failed);
+    }
+    Ok(())
+}
+
+fn write_batch(summary: &BatchSummary, json: &Path, junit: &Path) -> Result<()> {
+    for path in [json, junit] {
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+        }
+    }
+    std::fs::write(json, serde_json::to_string_pretty(summary)? + "\n")
+        .with_context(|| format!("writing {}", json.display()))?;
+    std::fs::write(junit, summary.junit()).with_context(|| format!("writing {}", junit.display()))?;
+    Ok(())
+}
