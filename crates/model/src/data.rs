@@ -35,6 +35,10 @@ pub struct Data {
     /// (nq).
     pub joint_sign: Vec<f64>,
     pub(crate) support: Option<Support>,
+    /// `1 / augmented_mass`, 0 for a massless augmented body (nq); set with `joint_sign`
+    pub(crate) augmented_inv_mass: Vec<f64>,
+    /// `q[j].sin_cos()` of the last forward kinematics (nq)
+    pub(crate) sin_cos: Vec<(f64, f64)>,
 }
 
 /// A body held fixed in the world, the effective root of the tree.
@@ -48,7 +52,7 @@ pub(crate) struct Support {
 impl Data {
     /// Buffers for `model`; the tree is rooted at the model's root.
     pub fn new(model: &Model) -> Self {
-        Self {
+        let mut data = Self {
             body_rotation: vec![Matrix3::identity(); model.nbody],
             body_position: vec![Vector3::zeros(); model.nbody],
             joint_axis: vec![Vector3::z(); model.nq],
@@ -60,7 +64,11 @@ impl Data {
             augmented_com: vec![Vector3::zeros(); model.nq],
             joint_sign: vec![1.0; model.nq],
             support: None,
-        }
+            augmented_inv_mass: vec![0.0; model.nq],
+            sin_cos: vec![(0.0, 1.0); model.nq],
+        };
+        crate::kinematics::set_support(model, &mut data, None);
+        data
     }
 
     /// The body held fixed in the world, if any.

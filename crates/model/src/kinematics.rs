@@ -5,8 +5,7 @@
 use nalgebra::{Dyn, Matrix, Matrix3, StorageMut, Vector3, U3, U6};
 
 use crate::data::{Data, Support};
-use crate::model::{BodyId, Model, Motion};
-use crate::spec::JointKind;
+use crate::model::{BodyId, BodyStep, JointStep, Model, Motion};
 
 /// Standard gravity in m/s², along −z of the world frame (MuJoCo's default).
 pub const GRAVITY: Vector3<f64> = Vector3::new(0.0, 0.0, -9.81);
@@ -37,66 +36,119 @@ fn axis_rotation(axis: &Vector3<f64>, s: f64, c: f64) -> Matrix3<f64> {
 /// world pose.
 pub fn forward_kinematics(model: &Model, data: &mut Data, q: &[f64]) {
     assert_eq!(q.len(), model.nq, "q has {} entries, the model has nq = {}", q.len(), model.nq);
-    debug_assert_eq!(data.body_rotation.len(), model.nbody);
-    for b in 0..model.nbody {
-        // placement at q = 0 in the parent frame
-        let (mut rotation, mut position) = if b == 0 {
-            (model.body_rotation0[0], model.body_translation0[0])
-        } else {
-            let parent = model.body_parent[b];
-            let pr = data.body_rotation[parent];
-            let rotation = if model.body_rotation0_identity[b] { pr } else { pr * model.body_rotation0[b] };
-            (rotation, pr * model.body_translation0[b] + data.body_position[parent])
-        };
-        // joint motion in the body frame
-        match model.body_motion[b] {
-            Motion::Fixed => {}
-            Motion::Aligned(k, sign) => {
-                let j = model.body_joint[b].unwrap_or_default();
-                let (s, c) = (sign * q[j]).sin_cos();
-                // rotation · R_k(θ) changes the two columns orthogonal to axis k
-                let (u, v) = ((k + 1) % 3, (k + 2) % 3);
-                let (cu, cv) = (rotation.column(u).into_owned(), rotation.column(v).into_owned());
-                rotation.set_column(u, &(cu * c + cv * s));
-                rotation.set_column(v, &(cv * c - cu * s));
-                data.joint_axis[j] = rotation.column(k) * sign;
-                data.joint_origin[j] = position;
-            }
-            Motion::Revolute => {
-                let j = model.body_joint[b].unwrap_or_default();
-                let (axis, anchor) = (&model.joint_axis[j], &model.joint_anchor[j]);
-                let (s, c) = q[j].sin_cos();
-                let rj = axis_rotation(axis, s, c);
-                position += rotation * (anchor - rj * anchor);
-                rotation *= rj;
-                data.joint_axis[j] = rotation * axis;
-                data.joint_origin[j] = rotation * anchor + position;
-            }
-            Motion::Prismatic => {
-                let j = model.body_joint[b].unwrap_or_default();
-                let axis = model.joint_axis[j];
-                position += rotation * (axis * q[j]);
-                data.joint_axis[j] = rotation * axis;
-                data.joint_origin[j] = rotation * model.joint_anchor[j] + position;
-            }
-        }
-        data.body_rotation[b] = rotation;
-        data.body_position[b] = position;
+    assert!(
+        data.body_rotation.len() == model.nbody
+            && data.body_position.len() == model.nbody
+            && data.joint_axis.len() == model.nq
+            && data.joint_origin.len() == model.nq,
+        "data was made for another model (nbody {}, nq {})",
+        model.nbody,
+        model.nq
+    );
+    let Data { body_rotation, body_position, joint_axis, joint_origin, sin_cos, .. } = data;
+    // every sin_cos first, so that no call interrupts the tree walk
+    for (sc, &angle) in sin_cos.iter_mut().zip(q) {
+        *sc = angle.sin_cos();
+    }
+    let mut joints = Joints { q, sin_cos, axis: joint_axis, origin: joint_origin };
+    let steps = &model.body_step[..];
+    // the root hangs from the world frame
+    let (pr, pp) = (Matrix3::identity(), Vector3::zeros());
+    place_body(&steps[0], &pr, &pp, &mut body_rotation[0], &mut body_position[0], &mut joints);
+    // parents come before their children in depth-first order
+    for (b, step) in steps.iter().enumerate().skip(1) {
+        let (pr, pp) = (body_rotation[step.parent], body_position[step.parent]);
+        place_body(step, &pr, &pp, &mut body_rotation[b], &mut body_position[b], &mut joints);
     }
     if let Some(support) = &data.support {
         // world_from_body ← world_from_support(fixed) · support_from_world(q) · world_from_body
         let s = support.body;
         let cr = support.rotation * data.body_rotation[s].transpose();
         let cp = support.position - cr * data.body_position[s];
-        for b in 0..model.nbody {
-            data.body_rotation[b] = cr * data.body_rotation[b];
-            data.body_position[b] = cr * data.body_position[b] + cp;
+        for (rotation, position) in data.body_rotation.iter_mut().zip(data.body_position.iter_mut()) {
+            *rotation = cr * *rotation;
+            *position = cr * *position + cp;
         }
-        for j in 0..model.nq {
-            data.joint_axis[j] = cr * data.joint_axis[j];
-            data.joint_origin[j] = cr * data.joint_origin[j] + cp;
+        for (axis, origin) in data.joint_axis.iter_mut().zip(data.joint_origin.iter_mut()) {
+            *axis = cr * *axis;
+            *origin = cr * *origin + cp;
         }
     }
+}
+
+/// What forward kinematics reads and writes per joint.
+struct Joints<'a> {
+    q: &'a [f64],
+    sin_cos: &'a [(f64, f64)],
+    axis: &'a mut [Vector3<f64>],
+    origin: &'a mut [Vector3<f64>],
+}
+
+/// Writes world_from_body of one body, `rotation` and `position`, from its parent's `pr`, `pp`,
+/// and the body's joint axis and origin. Works in place: no large value is moved around.
+#[inline(always)]
+fn place_body(
+    step: &BodyStep,
+    pr: &Matrix3<f64>,
+    pp: &Vector3<f64>,
+    rotation: &mut Matrix3<f64>,
+    position: &mut Vector3<f64>,
+    joints: &mut Joints,
+) {
+    // placement at q = 0 in the parent frame
+    if step.rotation0_identity {
+        *rotation = *pr;
+    } else {
+        *rotation = pr * step.rotation0;
+    }
+    *position = pr * step.translation0 + pp;
+    // joint motion in the body frame; an aligned joint turns about its body origin
+    let j = step.joint;
+    match step.motion {
+        Motion::Fixed => {}
+        Motion::AlignedX(sign) => {
+            turn_about_axis::<0>(&mut rotation.data.0, sign, joints.sin_cos[j], &mut joints.axis[j].data.0[0]);
+            joints.origin[j] = *position;
+        }
+        Motion::AlignedY(sign) => {
+            turn_about_axis::<1>(&mut rotation.data.0, sign, joints.sin_cos[j], &mut joints.axis[j].data.0[0]);
+            joints.origin[j] = *position;
+        }
+        Motion::AlignedZ(sign) => {
+            turn_about_axis::<2>(&mut rotation.data.0, sign, joints.sin_cos[j], &mut joints.axis[j].data.0[0]);
+            joints.origin[j] = *position;
+        }
+        Motion::Revolute | Motion::Prismatic => general_joint(step, rotation, position, joints),
+    }
+}
+
+/// The motion of a revolute joint about any axis through any anchor, or of a prismatic joint.
+#[inline(never)]
+fn general_joint(step: &BodyStep, rotation: &mut Matrix3<f64>, position: &mut Vector3<f64>, joints: &mut Joints) {
+    let (j, axis, anchor) = (step.joint, &step.axis, &step.anchor);
+    if step.motion == Motion::Prismatic {
+        *position += *rotation * (axis * joints.q[j]);
+    } else {
+        let (s, c) = joints.sin_cos[j];
+        let rj = axis_rotation(axis, s, c);
+        *position += *rotation * (anchor - rj * anchor);
+        *rotation *= rj;
+    }
+    joints.axis[j] = *rotation * axis;
+    joints.origin[j] = *rotation * anchor + *position;
+}
+
+/// `rotation ← rotation · R_K(sign · angle)` for coordinate axis `K` (rotation given by its
+/// columns), from `sin_cos` of the angle: only the two columns orthogonal to `K` change.
+/// `axis` gets the world joint axis, `sign · column K`.
+#[inline(always)]
+fn turn_about_axis<const K: usize>(rotation: &mut [[f64; 3]; 3], sign: f64, (s, c): (f64, f64), axis: &mut [f64; 3]) {
+    let s = sign * s;
+    let (u, v) = ((K + 1) % 3, (K + 2) % 3);
+    let (cu, cv, ck) = (rotation[u], rotation[v], rotation[K]);
+    rotation[u] = [cu[0] * c + cv[0] * s, cu[1] * c + cv[1] * s, cu[2] * c + cv[2] * s];
+    rotation[v] = [cv[0] * c - cu[0] * s, cv[1] * c - cu[1] * s, cv[2] * c - cu[2] * s];
+    *axis = [ck[0] * sign, ck[1] * sign, ck[2] * sign];
 }
 
 /// Holds `body` fixed in the world at `rotation`, `position` (world_from_body), or releases
@@ -109,8 +161,13 @@ pub fn forward_kinematics(model: &Model, data: &mut Data, q: &[f64]) {
 pub fn set_support(model: &Model, data: &mut Data, support: Option<(BodyId, Matrix3<f64>, Vector3<f64>)>) {
     data.support = support.map(|(body, rotation, position)| Support { body, rotation, position });
     for j in 0..model.nq {
-        let moves_root_side = data.support.as_ref().is_some_and(|s| model.in_subtree(model.joint_body[j], s.body));
+        let b = model.joint_body[j];
+        let moves_root_side = data.support.as_ref().is_some_and(|s| model.in_subtree(b, s.body));
         data.joint_sign[j] = if moves_root_side { -1.0 } else { 1.0 };
+        // the augmented body lies on the far side of the joint from the support
+        let mass = if moves_root_side { model.mass - model.subtree_mass[b] } else { model.subtree_mass[b] };
+        data.augmented_mass[j] = mass;
+        data.augmented_inv_mass[j] = if mass > 0.0 { 1.0 / mass } else { 0.0 };
     }
 }
 
@@ -123,27 +180,36 @@ pub fn fix_support_here(model: &Model, data: &mut Data, body: BodyId) {
 /// Computes body centres of mass, subtree moments, the whole-body centre of mass and the
 /// augmented bodies of every joint. Needs [`forward_kinematics`] first.
 pub fn center_of_mass(model: &Model, data: &mut Data) {
-    for b in 0..model.nbody {
-        let c = data.body_rotation[b] * model.body_com[b] + data.body_position[b];
-        data.body_com[b] = c;
-        data.subtree_moment[b] = c * model.body_mass[b];
+    assert!(
+        data.body_com.len() == model.nbody
+            && data.subtree_moment.len() == model.nbody
+            && data.augmented_com.len() == model.nq,
+        "data was made for another model (nbody {}, nq {})",
+        model.nbody,
+        model.nq
+    );
+    let bodies = data.body_rotation.iter().zip(&data.body_position).zip(model.body_com.iter().zip(&model.body_mass));
+    for (((rotation, position), (local, &mass)), (com, moment)) in
+        bodies.zip(data.body_com.iter_mut().zip(data.subtree_moment.iter_mut()))
+    {
+        *com = rotation * local + position;
+        *moment = *com * mass;
     }
     // children follow their parents in depth-first order
-    for b in (1..model.nbody).rev() {
+    for (b, step) in model.body_step.iter().enumerate().skip(1).rev() {
         let moment = data.subtree_moment[b];
-        data.subtree_moment[model.body_parent[b]] += moment;
+        data.subtree_moment[step.parent] += moment;
     }
     let total = data.subtree_moment[0];
     data.com = if model.mass > 0.0 { total / model.mass } else { data.body_position[0] };
-    for j in 0..model.nq {
-        let b = model.joint_body[j];
-        let (mass, moment) = if data.joint_sign[j] > 0.0 {
-            (model.subtree_mass[b], data.subtree_moment[b])
-        } else {
-            (model.mass - model.subtree_mass[b], total - data.subtree_moment[b])
-        };
-        data.augmented_mass[j] = mass;
-        data.augmented_com[j] = if mass > 0.0 { moment / mass } else { data.joint_origin[j] };
+    // the augmented body of a joint: its subtree, or the rest when it moves the root side
+    let joints = model.joint_step.iter().zip(&data.joint_sign).zip(&data.augmented_inv_mass);
+    for (((step, &sign), &inv_mass), (origin, com)) in
+        joints.zip(data.joint_origin.iter().zip(data.augmented_com.iter_mut()))
+    {
+        let subtree = data.subtree_moment[step.body];
+        let moment = if sign > 0.0 { subtree } else { total - subtree };
+        *com = if inv_mass > 0.0 { moment * inv_mass } else { *origin };
     }
 }
 
@@ -158,24 +224,16 @@ pub fn point_jacobian<S: StorageMut<f64, U6, Dyn>>(
     out: &mut Matrix<f64, U6, Dyn, S>,
 ) {
     debug_assert_eq!(out.ncols(), model.nq);
-    for j in 0..model.nq {
-        let sign = effect_sign(model, data, j, body);
-        let mut col = out.column_mut(j);
-        if sign == 0.0 {
+    let joints = model.joint_step.iter().zip(&data.joint_sign).zip(data.joint_axis.iter().zip(&data.joint_origin));
+    for (((step, &sign), (axis, origin)), mut col) in joints.zip(out.column_iter_mut()) {
+        if !moves(step, sign, body) {
             col.fill(0.0);
             continue;
         }
-        let a = data.joint_axis[j] * sign;
-        match model.joint_kind[j] {
-            JointKind::Prismatic => {
-                col.fixed_rows_mut::<3>(0).copy_from(&a);
-                col.fixed_rows_mut::<3>(3).fill(0.0);
-            }
-            _ => {
-                col.fixed_rows_mut::<3>(0).copy_from(&a.cross(&(point - data.joint_origin[j])));
-                col.fixed_rows_mut::<3>(3).copy_from(&a);
-            }
-        }
+        let a = axis * sign;
+        let (linear, angular) = if step.prismatic { (a, Vector3::zeros()) } else { (a.cross(&(point - origin)), a) };
+        col.fixed_rows_mut::<3>(0).copy_from(&linear);
+        col.fixed_rows_mut::<3>(3).copy_from(&angular);
     }
 }
 
@@ -189,18 +247,14 @@ pub fn point_jacobian_linear<S: StorageMut<f64, U3, Dyn>>(
     out: &mut Matrix<f64, U3, Dyn, S>,
 ) {
     debug_assert_eq!(out.ncols(), model.nq);
-    for j in 0..model.nq {
-        let sign = effect_sign(model, data, j, body);
-        let mut col = out.column_mut(j);
-        if sign == 0.0 {
+    let joints = model.joint_step.iter().zip(&data.joint_sign).zip(data.joint_axis.iter().zip(&data.joint_origin));
+    for (((step, &sign), (axis, origin)), mut col) in joints.zip(out.column_iter_mut()) {
+        if !moves(step, sign, body) {
             col.fill(0.0);
             continue;
         }
-        let a = data.joint_axis[j] * sign;
-        match model.joint_kind[j] {
-            JointKind::Prismatic => col.copy_from(&a),
-            _ => col.copy_from(&a.cross(&(point - data.joint_origin[j]))),
-        }
+        let a = axis * sign;
+        col.copy_from(&if step.prismatic { a } else { a.cross(&(point - origin)) });
     }
 }
 
@@ -224,13 +278,11 @@ pub fn com_jacobian<S: StorageMut<f64, U3, Dyn>>(model: &Model, data: &Data, out
         return;
     }
     let inv_mass = 1.0 / model.mass;
-    for j in 0..model.nq {
-        let a = data.joint_axis[j] * (data.joint_sign[j] * data.augmented_mass[j] * inv_mass);
-        let col = match model.joint_kind[j] {
-            JointKind::Prismatic => a,
-            _ => a.cross(&(data.augmented_com[j] - data.joint_origin[j])),
-        };
-        out.column_mut(j).copy_from(&col);
+    let joints = model.joint_step.iter().zip(data.joint_sign.iter().zip(&data.augmented_mass));
+    let points = data.joint_axis.iter().zip(data.joint_origin.iter().zip(&data.augmented_com));
+    for (((step, (&sign, &mass)), (axis, (origin, com))), mut col) in joints.zip(points).zip(out.column_iter_mut()) {
+        let a = axis * (sign * mass * inv_mass);
+        col.copy_from(&if step.prismatic { a } else { a.cross(&(com - origin)) });
     }
 }
 
@@ -239,12 +291,11 @@ pub fn com_jacobian<S: StorageMut<f64, U3, Dyn>>(model: &Model, data: &Data, out
 /// MuJoCo's `qfrc_bias` at zero velocity for a fixed base. Needs [`center_of_mass`].
 pub fn gravity_torques(model: &Model, data: &Data, gravity: &Vector3<f64>, out: &mut [f64]) {
     debug_assert_eq!(out.len(), model.nq);
-    for (j, tau) in out.iter_mut().enumerate() {
-        let a = data.joint_axis[j] * (data.joint_sign[j] * data.augmented_mass[j]);
-        let lever = match model.joint_kind[j] {
-            JointKind::Prismatic => a,
-            _ => a.cross(&(data.augmented_com[j] - data.joint_origin[j])),
-        };
+    let joints = model.joint_step.iter().zip(data.joint_sign.iter().zip(&data.augmented_mass));
+    let points = data.joint_axis.iter().zip(data.joint_origin.iter().zip(&data.augmented_com));
+    for (((step, (&sign, &mass)), (axis, (origin, com))), tau) in joints.zip(points).zip(out.iter_mut()) {
+        let a = axis * (sign * mass);
+        let lever = if step.prismatic { a } else { a.cross(&(com - origin)) };
         *tau = -gravity.dot(&lever);
     }
 }
@@ -257,15 +308,10 @@ pub fn frame_placement(model: &Model, data: &Data, frame: usize) -> (Matrix3<f64
     (r * model.frame_rotation[frame], r * model.frame_translation[frame] + data.body_position[b])
 }
 
-/// +1 when joint `j` moves `body` forward, −1 when it moves it as part of the root side seen
-/// from the support, 0 when it does not move it.
+/// `true` when the joint of `step` (sign `sign`, see [`Data::joint_sign`]) moves `body`: it
+/// moves its own subtree forward, or everything outside it when it lies on the root side.
 #[inline(always)]
-fn effect_sign(model: &Model, data: &Data, j: usize, body: BodyId) -> f64 {
-    let moves_body = model.in_subtree(model.joint_body[j], body);
-    let moves_root_side = data.joint_sign[j] < 0.0;
-    match (moves_body, moves_root_side) {
-        (true, false) => 1.0,
-        (false, true) => -1.0,
-        _ => 0.0,
-    }
+fn moves(step: &JointStep, sign: f64, body: BodyId) -> bool {
+    let in_subtree = step.body <= body && body < step.subtree_end;
+    in_subtree != (sign < 0.0)
 }

@@ -17,11 +17,43 @@ pub type JointId = usize;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) enum Motion {
     Fixed,
-    /// revolute about ± a coordinate axis (index 0–2, sign ±1) through the body origin
-    Aligned(usize, f64),
+    /// revolute about ± the body's x axis (sign ±1) through the body origin
+    AlignedX(f64),
+    /// revolute about ± the body's y axis through the body origin
+    AlignedY(f64),
+    /// revolute about ± the body's z axis through the body origin
+    AlignedZ(f64),
     /// revolute about any axis through any anchor
     Revolute,
     Prismatic,
+}
+
+/// What forward kinematics reads for one body, gathered in one place so that the loop walks a
+/// single slice.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct BodyStep {
+    /// parent body; 0 for the root, never read there
+    pub parent: BodyId,
+    /// the body's moving joint; 0 and never read when `motion` is `Fixed`
+    pub joint: JointId,
+    pub motion: Motion,
+    /// `rotation0` is the identity, so the parent's rotation is taken as is
+    pub rotation0_identity: bool,
+    /// parent_from_body at q = 0
+    pub rotation0: Matrix3<f64>,
+    pub translation0: Vector3<f64>,
+    /// joint axis (unit) and anchor in the body frame, for `Revolute` and `Prismatic`
+    pub axis: Vector3<f64>,
+    pub anchor: Vector3<f64>,
+}
+
+/// What the Jacobians read for one joint.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct JointStep {
+    /// the body the joint moves, and one past the last body of its subtree
+    pub body: BodyId,
+    pub subtree_end: BodyId,
+    pub prismatic: bool,
 }
 
 /// Why a spec does not compile: where, what was expected, what was found.
@@ -120,8 +152,8 @@ pub struct Model {
     pub frame_rotation: Vec<Matrix3<f64>>,
     /// Frame origin in its body, m (nframe).
     pub frame_translation: Vec<Vector3<f64>>,
-    pub(crate) body_motion: Vec<Motion>,
-    pub(crate) body_rotation0_identity: Vec<bool>,
+    pub(crate) body_step: Vec<BodyStep>,
+    pub(crate) joint_step: Vec<JointStep>,
     body_index: HashMap<String, BodyId>,
     joint_index: HashMap<String, JointId>,
     frame_index: HashMap<String, usize>,
@@ -375,8 +407,8 @@ impl ModelSpec {
             frame_body: Vec::new(),
             frame_rotation: Vec::new(),
             frame_translation: Vec::new(),
-            body_motion: Vec::with_capacity(nbody),
-            body_rotation0_identity: Vec::with_capacity(nbody),
+            body_step: Vec::with_capacity(nbody),
+            joint_step: Vec::new(),
             body_index: HashMap::new(),
             joint_index: HashMap::new(),
             frame_index: HashMap::new(),
@@ -387,14 +419,12 @@ impl ModelSpec {
             model.body_index.insert(body.name.clone(), b);
             model.body_parent.push(body.parent.as_ref().map_or(0, |p| new_index[by_name[p.as_str()]]));
             let rotation0 = body.parent_from_body.rotation.to_rotation_matrix().into_inner();
-            model.body_rotation0_identity.push(rotation0 == Matrix3::identity());
             model.body_rotation0.push(rotation0);
             model.body_translation0.push(body.parent_from_body.translation.vector);
             model.body_mass.push(body.inertial.mass);
             model.body_com.push(body.inertial.com);
             model.body_inertia.push(body.inertial.inertia);
             let joint = &body.joint;
-            model.body_motion.push(motion(joint));
             if joint.kind == JointKind::Fixed {
                 model.body_joint.push(None);
                 model.fixed_joint_name.push(joint.name.clone());
@@ -430,6 +460,26 @@ impl ModelSpec {
             model.subtree_mass[b] = mass;
         }
         model.mass = model.subtree_mass[0];
+        for (b, body) in order.iter().map(|&old| &self.bodies[old]).enumerate() {
+            let joint = model.body_joint[b];
+            let (axis, anchor) =
+                joint.map_or((Vector3::z(), Vector3::zeros()), |j| (model.joint_axis[j], model.joint_anchor[j]));
+            model.body_step.push(BodyStep {
+                parent: model.body_parent[b],
+                joint: joint.unwrap_or(0),
+                motion: motion(&body.joint),
+                rotation0_identity: model.body_rotation0[b] == Matrix3::identity(),
+                rotation0: model.body_rotation0[b],
+                translation0: model.body_translation0[b],
+                axis,
+                anchor,
+            });
+        }
+        for (&body, &kind) in model.joint_body.iter().zip(&model.joint_kind) {
+            let step =
+                JointStep { body, subtree_end: model.subtree_end[body], prismatic: kind == JointKind::Prismatic };
+            model.joint_step.push(step);
+        }
 
         for (k, frame) in self.frames.iter().enumerate() {
             let fe = |message: String| CompileError {
@@ -467,8 +517,11 @@ fn motion(joint: &crate::spec::JointSpec) -> Motion {
         JointKind::Revolute => {
             let axis = joint.axis.normalize();
             let anchored = joint.anchor != Vector3::zeros();
-            match (0..3).find(|&k| axis[k].abs() == 1.0) {
-                Some(k) if !anchored => Motion::Aligned(k, axis[k]),
+            // exactly along a coordinate axis: the other two components are 0
+            match (0..3).find(|&k| axis[k].abs() == 1.0 && axis.iter().filter(|&&x| x == 0.0).count() == 2) {
+                Some(0) if !anchored => Motion::AlignedX(axis[0]),
+                Some(1) if !anchored => Motion::AlignedY(axis[1]),
+                Some(2) if !anchored => Motion::AlignedZ(axis[2]),
                 _ => Motion::Revolute,
             }
         }
