@@ -21,9 +21,19 @@
 //! - [`SolverParams`], [`Cascade`] (compensated default, the paper's eq. 16 as a variant),
 //!   [`LimitHandling`].
 //!
-//! The pseudo-inverses come from a one-sided Jacobi SVD of each projected Jacobian on
-//! preallocated storage: damped (adaptive λ) for the task solutions, undamped and
+//! The pseudo-inverses come from a one-sided Jacobi SVD (Hestenes) of each projected
+//! Jacobian on preallocated storage: damped (adaptive λ) for the task solutions, undamped and
 //! rank-revealing for the projectors.
+//!
+//! Secondary effectors (eq. 11) are one more level: attraction is a position task there,
+//! repulsion a spherical [`Boundary`] with the allowed side outside. The tasks of one level
+//! share one step-clamp factor, so their weighted compromise is not biased by the clamp; a
+//! too-long joint step is shortened as a whole ([`SolverParams::max_joint_step`]).
+//!
+//! Where this crate departs from `MATH.md`: at a joint limit (see [`LimitHandling::NullSpace`])
+//! a held joint whose top-level step still pushes it out also leaves the top level, set at
+//! its limit with the other joints compensating — truncating the top level's minimum-norm
+//! step alone can walk the effector away from its goal (a test shows a case).
 //!
 //! # Example
 //! ```

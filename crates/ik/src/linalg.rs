@@ -4,6 +4,8 @@
 const ORTHOGONALITY: f64 = 1e-14;
 /// Sweeps after which the Jacobi rotations stop even if not converged.
 const MAX_SWEEPS: usize = 40;
+/// Levels with at most this many rows keep their column norms on the stack.
+const NORM_CACHE: usize = 32;
 
 /// Dot product of two equally long slices.
 #[inline(always)]
@@ -31,15 +33,23 @@ pub(crate) fn jacobi_svd(g: &mut [f64], n: usize, m: usize, v: &mut [f64]) -> bo
     for i in 0..m {
         v[i * m + i] = 1.0;
     }
+    // squared column norms, refreshed every sweep and updated exactly by each rotation
+    let mut norms = [0.0f64; NORM_CACHE];
+    let cached = m <= NORM_CACHE;
     for _ in 0..MAX_SWEEPS {
+        if cached {
+            for (i, slot) in norms.iter_mut().enumerate().take(m) {
+                let gi = &g[i * n..(i + 1) * n];
+                *slot = dot(gi, gi);
+            }
+        }
         let mut rotated = false;
         for p in 0..m {
             for q in p + 1..m {
                 let (head, tail) = g.split_at_mut(q * n);
                 let gp = &mut head[p * n..p * n + n];
                 let gq = &mut tail[..n];
-                let alpha = dot(gp, gp);
-                let beta = dot(gq, gq);
+                let (alpha, beta) = if cached { (norms[p], norms[q]) } else { (dot(gp, gp), dot(gq, gq)) };
                 let gamma = dot(gp, gq);
                 if gamma == 0.0 || gamma.abs() <= ORTHOGONALITY * (alpha * beta).sqrt() {
                     continue;
@@ -54,6 +64,10 @@ pub(crate) fn jacobi_svd(g: &mut [f64], n: usize, m: usize, v: &mut [f64]) -> bo
                     let (x, y) = (*a, *b);
                     *a = c * x - s * y;
                     *b = s * x + c * y;
+                }
+                if cached {
+                    norms[p] = alpha - t * gamma;
+                    norms[q] = beta + t * gamma;
                 }
                 let (vhead, vtail) = v.split_at_mut(q * m);
                 let vp = &mut vhead[p * m..p * m + m];

@@ -395,8 +395,8 @@ impl Solver {
         &self.levels[level]
     }
 
-    /// Task `index` of `level`, to move its target between solves. Its kind must keep the
-    /// same number of rows or fewer (an axis subset may shrink, not grow).
+    /// Task `index` of `level`, to move its target, weight or axes between solves. Keep its
+    /// kind (the variant: its rows were sized for it) and its bodies valid for the model.
     pub fn task_mut(&mut self, level: usize, index: usize) -> &mut Task {
         &mut self.levels[level][index]
     }
