@@ -149,7 +149,8 @@ fn a_scenario_naming_an_unknown_effector_is_refused_before_anything_runs() {
     assert!(stderr.contains("unknown effector `l_paw`") && stderr.contains("events[0]"), "{stderr}");
     assert!(!dir.join("r").exists(), "no report for a run that did not start");
 
-    let out = aplomb(&["run", "configs/op3.yaml", "--backend", "dynamixel"]);
+    // a hardware run with a bus left without a port is refused before any port is opened
+    let out = aplomb(&["run", "configs/op3.yaml", "--backend", "dynamixel", "--port", "upper=/dev/null"]);
     assert!(!out.status.success());
-    assert!(text(&out.stderr).contains("nothing was sent"));
+    assert!(text(&out.stderr).contains("bus `legs` has no port"), "{}", text(&out.stderr));
 }

@@ -83,6 +83,19 @@ pub struct RunArgs {
     /// Folder for the report.
     #[arg(long, default_value = "reports/run")]
     report: PathBuf,
+    /// Serial port of a bus, `BUS=PATH` (repeat per bus; a bare PATH for a robot with one bus).
+    #[arg(long = "port")]
+    ports: Vec<String>,
+    /// Baud rate of the Dynamixel buses.
+    #[arg(long, default_value_t = 1_000_000)]
+    baud: u32,
+    /// Stop safely after this many seconds (hardware backends); default: the scenario's
+    /// duration, or until Ctrl-C / SIGTERM without a scenario.
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Control rate in Hz for hardware backends (default: the scenario's, else 200).
+    #[arg(long)]
+    rate: Option<f64>,
 }
 
 /// Runs a robot file with a scenario.
@@ -97,11 +110,82 @@ pub fn run(args: RunArgs) -> Result<()> {
     };
     match args.backend {
         Backend::Sim => run_and_report(&robot, &scenario, &args.report),
-        other => bail!(
-            "backend `{other:?}`: the real-time loop that drives hardware is not part of this build yet; \
-             use --backend sim (nothing was sent to any servo)"
+        Backend::Dynamixel => run_dynamixel(&robot, args.scenario.is_some().then_some(&scenario), &args),
+        Backend::Can => bail!(
+            "backend `can`: the CAN buses of a robot file are not wired into `aplomb run` yet \
+             (the aplomb-hal-can backend exists); nothing was sent to any servo"
         ),
     }
+}
+
+fn run_dynamixel(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs) -> Result<()> {
+    use aplomb_control::{Bus, ControlParams, Controller};
+    use aplomb_runtime::hardware::{dynamixel_configs, open_dynamixel};
+    use aplomb_runtime::realtime::{run_realtime, stop_on_signals, LoopOptions};
+    use std::sync::atomic::AtomicBool;
+    use std::sync::Arc;
+
+    let model = robot.compile().map_err(anyhow::Error::new)?;
+    let mut params = ControlParams::default();
+    if let Some(s) = scenario {
+        params.sag_compensation = s.sag_compensation;
+        params.guard.enabled = s.balance_guard;
+    }
+    let (spec, plans) = aplomb_runtime::assemble(robot, &model, params)?;
+    let mut ports = std::collections::BTreeMap::new();
+    for entry in &args.ports {
+        match entry.split_once('=') {
+            Some((bus, path)) => ports.insert(bus.to_string(), path.to_string()),
+            None if plans.len() == 1 => ports.insert(plans[0].name.clone(), entry.clone()),
+            None => bail!("--port {entry}: this robot has {} buses; give BUS=PATH", plans.len()),
+        };
+    }
+    // everything is checked before a port is opened
+    let configs = dynamixel_configs(robot, &model, &plans, &ports, args.baud)?;
+    let mut controller = Controller::new(model, spec)?;
+    let mut buses = open_dynamixel(&plans, configs)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    stop_on_signals(stop.clone())?;
+    let options = LoopOptions {
+        rate: args.rate.or(scenario.map(|s| s.rate)).unwrap_or(200.0),
+        duration: args.duration.or(scenario.map(|s| s.duration)),
+        ..LoopOptions::default()
+    };
+    std::fs::create_dir_all(&args.report).with_context(|| format!("creating {}", args.report.display()))?;
+    let telemetry = args.report.join("telemetry.jsonl");
+    eprintln!("running at {} Hz on {} bus(es); Ctrl-C or SIGTERM stops safely", options.rate, buses.len());
+    let mut dyn_buses: Vec<&mut dyn Bus> = buses.iter_mut().map(|b| b as &mut dyn Bus).collect();
+    let stats = run_realtime(&mut controller, &mut dyn_buses, scenario, &stop, &options, &telemetry)?;
+    std::fs::write(args.report.join("summary.json"), serde_json::to_string_pretty(&stats)? + "\n")?;
+    let ms = |x: f64| x * 1e3;
+    println!("ended by      {}", stats.ended_by);
+    println!("final mode    {}", stats.final_mode);
+    println!(
+        "ticks         {} at {} Hz, {} skipped, {} overruns",
+        stats.ticks, stats.rate, stats.skipped, stats.overruns
+    );
+    println!(
+        "tick compute  p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
+        ms(stats.compute[0]),
+        ms(stats.compute[1]),
+        ms(stats.compute[2])
+    );
+    println!(
+        "start jitter  p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
+        ms(stats.jitter[0]),
+        ms(stats.jitter[1]),
+        ms(stats.jitter[2])
+    );
+    println!(
+        "telemetry     {} records written, {} dropped, {}",
+        stats.records_written,
+        stats.records_dropped,
+        telemetry.display()
+    );
+    if stats.records_dropped > 0 {
+        bail!("{} telemetry records were dropped", stats.records_dropped);
+    }
+    Ok(())
 }
 
 /// Arguments of `aplomb regress`.

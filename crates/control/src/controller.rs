@@ -10,7 +10,7 @@ use nalgebra::{Vector2, Vector3};
 
 use crate::bus::Bus;
 use crate::params::{ControlParams, FaultPolicy};
-use crate::record::{Event, HoldReason, Mode, TickRecord};
+use crate::record::{Event, HoldReason, Mode, TickRecord, MAX_EVENTS};
 
 /// Where one joint's servo sits: bus index, slot on that bus, and its stiffness.
 ///
@@ -137,6 +137,9 @@ pub struct Controller {
     policy_reason: Option<HoldReason>,
     ticks: u64,
     torque_off_sent: bool,
+    in_tick: bool,
+    pending: Vec<Event>,
+    pending_dropped: usize,
     record: TickRecord,
 }
 
@@ -257,6 +260,9 @@ impl Controller {
             policy_reason: None,
             ticks: 0,
             torque_off_sent: false,
+            in_tick: false,
+            pending: Vec::with_capacity(MAX_EVENTS),
+            pending_dropped: 0,
             polygon: SupportPolygon::new(),
             solvers,
             stance: 0,
@@ -366,8 +372,16 @@ impl Controller {
         }
     }
 
+    /// Records an event: into this tick's record inside a tick, otherwise into the pending
+    /// list that the next tick's record starts with (so no event between ticks is lost).
     fn push_event(&mut self, event: Event) {
-        self.record.push_event(event);
+        if self.in_tick {
+            self.record.push_event(event);
+        } else if self.pending.len() < MAX_EVENTS {
+            self.pending.push(event);
+        } else {
+            self.pending_dropped += 1;
+        }
     }
 
     fn enter(&mut self, mode: Mode, now: f64) {
@@ -391,10 +405,21 @@ impl Controller {
         }
     }
 
-    /// Asks for the safe stop (Ctrl-C, SIGTERM, end of a run): ramp to rest and torque off,
-    /// or hold, as the fault policy says.
+    /// Asks for the safe stop (Ctrl-C, SIGTERM, end of a run): whatever the fault policy, the
+    /// servos ramp to the rest posture and torque goes off. A robot already off stays off.
     pub fn request_stop(&mut self, now: f64) {
-        self.start_policy(HoldReason::StopRequested, now);
+        if matches!(self.mode, Mode::TorqueOff(_) | Mode::RampingToRest(_)) {
+            return;
+        }
+        let reason = HoldReason::StopRequested;
+        self.policy_reason = Some(reason);
+        self.push_event(Event::PolicyStarted { reason });
+        if self.mode == Mode::WaitingForStates {
+            // nothing was ever commanded: switch torque off at once
+            self.enter(Mode::TorqueOff(reason), now);
+        } else {
+            self.enter(Mode::RampingToRest(reason), now);
+        }
     }
 
     /// `true` once the torque-off step of the policy has run.
@@ -412,6 +437,13 @@ impl Controller {
         debug_assert_eq!(buses.len(), self.readings.len());
         self.record.begin(self.ticks, now);
         self.ticks += 1;
+        self.in_tick = true;
+        for k in 0..self.pending.len() {
+            self.record.push_event(self.pending[k]);
+        }
+        self.record.events_dropped += self.pending_dropped;
+        self.pending.clear();
+        self.pending_dropped = 0;
         let dt = self.last_tick.map_or(0.0, |t| (now - t).max(0.0));
         self.last_tick = Some(now);
         let safety = self.spec.params.safety.clone_small();
@@ -463,6 +495,7 @@ impl Controller {
             if stale.is_some() {
                 self.record.mode = self.mode;
                 self.record.compute_time = started.elapsed().as_secs_f64();
+                self.in_tick = false;
                 return &self.record;
             }
             self.q_cmd.copy_from_slice(&self.q_meas);
@@ -634,6 +667,7 @@ impl Controller {
         }
         self.record.finish(self.mode, self.guard_active, self.stance, &self.q_meas, &self.q_ik, &self.q_cmd, &self.tau);
         self.record.compute_time = started.elapsed().as_secs_f64();
+        self.in_tick = false;
         &self.record
     }
 

@@ -204,6 +204,60 @@ impl TickRecord {
         }
     }
 
+    /// Copies `other` into `self`, reusing `self`'s buffers: no allocation when both were made
+    /// for the same controller (telemetry pools rely on it; `clone_from` of a derived `Clone`
+    /// would allocate).
+    pub fn copy_from(&mut self, other: &TickRecord) {
+        let TickRecord {
+            tick,
+            time,
+            mode,
+            guard_active,
+            stance,
+            q_measured,
+            q_solution,
+            q_desired,
+            q_command,
+            gravity_torque,
+            joint_error,
+            com,
+            margin,
+            measured_contacts,
+            support,
+            reach_error,
+            residuals,
+            reach_level,
+            solver_status,
+            iterations,
+            events,
+            events_dropped,
+            compute_time,
+        } = other;
+        self.tick = *tick;
+        self.time = *time;
+        self.mode = *mode;
+        self.guard_active = *guard_active;
+        self.stance = *stance;
+        self.q_measured.clone_from(q_measured);
+        self.q_solution.clone_from(q_solution);
+        self.q_desired.clone_from(q_desired);
+        self.q_command.clone_from(q_command);
+        self.gravity_torque.clone_from(gravity_torque);
+        self.joint_error.clone_from(joint_error);
+        self.com = *com;
+        self.margin = *margin;
+        self.measured_contacts = *measured_contacts;
+        self.support.clone_from(support);
+        self.reach_error.clone_from(reach_error);
+        self.residuals.clone_from(residuals);
+        self.reach_level = *reach_level;
+        self.solver_status = *solver_status;
+        self.iterations = *iterations;
+        self.events.clone_from(events);
+        self.events_dropped = *events_dropped;
+        self.compute_time = *compute_time;
+    }
+
     pub(crate) fn begin(&mut self, tick: u64, time: f64) {
         self.tick = tick;
         self.time = time;

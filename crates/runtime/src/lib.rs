@@ -7,15 +7,20 @@
 //!   (YAML); [`run_sim`] plays one on the simulated backend and judges it;
 //!   [`write_report`] writes its summary, lossless telemetry and plots.
 //! - [`regress`] — every scenario of a folder, in parallel, sharded, merged.
+//! - [`realtime`] — the fixed-rate loop for hardware: deadlines, skipped ticks, jitter and
+//!   compute statistics, lossless telemetry off the hot path, the safe stop on signals;
+//!   [`hardware`] opens the Dynamixel buses of a robot file.
 //!
 //! It is where files, clocks and threads meet the synchronous [`aplomb_control::Controller`].
 
 #![deny(missing_docs)]
 
 pub mod assemble;
+pub mod hardware;
+pub mod realtime;
 pub mod regress;
 mod report;
-mod run;
+pub mod run;
 pub mod scenario;
 mod sim;
 

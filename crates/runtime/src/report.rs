@@ -72,48 +72,50 @@ pub fn write_report(run: &Run, dir: &Path, engage_margin: f64) -> io::Result<()>
 fn write_jsonl(run: &Run, path: &Path) -> io::Result<()> {
     let mut out = BufWriter::new(fs::File::create(path)?);
     for r in &run.records {
-        let q = |v: &[f64]| -> serde_json::Map<String, serde_json::Value> {
-            run.joints.iter().zip(v).map(|(n, x)| (n.clone(), serde_json::json!(x))).collect()
-        };
-        let reach: serde_json::Map<String, serde_json::Value> = run
-            .effectors
-            .iter()
-            .zip(&r.reach_error)
-            .filter(|(_, e)| e.is_finite())
-            .map(|(n, e)| (n.clone(), serde_json::json!(e)))
-            .collect();
-        let errors: serde_json::Map<String, serde_json::Value> = run
-            .joints
-            .iter()
-            .zip(&r.joint_error)
-            .filter_map(|(n, e)| e.map(|e| (n.clone(), serde_json::json!(e.to_string()))))
-            .collect();
-        let line = serde_json::json!({
-            "tick": r.tick,
-            "time": r.time,
-            "mode": r.mode.name(),
-            "guard": r.guard_active,
-            "stance": r.stance,
-            "margin": finite(r.margin),
-            "com": r.com,
-            "support": r.support,
-            "measured_contacts": r.measured_contacts,
-            "q_measured": q(&r.q_measured),
-            "q_command": q(&r.q_command),
-            "q_solution": q(&r.q_solution),
-            "reach_error": reach,
-            "residuals": r.residuals,
-            "solver_status": r.solver_status.map(|s| format!("{s:?}")),
-            "iterations": r.iterations,
-            "joint_errors": errors,
-            "events": r.events.iter().map(|e| format!("{e:?}")).collect::<Vec<_>>(),
-            "events_dropped": r.events_dropped,
-            "compute_time": r.compute_time,
-        });
-        serde_json::to_writer(&mut out, &line)?;
+        serde_json::to_writer(&mut out, &telemetry_line(&run.joints, &run.effectors, r))?;
         out.write_all(b"\n")?;
     }
     out.flush()
+}
+
+/// One telemetry record as a JSON object, joints and effectors by name.
+pub(crate) fn telemetry_line(joints: &[String], effectors: &[String], r: &TickRecord) -> serde_json::Value {
+    let q = |v: &[f64]| -> serde_json::Map<String, serde_json::Value> {
+        joints.iter().zip(v).map(|(n, x)| (n.clone(), serde_json::json!(x))).collect()
+    };
+    let reach: serde_json::Map<String, serde_json::Value> = effectors
+        .iter()
+        .zip(&r.reach_error)
+        .filter(|(_, e)| e.is_finite())
+        .map(|(n, e)| (n.clone(), serde_json::json!(e)))
+        .collect();
+    let errors: serde_json::Map<String, serde_json::Value> = joints
+        .iter()
+        .zip(&r.joint_error)
+        .filter_map(|(n, e)| e.map(|e| (n.clone(), serde_json::json!(e.to_string()))))
+        .collect();
+    serde_json::json!({
+        "tick": r.tick,
+        "time": r.time,
+        "mode": r.mode.name(),
+        "guard": r.guard_active,
+        "stance": r.stance,
+        "margin": finite(r.margin),
+        "com": r.com,
+        "support": r.support,
+        "measured_contacts": r.measured_contacts,
+        "q_measured": q(&r.q_measured),
+        "q_command": q(&r.q_command),
+        "q_solution": q(&r.q_solution),
+        "reach_error": reach,
+        "residuals": r.residuals,
+        "solver_status": r.solver_status.map(|s| format!("{s:?}")),
+        "iterations": r.iterations,
+        "joint_errors": errors,
+        "events": r.events.iter().map(|e| format!("{e:?}")).collect::<Vec<_>>(),
+        "events_dropped": r.events_dropped,
+        "compute_time": r.compute_time,
+    })
 }
 
 fn finite(x: f64) -> Option<f64> {

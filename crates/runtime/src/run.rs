@@ -88,9 +88,40 @@ pub struct Run {
     pub limits: Vec<[f64; 2]>,
 }
 
-struct Player {
+/// Plays a scenario's events into a controller, tick by tick.
+#[derive(Debug)]
+pub struct Player {
     started: Vec<bool>,
     from: Vec<Vec<f64>>,
+    targets: Vec<Option<Vector3<f64>>>,
+    posture: Vec<f64>,
+}
+
+impl Player {
+    /// A player for `scenario` driving a controller built from `spec`.
+    pub fn new(scenario: &Scenario, spec: &ControllerSpec) -> Self {
+        Self {
+            started: vec![false; scenario.events.len()],
+            from: vec![Vec::new(); scenario.events.len()],
+            targets: vec![None; spec.effectors.len()],
+            posture: spec.rest.clone(),
+        }
+    }
+
+    /// Applies every event due at `now`; `sim`, when given, follows stance changes with its
+    /// contacts. Does nothing before the controller has its first states.
+    pub fn play(&mut self, scenario: &Scenario, controller: &mut Controller, sim: Option<&mut SimRobot>, now: f64) {
+        if controller.mode() == Mode::WaitingForStates {
+            return;
+        }
+        let spec = controller.spec().clone();
+        play(scenario, self, controller, sim, &spec, now);
+    }
+
+    /// The current effector targets (world frame, m).
+    pub fn targets(&self) -> &[Option<Vector3<f64>>] {
+        &self.targets
+    }
 }
 
 /// Runs `scenario` on the simulated backend with `robot`; `progress(fraction)` is called
@@ -124,15 +155,10 @@ pub fn run_sim(robot: &Robot, scenario: &Scenario, mut progress: impl FnMut(f64)
     let dt = 1.0 / scenario.rate;
     let nticks = (scenario.duration * scenario.rate).round() as usize;
     let mut records = Vec::with_capacity(nticks);
-    let mut player =
-        Player { started: vec![false; scenario.events.len()], from: vec![Vec::new(); scenario.events.len()] };
-    let mut targets: Vec<Option<Vector3<f64>>> = vec![None; spec.effectors.len()];
-    let mut posture = spec.rest.clone();
+    let mut player = Player::new(scenario, &spec);
     for k in 0..nticks {
         let now = k as f64 * dt;
-        if controller.mode() != Mode::WaitingForStates {
-            play(scenario, &mut player, &mut controller, &mut sim, &spec, now, &mut targets, &mut posture);
-        }
+        player.play(scenario, &mut controller, Some(&mut sim), now);
         // the simulated backend measures its contacts: the soles in support at the simulated pose
         let contacts = sim.contacts().clone();
         let mut buses: Vec<&mut dyn Bus> = sim.buses.iter_mut().map(|b| b as &mut dyn Bus).collect();
@@ -146,7 +172,7 @@ pub fn run_sim(robot: &Robot, scenario: &Scenario, mut progress: impl FnMut(f64)
     progress(1.0);
 
     let mut final_reach_error = BTreeMap::new();
-    for (e, target) in spec.effectors.iter().zip(&targets) {
+    for (e, target) in spec.effectors.iter().zip(player.targets()) {
         if let Some(t) = target {
             let at = sim.data().point_in_world(e.body, &e.point);
             final_reach_error.insert(e.name.clone(), (at - t).norm());
@@ -204,33 +230,31 @@ fn check_names(scenario: &Scenario, spec: &ControllerSpec, model: &aplomb_model:
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
 fn play(
     scenario: &Scenario,
     player: &mut Player,
     controller: &mut Controller,
-    sim: &mut SimRobot,
+    mut sim: Option<&mut SimRobot>,
     spec: &ControllerSpec,
     now: f64,
-    targets: &mut [Option<Vector3<f64>>],
-    posture: &mut [f64],
 ) {
+    let Player { started, from: starts, targets, posture } = player;
     for (k, e) in scenario.events.iter().enumerate() {
         if now + 1e-12 < e.at {
             continue;
         }
         let s = if e.over > 0.0 { smoothstep((now - e.at) / e.over) } else { 1.0 };
-        let first = !player.started[k];
-        player.started[k] = true;
+        let first = !started[k];
+        started[k] = true;
         if let Some(name) = &e.effector {
             let i = spec.effectors.iter().position(|x| &x.name == name).unwrap_or(0);
             if first {
                 let effector = &spec.effectors[i];
                 let here =
                     targets[i].unwrap_or_else(|| controller.data().point_in_world(effector.body, &effector.point));
-                player.from[k] = here.iter().copied().collect();
+                starts[k] = here.iter().copied().collect();
             }
-            let from = Vector3::from_column_slice(&player.from[k]);
+            let from = Vector3::from_column_slice(&starts[k]);
             targets[i] = if e.release {
                 None
             } else {
@@ -246,9 +270,9 @@ fn play(
         if let Some(goal) = &e.com {
             if first {
                 let com = controller.data().com;
-                player.from[k] = vec![com.x, com.y];
+                starts[k] = vec![com.x, com.y];
             }
-            let from = Vector2::new(player.from[k][0], player.from[k][1]);
+            let from = Vector2::new(starts[k][0], starts[k][1]);
             let to = if let Some(sole) = &goal.sole {
                 let stance = spec.stances.iter().position(|st| &st.name == sole).unwrap_or(0);
                 sole_centre(controller, spec, stance).unwrap_or(from)
@@ -263,16 +287,18 @@ fn play(
             if first {
                 let index = spec.stances.iter().position(|st| &st.name == name).unwrap_or(0);
                 controller.set_stance(index);
-                sim.set_soles(stance_soles(spec, index));
+                if let Some(sim) = sim.as_deref_mut() {
+                    sim.set_soles(stance_soles(spec, index));
+                }
             }
         }
         if let Some(keys) = &e.posture {
             if first {
-                player.from[k] = posture.to_vec();
+                starts[k] = posture.to_vec();
             }
             for (name, &value) in keys {
                 if let Some(j) = controller.model().joint(name) {
-                    posture[j] = player.from[k][j] + s * (value - player.from[k][j]);
+                    posture[j] = starts[k][j] + s * (value - starts[k][j]);
                 }
             }
             controller.set_posture(posture);

@@ -1,0 +1,134 @@
+//! Real servo buses from a robot file: Dynamixel buses on serial ports.
+
+use std::collections::BTreeMap;
+
+use aplomb_description::{Backend, Robot};
+use aplomb_hal_dynamixel::table::Model as DxlModel;
+use aplomb_hal_dynamixel::{BusConfig, Calibration, DynamixelBus, ServoConfig};
+use aplomb_model::Model;
+
+use crate::assemble::BusPlan;
+
+/// Why the hardware cannot be opened. Nothing has been sent to a servo when this is returned
+/// from a check; an error while opening names the bus and the port.
+#[derive(Debug, thiserror::Error)]
+pub enum HardwareError {
+    /// A bus of the robot file has no port on the command line.
+    #[error("bus `{bus}` has no port: give --port {bus}=PATH (buses of this robot: {known})")]
+    NoPort {
+        /// The bus.
+        bus: String,
+        /// All buses.
+        known: String,
+    },
+    /// A port names a bus the robot does not have.
+    #[error("--port {0}=…: the robot has no bus `{0}`")]
+    UnknownBus(String),
+    /// A joint's servo is not on the backend asked for.
+    #[error("joint `{joint}` is on backend `{found}` in the robot file, not `{wanted}`")]
+    WrongBackend {
+        /// The joint.
+        joint: String,
+        /// Its backend in the file.
+        found: &'static str,
+        /// The backend asked for.
+        wanted: &'static str,
+    },
+    /// A servo model the backend does not know.
+    #[error("joint `{joint}`: unknown Dynamixel model `{model}` (known: XM430-W350, XL430-W250, XL330-M288)")]
+    UnknownModel {
+        /// The joint.
+        joint: String,
+        /// The model string.
+        model: String,
+    },
+    /// A servo id outside 0–252.
+    #[error("joint `{joint}`: Dynamixel id {id} is outside 0–252")]
+    BadId {
+        /// The joint.
+        joint: String,
+        /// The id.
+        id: u16,
+    },
+    /// The bus could not be opened or set up.
+    #[error("bus `{bus}` on {port}: {message}")]
+    Open {
+        /// The bus.
+        bus: String,
+        /// The port.
+        port: String,
+        /// What failed.
+        message: String,
+    },
+}
+
+/// Pulses per revolution of the X-series encoders.
+const PULSES_PER_TURN: f64 = 4096.0;
+
+/// The Dynamixel bus configurations for `plans`, with ports from `ports` (bus name → path)
+/// and the calibration of the robot file: zero pulse = 2048 + `zero_offset` in pulses,
+/// direction and gear ratio as given. Checks everything before anything is opened.
+pub fn dynamixel_configs(
+    robot: &Robot,
+    model: &Model,
+    plans: &[BusPlan],
+    ports: &BTreeMap<String, String>,
+    baud: u32,
+) -> Result<Vec<BusConfig>, HardwareError> {
+    let known = plans.iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(", ");
+    for bus in ports.keys() {
+        if !plans.iter().any(|p| &p.name == bus) {
+            return Err(HardwareError::UnknownBus(bus.clone()));
+        }
+    }
+    let mut configs = Vec::new();
+    for plan in plans {
+        let port = ports
+            .get(&plan.name)
+            .ok_or_else(|| HardwareError::NoPort { bus: plan.name.clone(), known: known.clone() })?;
+        let mut servos = Vec::new();
+        for (&id, &j) in plan.ids.iter().zip(&plan.joints) {
+            let joint = &model.joint_name[j];
+            let servo = robot.servo(joint).cloned().unwrap_or_default();
+            if servo.backend != Backend::Dynamixel {
+                return Err(HardwareError::WrongBackend {
+                    joint: joint.clone(),
+                    found: servo.backend.as_str(),
+                    wanted: "dynamixel",
+                });
+            }
+            let dxl = DxlModel::from_name(&servo.model)
+                .ok_or_else(|| HardwareError::UnknownModel { joint: joint.clone(), model: servo.model.clone() })?;
+            let id =
+                u8::try_from(id).ok().filter(|&i| i <= 252).ok_or(HardwareError::BadId { joint: joint.clone(), id })?;
+            let calibration = Calibration {
+                zero: 2048 + (servo.zero_offset * PULSES_PER_TURN / std::f64::consts::TAU).round() as i32,
+                direction: if servo.direction < 0 { -1.0 } else { 1.0 },
+                gear_ratio: servo.gear_ratio,
+            };
+            servos.push(ServoConfig { id, model: dxl, calibration });
+        }
+        let mut config = BusConfig::new(port, baud, &[], DxlModel::XM430_W350);
+        config.servos = servos;
+        configs.push(config);
+    }
+    Ok(configs)
+}
+
+/// Opens every bus: pings each servo, checks its model, writes the operating mode, the return
+/// delay and the indirect state block. Torque stays as it was (the controller's soft start
+/// reads the present pose first).
+pub fn open_dynamixel(plans: &[BusPlan], configs: Vec<BusConfig>) -> Result<Vec<DynamixelBus>, HardwareError> {
+    plans
+        .iter()
+        .zip(configs)
+        .map(|(plan, config)| {
+            let port = config.port.clone();
+            DynamixelBus::open(config).map_err(|e| HardwareError::Open {
+                bus: plan.name.clone(),
+                port,
+                message: e.to_string(),
+            })
+        })
+        .collect()
+}
