@@ -47,7 +47,7 @@
 //!     bitrate: 1_000_000,
 //!     cycle_rate: 500.0,
 //!     max_bus_load: 0.8,
-//!     reply_timeout: None,
+//!     reply_timeout: Some(0.25), // a pty on a busy machine; real adapters need ~2 ms
 //!     max_temperature: 80.0,
 //!     motors,
 //! };
