@@ -78,6 +78,10 @@ pub struct SolverParams {
     pub max_damping: f64,
     /// Singular values at or below this count as zero in the projectors (rank decision).
     pub rank_tolerance: f64,
+    /// Solve a level by a Cholesky factor of `Ĵ Ĵᵀ` when that factor proves every singular
+    /// value is at least `damping_threshold` (no damping, full rank), the SVD otherwise. The
+    /// two agree to rounding; `false` forces the SVD everywhere. Compensated cascade only.
+    pub cholesky_route: bool,
     /// How the levels combine.
     pub cascade: Cascade,
     /// What happens at joint limits.
@@ -96,6 +100,7 @@ impl Default for SolverParams {
             damping_threshold: 5e-2,
             max_damping: 1e-1,
             rank_tolerance: 1e-8,
+            cholesky_route: true,
             cascade: Cascade::Compensated,
             limits: LimitHandling::NullSpace,
         }
@@ -636,6 +641,26 @@ impl Solver {
             for i in 0..m {
                 self.r[i] = self.err[k][i] - dot(&self.jt[k][i * n..(i + 1) * n], &self.dq);
             }
+            // fast route: a Cholesky factor of Ĵ Ĵᵀ that proves σ_min ≥ ε needs no SVD
+            if self.params.cholesky_route && !(k == 0 && self.proj_state != Projector::Identity) && m <= n {
+                self.materialise_projector();
+                let eps2 = self.params.damping_threshold.powi(2);
+                if let Some(bound) = cholesky_level(
+                    &self.g,
+                    n,
+                    m,
+                    &self.r,
+                    eps2,
+                    &mut self.v,
+                    &mut self.v_full,
+                    &mut self.g_full,
+                    &mut self.dq,
+                    &mut self.proj,
+                ) {
+                    self.sigma_min[k] = bound;
+                    continue;
+                }
+            }
             jacobi_svd(&mut self.g, n, m, &mut self.v);
             let smin = column_norms(&self.g, n, m, &mut self.sigma);
             self.sigma_min[k] = smin;
@@ -786,6 +811,95 @@ impl Solver {
             }
         }
     }
+}
+
+/// The level without an SVD when it is provably well-conditioned: with `A = ĜᵀĜ = L Lᵀ`
+/// (`Ĝ = Ĵᵀ`, nq × m), `λ_min(A) ≥ 1/‖L⁻¹‖_F²`; when that bound is at least `eps2` every
+/// singular value is at least `ε`, so there is no damping and the rank is full: adds
+/// `Ĝ A⁻¹ r` to `dq`, subtracts `Ĝ A⁻¹ Ĝᵀ = B Bᵀ` (`B = Ĝ L⁻ᵀ`) from the dense `proj` and
+/// returns the bound on `σ_min`. Returns `None`, changing neither, otherwise.
+#[allow(clippy::too_many_arguments)]
+fn cholesky_level(
+    g: &[f64],
+    n: usize,
+    m: usize,
+    r: &[f64],
+    eps2: f64,
+    a: &mut [f64],
+    linv: &mut [f64],
+    b: &mut [f64],
+    dq: &mut [f64],
+    proj: &mut [f64],
+) -> Option<f64> {
+    // A = ĜᵀĜ, lower triangle
+    for i in 0..m {
+        for j in 0..=i {
+            a[j * m + i] = dot(&g[i * n..(i + 1) * n], &g[j * n..(j + 1) * n]);
+        }
+    }
+    // A = L Lᵀ in place (lower triangle)
+    for j in 0..m {
+        let mut d = a[j * m + j];
+        for k in 0..j {
+            d -= a[k * m + j] * a[k * m + j];
+        }
+        if d <= 0.0 {
+            return None;
+        }
+        let l = d.sqrt();
+        a[j * m + j] = l;
+        for i in j + 1..m {
+            let mut s = a[j * m + i];
+            for k in 0..j {
+                s -= a[k * m + i] * a[k * m + j];
+            }
+            a[j * m + i] = s / l;
+        }
+    }
+    // L⁻¹ (lower triangle) column by column, and ‖L⁻¹‖_F²
+    let mut frobenius = 0.0;
+    for c in 0..m {
+        for i in 0..m {
+            let mut s = if i == c { 1.0 } else { 0.0 };
+            if i < c {
+                linv[c * m + i] = 0.0;
+                continue;
+            }
+            for k in c..i {
+                s -= a[k * m + i] * linv[c * m + k];
+            }
+            let x = s / a[i * m + i];
+            linv[c * m + i] = x;
+            frobenius += x * x;
+        }
+    }
+    if frobenius * eps2 > 1.0 {
+        return None;
+    }
+    // B = Ĝ L⁻ᵀ: column k = Σ_{j ≤ k} L⁻¹[k, j] ĝ_j
+    for k in 0..m {
+        let bk = &mut b[k * n..(k + 1) * n];
+        bk.fill(0.0);
+        for j in 0..=k {
+            axpy(linv[j * m + k], &g[j * n..(j + 1) * n], bk);
+        }
+    }
+    // dq += Ĝ A⁻¹ r = B (L⁻¹ r)
+    for k in 0..m {
+        let w: f64 = (0..=k).map(|j| linv[j * m + k] * r[j]).sum();
+        axpy(w, &b[k * n..(k + 1) * n], dq);
+    }
+    // P −= B Bᵀ
+    for k in 0..m {
+        let bk = &b[k * n..(k + 1) * n];
+        for c in 0..n {
+            let f = bk[c];
+            if f != 0.0 {
+                axpy(-f, bk, &mut proj[c * n..(c + 1) * n]);
+            }
+        }
+    }
+    Some(1.0 / frobenius.sqrt())
 }
 
 /// `sqrt(det(J Jᵀ))` of the `m` rows stored as columns of `jt` (nq × m).

@@ -247,3 +247,34 @@ fn tip_position_with(model: &Model, q: &[f64], point: &Vector3<f64>) -> Vector3<
     forward_kinematics(model, &mut data, q);
     data.point_in_world(model.nbody - 1, point)
 }
+
+#[test]
+fn the_cholesky_route_and_the_svd_route_agree() {
+    let mut moved = 0;
+    for seed in 0..40u64 {
+        let model = random_tree(seed + 900, 8 + (seed % 6) as usize);
+        let mut rng = Rng(seed);
+        let levels = random_levels(&model, &mut rng);
+        let q: Vec<f64> = (0..model.nq).map(|_| rng.uniform(-0.5, 0.5)).collect();
+        let posture = Behaviour::posture(0.3, (0..model.nq).map(|_| rng.uniform(-1.0, 1.0)).collect());
+        // a small ε lets the Cholesky route prove most levels well-conditioned
+        let base = SolverParams { damping_threshold: 1e-3, max_damping: 1e-3, ..Default::default() };
+        let mut data = Data::new(&model);
+        let mut dq = Vec::new();
+        let mut proj = Vec::new();
+        for cholesky_route in [true, false] {
+            let mut solver =
+                Solver::new(&model, levels.clone(), vec![posture.clone()], SolverParams { cholesky_route, ..base })
+                    .unwrap();
+            dq.push(solver.step(&model, &mut data, &q).to_vec());
+            proj.push(solver.projector().to_vec());
+        }
+        let diff = dq[0].iter().zip(&dq[1]).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let pdiff = proj[0].iter().zip(&proj[1]).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(diff < 1e-10 && pdiff < 1e-9, "seed {seed}: steps differ by {diff:e}, projectors by {pdiff:e}");
+        if dq[0].iter().any(|x| x.abs() > 1e-6) {
+            moved += 1;
+        }
+    }
+    assert!(moved > 20, "the steps compared are not trivial");
+}
