@@ -2,7 +2,10 @@
 //! humanoid-topology tree, for instruction counts under `valgrind --tool=callgrind`, which do
 //! not depend on the load of a shared machine.
 //!
-//! `cargo run --release -p aplomb-model --example kinematics_loop -- op3|human|figure N`
+//! `cargo run --release -p aplomb-model --example kinematics_loop -- op3|human|figure N [support]`
+//!
+//! With `support`, the tree is re-rooted at the right foot (`r_leg5`) first, as a balance tick
+//! on one foot runs it.
 
 #[path = "../benches/humanoid.rs"]
 mod humanoid;
@@ -25,6 +28,10 @@ fn main() {
     let frames = [model.nbody - 1, model.body("l_arm2").unwrap(), model.body("r_leg5").unwrap()];
     let mut jac = [Matrix6xX::zeros(model.nq), Matrix6xX::zeros(model.nq), Matrix6xX::zeros(model.nq)];
     let mut jac_com = Matrix3xX::zeros(model.nq);
+    if args.get(3).map(String::as_str) == Some("support") {
+        forward_kinematics(&model, &mut data, &q);
+        fix_support_here(&model, &mut data, model.body("r_leg5").unwrap());
+    }
     let start = std::time::Instant::now();
     for _ in 0..n {
         forward_kinematics(&model, &mut data, black_box(&q));

@@ -39,6 +39,8 @@ pub struct Data {
     pub(crate) augmented_inv_mass: Vec<f64>,
     /// `q[j].sin_cos()` of the last forward kinematics (nq)
     pub(crate) sin_cos: Vec<(f64, f64)>,
+    /// the root, the support's ancestors and the support, root first; capacity nbody
+    pub(crate) support_path: Vec<BodyId>,
 }
 
 /// A body held fixed in the world, the effective root of the tree.
@@ -66,6 +68,7 @@ impl Data {
             support: None,
             augmented_inv_mass: vec![0.0; model.nq],
             sin_cos: vec![(0.0, 1.0); model.nq],
+            support_path: Vec::with_capacity(model.nbody),
         };
         crate::kinematics::set_support(model, &mut data, None);
         data

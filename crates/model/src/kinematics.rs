@@ -45,35 +45,44 @@ pub fn forward_kinematics(model: &Model, data: &mut Data, q: &[f64]) {
         model.nbody,
         model.nq
     );
-    let Data { body_rotation, body_position, joint_axis, joint_origin, sin_cos, .. } = data;
+    let Data { body_rotation, body_position, joint_axis, joint_origin, sin_cos, support, support_path, .. } = data;
     // every sin_cos first, so that no call interrupts the tree walk
     for (sc, &angle) in sin_cos.iter_mut().zip(q) {
         *sc = angle.sin_cos();
     }
     let mut joints = Joints { q, sin_cos, axis: joint_axis, origin: joint_origin };
     let steps = &model.body_step[..];
-    // the root hangs from the world frame
-    let (pr, pp) = (Matrix3::identity(), Vector3::zeros());
+    // the root hangs from the world frame, or from wherever keeps the support at its pose
+    let (pr, pp) = match support {
+        None => (Matrix3::identity(), Vector3::zeros()),
+        Some(support) => support_frame(steps, support, support_path, &mut joints),
+    };
     place_body(&steps[0], &pr, &pp, &mut body_rotation[0], &mut body_position[0], &mut joints);
     // parents come before their children in depth-first order
     for (b, step) in steps.iter().enumerate().skip(1) {
         let (pr, pp) = (body_rotation[step.parent], body_position[step.parent]);
         place_body(step, &pr, &pp, &mut body_rotation[b], &mut body_position[b], &mut joints);
     }
-    if let Some(support) = &data.support {
-        // world_from_body ← world_from_support(fixed) · support_from_world(q) · world_from_body
-        let s = support.body;
-        let cr = support.rotation * data.body_rotation[s].transpose();
-        let cp = support.position - cr * data.body_position[s];
-        for (rotation, position) in data.body_rotation.iter_mut().zip(data.body_position.iter_mut()) {
-            *rotation = cr * *rotation;
-            *position = cr * *position + cp;
-        }
-        for (axis, origin) in data.joint_axis.iter_mut().zip(data.joint_origin.iter_mut()) {
-            *axis = cr * *axis;
-            *origin = cr * *origin + cp;
-        }
+}
+
+/// The frame the root must hang from for the support body to stay at its fixed pose:
+/// world_from_support(fixed) · (frame_from_support(q))⁻¹, with frame_from_support the chain of
+/// placements from the root down to the support. Its writes of joint axes and origins on that
+/// chain are overwritten by the tree walk.
+#[inline(never)]
+fn support_frame(
+    steps: &[BodyStep],
+    support: &Support,
+    path: &[BodyId],
+    joints: &mut Joints,
+) -> (Matrix3<f64>, Vector3<f64>) {
+    let (mut chain_rotation, mut chain_position) = (Matrix3::identity(), Vector3::zeros());
+    for &b in path {
+        let (pr, pp) = (chain_rotation, chain_position);
+        place_body(&steps[b], &pr, &pp, &mut chain_rotation, &mut chain_position, joints);
     }
+    let rotation = support.rotation * chain_rotation.transpose();
+    (rotation, support.position - rotation * chain_position)
 }
 
 /// What forward kinematics reads and writes per joint.
@@ -160,6 +169,11 @@ fn turn_about_axis<const K: usize>(rotation: &mut [[f64; 3]; 3], sign: f64, (s, 
 /// per tick; it does not allocate.
 pub fn set_support(model: &Model, data: &mut Data, support: Option<(BodyId, Matrix3<f64>, Vector3<f64>)>) {
     data.support = support.map(|(body, rotation, position)| Support { body, rotation, position });
+    // the root-to-support chain, in a buffer of capacity nbody
+    data.support_path.clear();
+    if let Some(s) = &data.support {
+        data.support_path.extend((0..=s.body).filter(|&b| model.in_subtree(b, s.body)));
+    }
     for j in 0..model.nq {
         let b = model.joint_body[j];
         let moves_root_side = data.support.as_ref().is_some_and(|s| model.in_subtree(b, s.body));
