@@ -105,29 +105,46 @@ fn place_body(
     joints: &mut Joints,
 ) {
     // placement at q = 0 in the parent frame
-    if step.rotation0_identity {
-        *rotation = *pr;
-    } else {
-        *rotation = pr * step.rotation0;
-    }
+    let base = if step.rotation0_identity { *pr } else { pr * step.rotation0 };
     *position = pr * step.translation0 + pp;
     // joint motion in the body frame; an aligned joint turns about its body origin
     let j = step.joint;
     match step.motion {
-        Motion::Fixed => {}
+        Motion::Fixed => *rotation = base,
         Motion::AlignedX(sign) => {
-            turn_about_axis::<0>(&mut rotation.data.0, sign, joints.sin_cos[j], &mut joints.axis[j].data.0[0]);
+            turn_about_axis::<0>(
+                &base.data.0,
+                &mut rotation.data.0,
+                sign,
+                joints.sin_cos[j],
+                &mut joints.axis[j].data.0[0],
+            );
             joints.origin[j] = *position;
         }
         Motion::AlignedY(sign) => {
-            turn_about_axis::<1>(&mut rotation.data.0, sign, joints.sin_cos[j], &mut joints.axis[j].data.0[0]);
+            turn_about_axis::<1>(
+                &base.data.0,
+                &mut rotation.data.0,
+                sign,
+                joints.sin_cos[j],
+                &mut joints.axis[j].data.0[0],
+            );
             joints.origin[j] = *position;
         }
         Motion::AlignedZ(sign) => {
-            turn_about_axis::<2>(&mut rotation.data.0, sign, joints.sin_cos[j], &mut joints.axis[j].data.0[0]);
+            turn_about_axis::<2>(
+                &base.data.0,
+                &mut rotation.data.0,
+                sign,
+                joints.sin_cos[j],
+                &mut joints.axis[j].data.0[0],
+            );
             joints.origin[j] = *position;
         }
-        Motion::Revolute | Motion::Prismatic => general_joint(step, rotation, position, joints),
+        Motion::Revolute | Motion::Prismatic => {
+            *rotation = base;
+            general_joint(step, rotation, position, joints)
+        }
     }
 }
 
@@ -147,16 +164,23 @@ fn general_joint(step: &BodyStep, rotation: &mut Matrix3<f64>, position: &mut Ve
     joints.origin[j] = *rotation * anchor + *position;
 }
 
-/// `rotation ← rotation · R_K(sign · angle)` for coordinate axis `K` (rotation given by its
+/// `rotation ← base · R_K(sign · angle)` for coordinate axis `K` (rotations given by their
 /// columns), from `sin_cos` of the angle: only the two columns orthogonal to `K` change.
 /// `axis` gets the world joint axis, `sign · column K`.
 #[inline(always)]
-fn turn_about_axis<const K: usize>(rotation: &mut [[f64; 3]; 3], sign: f64, (s, c): (f64, f64), axis: &mut [f64; 3]) {
+fn turn_about_axis<const K: usize>(
+    base: &[[f64; 3]; 3],
+    rotation: &mut [[f64; 3]; 3],
+    sign: f64,
+    (s, c): (f64, f64),
+    axis: &mut [f64; 3],
+) {
     let s = sign * s;
     let (u, v) = ((K + 1) % 3, (K + 2) % 3);
-    let (cu, cv, ck) = (rotation[u], rotation[v], rotation[K]);
+    let (cu, cv, ck) = (base[u], base[v], base[K]);
     rotation[u] = [cu[0] * c + cv[0] * s, cu[1] * c + cv[1] * s, cu[2] * c + cv[2] * s];
     rotation[v] = [cv[0] * c - cu[0] * s, cv[1] * c - cu[1] * s, cv[2] * c - cu[2] * s];
+    rotation[K] = ck;
     *axis = [ck[0] * sign, ck[1] * sign, ck[2] * sign];
 }
 
@@ -210,9 +234,10 @@ pub fn center_of_mass(model: &Model, data: &mut Data) {
         *moment = *com * mass;
     }
     // children follow their parents in depth-first order
-    for (b, step) in model.body_step.iter().enumerate().skip(1).rev() {
-        let moment = data.subtree_moment[b];
-        data.subtree_moment[step.parent] += moment;
+    let (parents, moments) = (&model.body_parent[..model.nbody], &mut data.subtree_moment[..model.nbody]);
+    for b in (1..model.nbody).rev() {
+        let moment = moments[b];
+        moments[parents[b]] += moment;
     }
     let total = data.subtree_moment[0];
     data.com = if model.mass > 0.0 { total / model.mass } else { data.body_position[0] };
