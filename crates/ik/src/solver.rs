@@ -208,15 +208,13 @@ pub enum BuildError {
     },
 }
 
-/// State of the running null-space projector.
+/// The joint selector a level's Jacobian starts from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Projector {
     /// `P = I`.
     Identity,
     /// `P = diag(free)`.
     Diagonal,
-    /// `P` in the dense buffer.
-    Dense,
 }
 
 /// Scratch of the manipulability gradient.
@@ -255,7 +253,10 @@ pub struct Solver {
     sigma_full: Vec<f64>,
     r: Vec<f64>,
     proj: Vec<f64>,
-    proj_state: Projector,
+    projector_ready: bool,
+    basis: Vec<f64>,
+    rank: usize,
+    tmp: Vec<f64>,
     free: Vec<bool>,
     top_free: Vec<bool>,
     hold_at: Vec<f64>,
@@ -365,7 +366,10 @@ impl Solver {
             sigma_full: vec![0.0; m_max],
             r: vec![0.0; m_max],
             proj: vec![0.0; n * n],
-            proj_state: Projector::Identity,
+            projector_ready: false,
+            basis: vec![0.0; n * n],
+            rank: 0,
+            tmp: vec![0.0; n],
             free: vec![true; n],
             top_free: vec![true; n],
             hold_at: vec![0.0; n],
@@ -429,7 +433,21 @@ impl Solver {
 
     /// The final null-space projector `P_N` of the last step (nq × nq, column-major; rows and
     /// columns of joints held at a limit are zero). Meaningful for [`Cascade::Compensated`].
-    pub fn projector(&self) -> &[f64] {
+    pub fn projector(&mut self) -> &[f64] {
+        if !self.projector_ready {
+            let n = self.nq;
+            for c in 0..n {
+                let col = &mut self.proj[c * n..(c + 1) * n];
+                col.fill(0.0);
+                if self.free[c] {
+                    col[c] = 1.0;
+                }
+                for u in self.basis[..self.rank * n].chunks_exact(n) {
+                    axpy(-u[c], u, col);
+                }
+            }
+            self.projector_ready = true;
+        }
         &self.proj
     }
 
@@ -613,7 +631,9 @@ impl Solver {
         self.free.iter().all(|&f| f)
     }
 
-    /// Strict priorities with compensation (MATH.md "The hierarchy").
+    /// Strict priorities with compensation (MATH.md "The hierarchy"). The running projector
+    /// is kept as `P = S − U Uᵀ`: `S` selects the free joints and the orthonormal columns of
+    /// `U` (`basis`, nq × rank) span the rows of every level solved so far.
     fn cascade_compensated(&mut self, q: &[f64]) {
         let n = self.nq;
         let tau = self.params.rank_tolerance;
@@ -621,66 +641,71 @@ impl Solver {
         for j in 0..n {
             self.dq[j] = if self.top_free[j] { 0.0 } else { self.hold_at[j] - q[j] };
         }
-        self.proj_state = if self.all_free() { Projector::Identity } else { Projector::Diagonal };
-        if self.proj_state == Projector::Diagonal {
-            self.fill_diagonal_projector();
-        }
+        let masked = !self.all_free();
+        let nfree = self.free.iter().filter(|&&f| f).count();
+        self.rank = 0;
         for k in 0..self.levels.len() {
             let m = self.rows[k];
             if m == 0 {
                 self.sigma_min[k] = f64::INFINITY;
                 continue;
             }
-            if k > 0 && self.nullity() < 0.5 {
+            if k > 0 && self.rank >= nfree {
                 self.sigma_min[k] = 0.0;
                 continue;
             }
-            // Ĵᵀ = P J_kᵀ
-            project_columns(self.proj_state, &self.proj, &self.free, &self.jt[k], m, n, &mut self.g);
+            // Ĵᵀ = P J_kᵀ = S J_kᵀ − U Uᵀ S J_kᵀ
+            let state = if masked { Projector::Diagonal } else { Projector::Identity };
+            project_columns(state, &self.free, &self.jt[k], m, n, &mut self.g);
+            for i in 0..m {
+                remove_span(&self.basis[..self.rank * n], n, &mut self.g[i * n..(i + 1) * n]);
+            }
             // compensated error r = e − J Δq_{k−1}
             for i in 0..m {
                 self.r[i] = self.err[k][i] - dot(&self.jt[k][i * n..(i + 1) * n], &self.dq);
             }
             // fast route: a Cholesky factor of Ĵ Ĵᵀ that proves σ_min ≥ ε needs no SVD
-            if self.params.cholesky_route && !(k == 0 && self.proj_state != Projector::Identity) && m <= n {
-                self.materialise_projector();
+            if self.params.cholesky_route && !(k == 0 && masked) && self.rank + m <= n {
                 let eps2 = self.params.damping_threshold.powi(2);
-                if let Some(bound) = cholesky_level(
-                    &self.g,
-                    n,
-                    m,
-                    &self.r,
-                    eps2,
-                    &mut self.v,
-                    &mut self.v_full,
-                    &mut self.g_full,
-                    &mut self.dq,
-                    &mut self.proj,
-                ) {
+                let slot = &mut self.basis[self.rank * n..(self.rank + m) * n];
+                if let Some(bound) =
+                    cholesky_level(&self.g, n, m, &self.r, eps2, &mut self.v, &mut self.v_full, slot, &mut self.dq)
+                {
                     self.sigma_min[k] = bound;
+                    self.rank += m;
                     continue;
                 }
             }
             jacobi_svd(&mut self.g, n, m, &mut self.v);
             let smin = column_norms(&self.g, n, m, &mut self.sigma);
             self.sigma_min[k] = smin;
-            if k == 0 && self.proj_state != Projector::Identity {
+            if k == 0 && masked {
                 // the top level keeps every joint: its solution from the full Jacobian
                 self.solve_full_top(n, m, tau);
             } else {
                 let lambda2 = self.damping(smin);
                 add_damped_solution(&self.g, &self.v, &self.sigma, n, m, &self.r, lambda2, tau, &mut self.dq);
             }
-            // P_k = P_{k−1} − Ĵ⁺Ĵ
-            self.materialise_projector();
-            subtract_range(&mut self.proj, &self.g, &self.sigma, n, m, tau);
-        }
-        self.materialise_projector();
-        if self.has_z && self.nullity() >= 0.5 {
-            for i in 0..n {
-                let col = &self.proj[i * n..(i + 1) * n];
-                axpy(self.z[i], col, &mut self.dq);
+            // U ← [U, ũ_i for σ_i > τ]
+            for i in 0..m {
+                if self.sigma[i] > tau && self.rank < n {
+                    let inv = 1.0 / self.sigma[i];
+                    let (gi, slot) = (&self.g[i * n..(i + 1) * n], &mut self.basis[self.rank * n..(self.rank + 1) * n]);
+                    for (u, x) in slot.iter_mut().zip(gi) {
+                        *u = x * inv;
+                    }
+                    self.rank += 1;
+                }
             }
+        }
+        self.projector_ready = false;
+        if self.has_z && self.rank < nfree {
+            // Δq += P z
+            for j in 0..n {
+                self.tmp[j] = if self.free[j] { self.z[j] } else { 0.0 };
+            }
+            remove_span(&self.basis[..self.rank * n], n, &mut self.tmp);
+            axpy(1.0, &self.tmp, &mut self.dq);
         }
     }
 
@@ -700,7 +725,7 @@ impl Solver {
                 continue;
             }
             let state = if limited { Projector::Diagonal } else { Projector::Identity };
-            project_columns(state, &self.proj, &self.free, &self.jt[k], m, n, &mut self.g);
+            project_columns(state, &self.free, &self.jt[k], m, n, &mut self.g);
             jacobi_svd(&mut self.g, n, m, &mut self.v);
             let smin = column_norms(&self.g, n, m, &mut self.sigma);
             self.sigma_min[k] = smin;
@@ -726,46 +751,19 @@ impl Solver {
                 add_damped_solution(&self.g, &self.v, &self.sigma, n, m, &self.r, lambda2, tau, &mut self.dq);
             }
         }
-        self.proj_state = Projector::Diagonal;
-        self.fill_diagonal_projector();
+        // the projector reported for eq. 16 is the free-joint selector alone
+        self.rank = 0;
+        self.projector_ready = false;
     }
 
     /// `dq += J_1⁺ r` with the top level's Jacobian over every joint not held out of it.
     fn solve_full_top(&mut self, n: usize, m: usize, tau: f64) {
         let top_state = if self.top_free.iter().all(|&f| f) { Projector::Identity } else { Projector::Diagonal };
-        project_columns(top_state, &self.proj, &self.top_free, &self.jt[0], m, n, &mut self.g_full);
+        project_columns(top_state, &self.top_free, &self.jt[0], m, n, &mut self.g_full);
         jacobi_svd(&mut self.g_full, n, m, &mut self.v_full);
         let smin = column_norms(&self.g_full, n, m, &mut self.sigma_full);
         let lambda2 = self.damping(smin);
         add_damped_solution(&self.g_full, &self.v_full, &self.sigma_full, n, m, &self.r, lambda2, tau, &mut self.dq);
-    }
-
-    fn fill_diagonal_projector(&mut self) {
-        let n = self.nq;
-        self.proj.fill(0.0);
-        for j in 0..n {
-            if self.free[j] {
-                self.proj[j * n + j] = 1.0;
-            }
-        }
-    }
-
-    fn materialise_projector(&mut self) {
-        match self.proj_state {
-            Projector::Identity => self.fill_diagonal_projector(),
-            Projector::Diagonal | Projector::Dense => {}
-        }
-        self.proj_state = Projector::Dense;
-    }
-
-    /// Dimension of the remaining null space, `trace(P)`.
-    fn nullity(&self) -> f64 {
-        let n = self.nq;
-        match self.proj_state {
-            Projector::Identity => n as f64,
-            Projector::Diagonal => self.free.iter().filter(|&&f| f).count() as f64,
-            Projector::Dense => (0..n).map(|j| self.proj[j * n + j]).sum(),
-        }
     }
 
     /// Adds `gain · ∇ sqrt(det(J Jᵀ))` of the measured level to `z`, by forward differences.
@@ -816,8 +814,9 @@ impl Solver {
 /// The level without an SVD when it is provably well-conditioned: with `A = ĜᵀĜ = L Lᵀ`
 /// (`Ĝ = Ĵᵀ`, nq × m), `λ_min(A) ≥ 1/‖L⁻¹‖_F²`; when that bound is at least `eps2` every
 /// singular value is at least `ε`, so there is no damping and the rank is full: adds
-/// `Ĝ A⁻¹ r` to `dq`, subtracts `Ĝ A⁻¹ Ĝᵀ = B Bᵀ` (`B = Ĝ L⁻ᵀ`) from the dense `proj` and
-/// returns the bound on `σ_min`. Returns `None`, changing neither, otherwise.
+/// `Ĝ A⁻¹ r` to `dq`, writes `B = Ĝ L⁻ᵀ` into `b` (nq × m: orthonormal columns spanning
+/// the level's rows, since `Ĝ A⁻¹ Ĝᵀ = B Bᵀ`) and returns the bound on `σ_min`. Returns
+/// `None`, changing neither, otherwise.
 #[allow(clippy::too_many_arguments)]
 fn cholesky_level(
     g: &[f64],
@@ -829,7 +828,6 @@ fn cholesky_level(
     linv: &mut [f64],
     b: &mut [f64],
     dq: &mut [f64],
-    proj: &mut [f64],
 ) -> Option<f64> {
     // A = ĜᵀĜ, lower triangle
     for i in 0..m {
@@ -889,16 +887,6 @@ fn cholesky_level(
         let w: f64 = (0..=k).map(|j| linv[j * m + k] * r[j]).sum();
         axpy(w, &b[k * n..(k + 1) * n], dq);
     }
-    // P −= B Bᵀ
-    for k in 0..m {
-        let bk = &b[k * n..(k + 1) * n];
-        for c in 0..n {
-            let f = bk[c];
-            if f != 0.0 {
-                axpy(-f, bk, &mut proj[c * n..(c + 1) * n]);
-            }
-        }
-    }
     Some(1.0 / frobenius.sqrt())
 }
 
@@ -912,8 +900,9 @@ fn manipulability(jt: &[f64], n: usize, m: usize, gram: &mut [f64]) -> f64 {
     spd_determinant(gram, m).max(0.0).sqrt()
 }
 
-/// `g = P · jt` for the `m` columns of `jt` (nq × m), with `P` identity, diagonal or dense.
-fn project_columns(state: Projector, proj: &[f64], free: &[bool], jt: &[f64], m: usize, n: usize, g: &mut [f64]) {
+/// `g = S · jt` for the `m` columns of `jt` (nq × m), `S` the identity or the selector of
+/// the `free` joints.
+fn project_columns(state: Projector, free: &[bool], jt: &[f64], m: usize, n: usize, g: &mut [f64]) {
     match state {
         Projector::Identity => g[..n * m].copy_from_slice(&jt[..n * m]),
         Projector::Diagonal => {
@@ -923,18 +912,14 @@ fn project_columns(state: Projector, proj: &[f64], free: &[bool], jt: &[f64], m:
                 }
             }
         }
-        Projector::Dense => {
-            for i in 0..m {
-                let out = &mut g[i * n..(i + 1) * n];
-                out.fill(0.0);
-                let col = &jt[i * n..(i + 1) * n];
-                for (l, &c) in col.iter().enumerate() {
-                    if c != 0.0 {
-                        axpy(c, &proj[l * n..(l + 1) * n], out);
-                    }
-                }
-            }
-        }
+    }
+}
+
+/// `x ← x − U Uᵀ x` for the orthonormal columns of `basis` (nq × rank), one at a time.
+fn remove_span(basis: &[f64], n: usize, x: &mut [f64]) {
+    for u in basis.chunks_exact(n) {
+        let c = dot(u, x);
+        axpy(-c, u, x);
     }
 }
 
@@ -974,23 +959,5 @@ fn add_damped_solution(
         }
         let coef = dot(&v[i * m..(i + 1) * m], &r[..m]) / (s * s + lambda2);
         axpy(coef, &g[i * n..(i + 1) * n], dq);
-    }
-}
-
-/// `P −= Σ_{σ_i > tau} ũ_i ũ_iᵀ`.
-fn subtract_range(proj: &mut [f64], g: &[f64], sigma: &[f64], n: usize, m: usize, tau: f64) {
-    for i in 0..m {
-        let s = sigma[i];
-        if s <= tau {
-            continue;
-        }
-        let gi = &g[i * n..(i + 1) * n];
-        let inv = 1.0 / (s * s);
-        for c in 0..n {
-            let f = gi[c] * inv;
-            if f != 0.0 {
-                axpy(-f, gi, &mut proj[c * n..(c + 1) * n]);
-            }
-        }
     }
 }

@@ -105,7 +105,7 @@ fn lower_levels_never_change_a_higher_levels_first_order_result() {
             // J_k P_N z = 0 for random z, every level
             if cascade == Cascade::Compensated {
                 let n = model.nq;
-                let p = full.projector();
+                let p = full.projector().to_vec();
                 let z: Vec<f64> = (0..n).map(|_| rng.uniform(-1.0, 1.0)).collect();
                 let pz: Vec<f64> = (0..n).map(|i| (0..n).map(|j| p[j * n + i] * z[j]).sum()).collect();
                 for k in 0..levels.len() {
@@ -136,7 +136,7 @@ fn projectors_stay_exact_with_joints_held_at_limits() {
         let dq = solver.step(&model, &mut data, &q).to_vec();
         let n = model.nq;
         let held: Vec<bool> = solver.held_joints().collect();
-        let p = solver.projector();
+        let p = solver.projector().to_vec();
         for j in 0..n {
             if held[j] {
                 for i in 0..n {
