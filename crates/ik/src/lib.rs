@@ -23,7 +23,10 @@
 //!
 //! The pseudo-inverses come from a one-sided Jacobi SVD (Hestenes) of each projected
 //! Jacobian on preallocated storage: damped (adaptive λ) for the task solutions, undamped and
-//! rank-revealing for the projectors.
+//! rank-revealing for the projectors. A level whose Cholesky factor of `Ĵ Ĵᵀ` proves every
+//! singular value above the damping threshold (so no damping and full rank) skips the SVD;
+//! the two routes agree to rounding. The running projector is kept as `S − U Uᵀ`, `S` the
+//! free-joint selector and `U` an orthonormal basis of the rows solved so far.
 //!
 //! Secondary effectors (eq. 11) are one more level: attraction is a position task there,
 //! repulsion a spherical [`Boundary`] with the allowed side outside. The tasks of one level
