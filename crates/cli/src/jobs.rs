@@ -89,6 +89,9 @@ pub struct RunArgs {
     /// Baud rate of the Dynamixel buses.
     #[arg(long, default_value_t = 1_000_000)]
     baud: u32,
+    /// Bitrate of the CAN buses, bit/s (a `--port` of a CAN bus is `slcan:PATH` or `socketcan:IFACE`).
+    #[arg(long, default_value_t = 1_000_000)]
+    can_bitrate: u32,
     /// Stop safely after this many seconds (hardware backends); default: the scenario's
     /// duration, or until Ctrl-C / SIGTERM without a scenario.
     #[arg(long)]
@@ -110,17 +113,13 @@ pub fn run(args: RunArgs) -> Result<()> {
     };
     match args.backend {
         Backend::Sim => run_and_report(&robot, &scenario, &args.report),
-        Backend::Dynamixel => run_dynamixel(&robot, args.scenario.is_some().then_some(&scenario), &args),
-        Backend::Can => bail!(
-            "backend `can`: the CAN buses of a robot file are not wired into `aplomb run` yet \
-             (the aplomb-hal-can backend exists); nothing was sent to any servo"
-        ),
+        backend => run_hardware(&robot, args.scenario.is_some().then_some(&scenario), &args, backend),
     }
 }
 
-fn run_dynamixel(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs) -> Result<()> {
+fn run_hardware(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs, backend: Backend) -> Result<()> {
     use aplomb_control::{Bus, ControlParams, Controller};
-    use aplomb_runtime::hardware::{dynamixel_configs, open_dynamixel};
+    use aplomb_runtime::hardware::{can_configs, dynamixel_configs, open_can, open_dynamixel};
     use aplomb_runtime::realtime::{run_realtime, stop_on_signals, LoopOptions};
     use std::sync::atomic::AtomicBool;
     use std::sync::Arc;
@@ -140,22 +139,31 @@ fn run_dynamixel(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs) -> 
             None => bail!("--port {entry}: this robot has {} buses; give BUS=PATH", plans.len()),
         };
     }
-    // everything is checked before a port is opened
-    let configs = dynamixel_configs(robot, &model, &plans, &ports, args.baud)?;
-    let mut controller = Controller::new(model, spec)?;
-    let mut buses = open_dynamixel(&plans, configs)?;
-    let stop = Arc::new(AtomicBool::new(false));
-    stop_on_signals(stop.clone())?;
     let options = LoopOptions {
         rate: args.rate.or(scenario.map(|s| s.rate)).unwrap_or(200.0),
         duration: args.duration.or(scenario.map(|s| s.duration)),
         ..LoopOptions::default()
     };
+    // everything is checked before a port is opened
+    let mut controller = Controller::new(model.clone(), spec)?;
+    let (mut dxl, mut can) = (Vec::new(), Vec::new());
+    match backend {
+        Backend::Dynamixel => {
+            dxl = open_dynamixel(&plans, dynamixel_configs(robot, &model, &plans, &ports, args.baud)?)?
+        }
+        Backend::Can => {
+            can = open_can(&plans, can_configs(robot, &model, &plans, &ports, args.can_bitrate, options.rate)?)?
+        }
+        Backend::Sim => unreachable!("the simulated backend has its own runner"),
+    }
+    let mut buses: Vec<&mut dyn Bus> =
+        dxl.iter_mut().map(|b| b as &mut dyn Bus).chain(can.iter_mut().map(|b| b as &mut dyn Bus)).collect();
+    let stop = Arc::new(AtomicBool::new(false));
+    stop_on_signals(stop.clone())?;
     std::fs::create_dir_all(&args.report).with_context(|| format!("creating {}", args.report.display()))?;
     let telemetry = args.report.join("telemetry.jsonl");
     eprintln!("running at {} Hz on {} bus(es); Ctrl-C or SIGTERM stops safely", options.rate, buses.len());
-    let mut dyn_buses: Vec<&mut dyn Bus> = buses.iter_mut().map(|b| b as &mut dyn Bus).collect();
-    let stats = run_realtime(&mut controller, &mut dyn_buses, scenario, &stop, &options, &telemetry)?;
+    let stats = run_realtime(&mut controller, &mut buses, scenario, &stop, &options, &telemetry)?;
     std::fs::write(args.report.join("summary.json"), serde_json::to_string_pretty(&stats)? + "\n")?;
     let ms = |x: f64| x * 1e3;
     println!("ended by      {}", stats.ended_by);

@@ -501,6 +501,18 @@ impl Controller {
             self.q_cmd.copy_from_slice(&self.q_meas);
             forward_kinematics(&self.model, &mut self.data, &self.q_meas);
             self.fix_stance_here();
+            // hold the measured pose, then switch torque on: the soft start ramps from here
+            for j in 0..nq {
+                let js = self.spec.joints[j];
+                self.commands[js.bus][js.slot] = ServoCommand::position(self.q_meas[j]);
+            }
+            for (b, bus) in buses.iter_mut().enumerate() {
+                let result = bus.write_targets(&self.commands[b]).and_then(|()| bus.set_torque(true));
+                if let Err(kind) = result {
+                    self.bus_errors[b] += 1;
+                    self.record.push_event(Event::BusError { bus: b, kind });
+                }
+            }
             self.enter(Mode::SoftStart, now);
         }
 

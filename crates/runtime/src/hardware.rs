@@ -1,8 +1,13 @@
-//! Real servo buses from a robot file: Dynamixel buses on serial ports.
+//! Real servo buses from a robot file: Dynamixel buses on serial ports, MIT-mode CAN buses on
+//! slcan adapters or SocketCAN interfaces.
 
 use std::collections::BTreeMap;
 
 use aplomb_description::{Backend, Robot};
+use aplomb_hal_can::config::{CanBusConfig, InterfaceConfig, MotorConfig};
+use aplomb_hal_can::motor::MotorModel;
+use aplomb_hal_can::transport::AnyTransport;
+use aplomb_hal_can::CanBus;
 use aplomb_hal_dynamixel::table::Model as DxlModel;
 use aplomb_hal_dynamixel::{BusConfig, Calibration, DynamixelBus, ServoConfig};
 use aplomb_model::Model;
@@ -35,7 +40,7 @@ pub enum HardwareError {
         wanted: &'static str,
     },
     /// A servo model the backend does not know.
-    #[error("joint `{joint}`: unknown Dynamixel model `{model}` (known: XM430-W350, XL430-W250, XL330-M288)")]
+    #[error("joint `{joint}`: unknown servo model `{model}` for this backend (Dynamixel: XM430-W350, XL430-W250, XL330-M288; CAN: the names of aplomb_hal_can::motor::MotorModel, e.g. dm-j4310, ak80-9)")]
     UnknownModel {
         /// The joint.
         joint: String,
@@ -125,6 +130,87 @@ pub fn open_dynamixel(plans: &[BusPlan], configs: Vec<BusConfig>) -> Result<Vec<
         .map(|(plan, config)| {
             let port = config.port.clone();
             DynamixelBus::open(config).map_err(|e| HardwareError::Open {
+                bus: plan.name.clone(),
+                port,
+                message: e.to_string(),
+            })
+        })
+        .collect()
+}
+
+/// The CAN bus configurations for `plans`. A port is `slcan:PATH` (or a bare `/dev/…` path)
+/// for an slcan adapter, or `socketcan:IFACE` (or a bare interface name such as `can0`). Each
+/// motor takes its model, MIT gains (`kp`, `kv` as kd), zero offset and direction from the
+/// robot file. The bus-time budget at `rate` is checked when the bus opens.
+pub fn can_configs(
+    robot: &Robot,
+    model: &Model,
+    plans: &[BusPlan],
+    ports: &BTreeMap<String, String>,
+    bitrate: u32,
+    rate: f64,
+) -> Result<Vec<CanBusConfig>, HardwareError> {
+    let known = plans.iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(", ");
+    for bus in ports.keys() {
+        if !plans.iter().any(|p| &p.name == bus) {
+            return Err(HardwareError::UnknownBus(bus.clone()));
+        }
+    }
+    let mut configs = Vec::new();
+    for plan in plans {
+        let port = ports
+            .get(&plan.name)
+            .ok_or_else(|| HardwareError::NoPort { bus: plan.name.clone(), known: known.clone() })?;
+        let interface = match port.split_once(':') {
+            Some(("slcan", path)) => slcan(path),
+            Some(("socketcan", iface)) => InterfaceConfig::Socketcan { interface: iface.to_string() },
+            _ if port.starts_with('/') => slcan(port),
+            _ => InterfaceConfig::Socketcan { interface: port.clone() },
+        };
+        let mut motors = Vec::new();
+        for (&id, &j) in plan.ids.iter().zip(&plan.joints) {
+            let joint = &model.joint_name[j];
+            let servo = robot.servo(joint).cloned().unwrap_or_default();
+            if servo.backend != Backend::Can {
+                return Err(HardwareError::WrongBackend {
+                    joint: joint.clone(),
+                    found: servo.backend.as_str(),
+                    wanted: "can",
+                });
+            }
+            let motor = MotorModel::from_name(&servo.model)
+                .ok_or_else(|| HardwareError::UnknownModel { joint: joint.clone(), model: servo.model.clone() })?;
+            let mut config = MotorConfig::new(id, motor, servo.kp.unwrap_or(10.0), servo.kv.unwrap_or(0.5));
+            config.zero_offset = servo.zero_offset;
+            config.reversed = servo.direction < 0;
+            motors.push(config);
+        }
+        configs.push(CanBusConfig {
+            name: plan.name.clone(),
+            interface,
+            bitrate,
+            cycle_rate: rate,
+            max_bus_load: 0.8,
+            reply_timeout: None,
+            max_temperature: 80.0,
+            motors,
+        });
+    }
+    Ok(configs)
+}
+
+fn slcan(path: &str) -> InterfaceConfig {
+    InterfaceConfig::Slcan { port: path.to_string(), s7_bitrate: 800_000, serial_baud: 115_200, timestamps: false }
+}
+
+/// Opens every CAN bus (and checks its bus-time budget).
+pub fn open_can(plans: &[BusPlan], configs: Vec<CanBusConfig>) -> Result<Vec<CanBus<AnyTransport>>, HardwareError> {
+    plans
+        .iter()
+        .zip(configs)
+        .map(|(plan, config)| {
+            let port = format!("{:?}", config.interface);
+            CanBus::open(&config).map_err(|e| HardwareError::Open {
                 bus: plan.name.clone(),
                 port,
                 message: e.to_string(),
