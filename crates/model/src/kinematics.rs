@@ -354,3 +354,145 @@ fn moves(step: &JointStep, sign: f64, body: BodyId) -> bool {
     let in_subtree = step.body <= body && body < step.subtree_end;
     in_subtree != (sign < 0.0)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::spec::{BodySpec, Inertial, JointKind, JointSpec, ModelSpec};
+    use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+
+    /// Every joint path of the tree walk: a moving root, aligned, oblique anchored, nearly
+    /// aligned, prismatic and fixed joints, on placements with and without rotation.
+    fn every_joint_kind(anchor_on_aligned_axis: Vector3<f64>) -> Model {
+        let pose = |x: f64, y: f64, z: f64, r: f64| {
+            Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(r, 0.5 * r, -r))
+        };
+        let mut spec = ModelSpec { name: "every-joint".into(), ..Default::default() };
+        let mut oblique = JointSpec::revolute("oblique", Vector3::new(0.3, -0.2, 0.9));
+        oblique.anchor = Vector3::new(0.02, -0.05, 0.01);
+        let mut aligned = JointSpec::revolute("aligned", Vector3::z());
+        aligned.anchor = anchor_on_aligned_axis;
+        let bodies = [
+            ("root", None, pose(0.1, 0.2, 0.3, 0.4), JointSpec::revolute("root", Vector3::y())),
+            ("b1", Some("root"), pose(0.0, 0.1, 0.0, 0.0), aligned),
+            ("b2", Some("b1"), pose(0.05, 0.0, -0.1, 0.7), oblique),
+            (
+                "b3",
+                Some("b2"),
+                pose(0.0, 0.0, -0.1, 0.0),
+                JointSpec::new("slide", JointKind::Prismatic, Vector3::new(0.0, 1.0, 1.0)),
+            ),
+            ("b4", Some("root"), pose(0.0, -0.1, 0.0, -0.3), JointSpec::revolute("minus_x", -Vector3::x())),
+            ("b5", Some("b4"), pose(0.0, 0.0, -0.2, 0.2), JointSpec::fixed()),
+            ("b6", Some("b5"), pose(0.1, 0.0, 0.0, 0.0), JointSpec::revolute("nearly_x", Vector3::new(1.0, 1e-9, 0.0))),
+        ];
+        for (k, (name, parent, placement, joint)) in bodies.into_iter().enumerate() {
+            let mut body = BodySpec::fixed(name, parent, placement);
+            body.joint = joint;
+            body.inertial = Inertial::solid_box(
+                0.2 + 0.1 * k as f64,
+                Vector3::new(0.01, 0.02, -0.03),
+                Vector3::new(0.05, 0.04, 0.03),
+            );
+            spec.bodies.push(body);
+        }
+        spec.compile().unwrap()
+    }
+
+    const Q: [f64; 6] = [0.3, -0.8, 1.2, 0.05, -0.4, 0.9];
+
+    #[test]
+    fn joints_take_the_walk_paths_they_are_built_for() {
+        let model = every_joint_kind(Vector3::zeros());
+        let motion = |name: &str| model.body_step[model.body(name).unwrap()].motion;
+        assert_eq!(motion("root"), Motion::AlignedY(1.0));
+        assert_eq!(motion("b1"), Motion::AlignedZ(1.0));
+        assert_eq!(motion("b2"), Motion::Revolute);
+        assert_eq!(motion("b3"), Motion::Prismatic);
+        assert_eq!(motion("b4"), Motion::AlignedX(-1.0));
+        assert_eq!(motion("b5"), Motion::Fixed);
+        // 1e-9 off the x axis is not x
+        assert_eq!(motion("b6"), Motion::Revolute);
+    }
+
+    #[test]
+    fn an_aligned_joint_matches_the_general_path_for_the_same_axis() {
+        // an anchor on the joint's own axis changes nothing but sends it down the general path
+        let (aligned, general) = (every_joint_kind(Vector3::zeros()), every_joint_kind(Vector3::new(0.0, 0.0, 0.25)));
+        assert_eq!(general.body_step[1].motion, Motion::Revolute);
+        let (mut a, mut g) = (Data::new(&aligned), Data::new(&general));
+        forward_kinematics(&aligned, &mut a, &Q);
+        forward_kinematics(&general, &mut g, &Q);
+        for b in 0..aligned.nbody {
+            assert!((a.body_rotation[b] - g.body_rotation[b]).amax() < 1e-15, "body {b}");
+            assert!((a.body_position[b] - g.body_position[b]).amax() < 1e-15, "body {b}");
+        }
+        for j in 0..aligned.nq {
+            assert!((a.joint_axis[j] - g.joint_axis[j]).amax() < 1e-15, "joint {j}");
+            // the origins are different points of the same axis
+            let offset = a.joint_origin[j] - g.joint_origin[j];
+            assert!(offset.cross(&a.joint_axis[j]).amax() < 1e-15, "joint {j}");
+        }
+    }
+
+    #[test]
+    fn a_re_rooted_walk_is_the_root_fixed_walk_moved_rigidly() {
+        let model = every_joint_kind(Vector3::zeros());
+        let mut free = Data::new(&model);
+        forward_kinematics(&model, &mut free, &Q);
+        let fixed_rotation = UnitQuaternion::from_euler_angles(0.2, -0.1, 1.0).to_rotation_matrix().into_inner();
+        let fixed_position = Vector3::new(-0.3, 0.4, 0.05);
+        for s in 0..model.nbody {
+            let mut held = Data::new(&model);
+            set_support(&model, &mut held, Some((s, fixed_rotation, fixed_position)));
+            forward_kinematics(&model, &mut held, &Q);
+            // world_from_body = world_from_support(fixed) · support_from_world(q) · world_from_body
+            let cr = fixed_rotation * free.body_rotation[s].transpose();
+            let cp = fixed_position - cr * free.body_position[s];
+            for b in 0..model.nbody {
+                assert!((held.body_rotation[b] - cr * free.body_rotation[b]).amax() < 1e-14, "support {s} body {b}");
+                assert!(
+                    (held.body_position[b] - (cr * free.body_position[b] + cp)).amax() < 1e-14,
+                    "support {s} body {b}"
+                );
+            }
+            for j in 0..model.nq {
+                assert!((held.joint_axis[j] - cr * free.joint_axis[j]).amax() < 1e-14, "support {s} joint {j}");
+                assert!(
+                    (held.joint_origin[j] - (cr * free.joint_origin[j] + cp)).amax() < 1e-14,
+                    "support {s} joint {j}"
+                );
+            }
+            assert!((held.body_rotation[s] - fixed_rotation).amax() < 1e-14);
+            assert!((held.body_position[s] - fixed_position).amax() < 1e-14);
+        }
+    }
+
+    #[test]
+    fn augmented_centres_of_mass_are_the_mass_weighted_means_of_their_bodies() {
+        let model = every_joint_kind(Vector3::zeros());
+        for support in [None, Some(3), Some(6)] {
+            let mut data = Data::new(&model);
+            if let Some(s) = support {
+                set_support(&model, &mut data, Some((s, Matrix3::identity(), Vector3::zeros())));
+            }
+            forward_kinematics(&model, &mut data, &Q);
+            center_of_mass(&model, &mut data);
+            for j in 0..model.nq {
+                // the bodies on the far side of joint j from the support, summed one by one
+                let (mut mass, mut moment) = (0.0, Vector3::zeros());
+                for b in 0..model.nbody {
+                    let in_subtree = model.in_subtree(model.joint_body[j], b);
+                    if in_subtree == (data.joint_sign[j] > 0.0) {
+                        mass += model.body_mass[b];
+                        moment += model.body_mass[b] * data.point_in_world(b, &model.body_com[b]);
+                    }
+                }
+                assert!((data.augmented_mass[j] - mass).abs() < 1e-14, "support {support:?} joint {j}");
+                // a massless augmented body (the root joint seen from a support) sits at the joint
+                let expected = if mass > 0.0 { moment / mass } else { data.joint_origin[j] };
+                assert!((data.augmented_com[j] - expected).amax() < 1e-14, "support {support:?} joint {j}");
+            }
+        }
+    }
+}
