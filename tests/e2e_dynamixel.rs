@@ -75,6 +75,8 @@ fn twenty_servos_on_two_emulated_buses_faults_and_a_sigterm() {
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
     assert_eq!(lines.len() as u64, ticks);
+    let csv = std::fs::read_to_string(dir.join("telemetry.csv")).unwrap();
+    assert_eq!(csv.lines().count() as u64, ticks + 1, "the CSV export has every record");
     for (k, line) in lines.iter().enumerate() {
         assert_eq!(line["tick"].as_u64(), Some(k as u64));
         for q in line["q_command"].as_object().unwrap().values() {

@@ -165,6 +165,7 @@ fn run_hardware(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs, back
     eprintln!("running at {} Hz on {} bus(es); Ctrl-C or SIGTERM stops safely", options.rate, buses.len());
     let stats = run_realtime(&mut controller, &mut buses, scenario, &stop, &options, &telemetry)?;
     std::fs::write(args.report.join("summary.json"), serde_json::to_string_pretty(&stats)? + "\n")?;
+    aplomb_runtime::telemetry_csv(&telemetry, &args.report.join("telemetry.csv"))?;
     let ms = |x: f64| x * 1e3;
     println!("ended by      {}", stats.ended_by);
     println!("final mode    {}", stats.final_mode);

@@ -25,7 +25,7 @@ pub mod scenario;
 mod sim;
 
 pub use assemble::{assemble, AssembleError, BusPlan};
-pub use report::{line_chart, summary_table, write_report};
+pub use report::{line_chart, summary_table, telemetry_csv, write_report};
 pub use run::{run_sim, Run, RunError, RunSummary};
 pub use scenario::{Scenario, ScenarioError};
 pub use sim::SimRobot;

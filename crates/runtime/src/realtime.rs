@@ -118,16 +118,31 @@ pub fn run_realtime(
         let _ = free_tx.send(Box::new(template.clone()));
     }
     let file = BufWriter::new(File::create(telemetry)?);
+    let every = options.rate.round().max(1.0) as u64;
     let writer = std::thread::Builder::new().name("aplomb-telemetry".into()).spawn(move || -> io::Result<u64> {
+        use std::io::IsTerminal as _;
+        let progress = std::io::stderr().is_terminal();
         let mut file = file;
         let mut written = 0u64;
         for record in full_rx {
             serde_json::to_writer(&mut file, &telemetry_line(&joints, &effectors, &record))?;
             file.write_all(b"\n")?;
             written += 1;
+            // a progress line once a second, from this thread, never from the loop
+            if progress && written % every == 0 {
+                eprint!(
+                    "\rt = {:7.1} s  {:16}  margin {:7.1} mm  ticks {written}",
+                    record.time,
+                    record.mode.name(),
+                    record.margin * 1e3
+                );
+            }
             let _ = free_tx.send(record);
         }
         file.flush()?;
+        if progress {
+            eprintln!();
+        }
         Ok(written)
     })?;
 

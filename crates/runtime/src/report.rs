@@ -395,3 +395,49 @@ pub fn summary_table(summary: &RunSummary) -> String {
     );
     s
 }
+
+/// Writes the CSV export of a JSON-lines telemetry log (as [`write_report`] writes for
+/// simulated runs): one row per record, joints by name.
+pub fn telemetry_csv(jsonl: &Path, csv: &Path) -> io::Result<usize> {
+    let text = fs::read_to_string(jsonl)?;
+    let mut out = BufWriter::new(fs::File::create(csv)?);
+    let mut joints: Vec<String> = Vec::new();
+    let mut rows = 0;
+    for (k, line) in text.lines().enumerate() {
+        let v: serde_json::Value = serde_json::from_str(line)
+            .map_err(|e| io::Error::new(io::ErrorKind::InvalidData, format!("{}:{}: {e}", jsonl.display(), k + 1)))?;
+        if k == 0 {
+            joints = v["q_measured"].as_object().map(|o| o.keys().cloned().collect()).unwrap_or_default();
+            let mut header = String::from("tick,time,mode,guard,stance,margin,com_x,com_y,com_z");
+            for j in &joints {
+                write!(header, ",q_measured_{j}").ok();
+            }
+            for j in &joints {
+                write!(header, ",q_command_{j}").ok();
+            }
+            writeln!(out, "{header},events")?;
+        }
+        let num = |x: &serde_json::Value| x.as_f64().map_or(String::new(), |f| f.to_string());
+        let mut row = format!(
+            "{},{},{},{},{},{},{},{},{}",
+            v["tick"],
+            num(&v["time"]),
+            v["mode"].as_str().unwrap_or(""),
+            v["guard"].as_bool().unwrap_or(false) as u8,
+            v["stance"],
+            num(&v["margin"]),
+            num(&v["com"][0]),
+            num(&v["com"][1]),
+            num(&v["com"][2])
+        );
+        for key in ["q_measured", "q_command"] {
+            for j in &joints {
+                write!(row, ",{}", num(&v[key][j])).ok();
+            }
+        }
+        writeln!(out, "{row},{}", v["events"].as_array().map_or(0, |e| e.len()))?;
+        rows += 1;
+    }
+    out.flush()?;
+    Ok(rows)
+}
