@@ -129,7 +129,7 @@ pub fn run_realtime(
             file.write_all(b"\n")?;
             written += 1;
             // a progress line once a second, from this thread, never from the loop
-            if progress && written % every == 0 {
+            if progress && written.is_multiple_of(every) {
                 eprint!(
                     "\rt = {:7.1} s  {:16}  margin {:7.1} mm  ticks {written}",
                     record.time,
