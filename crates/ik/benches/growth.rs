@@ -16,6 +16,7 @@
 //! Instruction counts: with `APLOMB_IK_LOOP=<case>:<iterations>` the binary builds that case,
 //! runs that many iterations and exits (no criterion), for `valgrind --tool=callgrind`; the
 //! difference of two iteration counts divided by their difference is the per-iteration count.
+//! `sh crates/ik/benches/callgrind.sh` does that for the three figures and prints the table.
 
 use std::path::PathBuf;
 use std::time::{Duration, SystemTime};
