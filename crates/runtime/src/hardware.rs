@@ -67,6 +67,20 @@ pub enum HardwareError {
     },
 }
 
+/// The port of every plan, in plan order; every bus needs one and every port names a bus.
+fn ports_of<'a>(plans: &[BusPlan], ports: &'a BTreeMap<String, String>) -> Result<Vec<&'a String>, HardwareError> {
+    let known = plans.iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(", ");
+    if let Some(bus) = ports.keys().find(|bus| !plans.iter().any(|p| &p.name == *bus)) {
+        return Err(HardwareError::UnknownBus(bus.clone()));
+    }
+    plans
+        .iter()
+        .map(|plan| {
+            ports.get(&plan.name).ok_or_else(|| HardwareError::NoPort { bus: plan.name.clone(), known: known.clone() })
+        })
+        .collect()
+}
+
 /// Pulses per revolution of the X-series encoders.
 const PULSES_PER_TURN: f64 = 4096.0;
 
@@ -80,17 +94,9 @@ pub fn dynamixel_configs(
     ports: &BTreeMap<String, String>,
     baud: u32,
 ) -> Result<Vec<BusConfig>, HardwareError> {
-    let known = plans.iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(", ");
-    for bus in ports.keys() {
-        if !plans.iter().any(|p| &p.name == bus) {
-            return Err(HardwareError::UnknownBus(bus.clone()));
-        }
-    }
+    let ports = ports_of(plans, ports)?;
     let mut configs = Vec::new();
-    for plan in plans {
-        let port = ports
-            .get(&plan.name)
-            .ok_or_else(|| HardwareError::NoPort { bus: plan.name.clone(), known: known.clone() })?;
+    for (plan, port) in plans.iter().zip(ports) {
         let mut servos = Vec::new();
         for (&id, &j) in plan.ids.iter().zip(&plan.joints) {
             let joint = &model.joint_name[j];
@@ -150,17 +156,9 @@ pub fn can_configs(
     bitrate: u32,
     rate: f64,
 ) -> Result<Vec<CanBusConfig>, HardwareError> {
-    let known = plans.iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(", ");
-    for bus in ports.keys() {
-        if !plans.iter().any(|p| &p.name == bus) {
-            return Err(HardwareError::UnknownBus(bus.clone()));
-        }
-    }
+    let ports = ports_of(plans, ports)?;
     let mut configs = Vec::new();
-    for plan in plans {
-        let port = ports
-            .get(&plan.name)
-            .ok_or_else(|| HardwareError::NoPort { bus: plan.name.clone(), known: known.clone() })?;
+    for (plan, port) in plans.iter().zip(ports) {
         let interface = match port.split_once(':') {
             Some(("slcan", path)) => slcan(path),
             Some(("socketcan", iface)) => InterfaceConfig::Socketcan { interface: iface.to_string() },
