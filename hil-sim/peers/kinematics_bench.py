@@ -221,10 +221,13 @@ def main() -> None:
     load_before = os.getloadavg()[0]
     rows = []
     aplomb = run_aplomb(binary, args.reps, args.inner)
-    rows.append((f"aplomb (Rust, nq {aplomb['nq']})", aplomb["median_us"], aplomb["min_us"], 0.0))
+    rows.append((f"aplomb (Rust, nq {aplomb['nq']})", aplomb["median_us"], aplomb["min_us"], float("nan")))
     for label, step in peers:
         med, low = median_us(step, args.reps, args.inner)
         rows.append((label, med, low, agreement[label]))
+    # what the timing loop itself costs a Python peer: calling a function that does nothing
+    med, low = median_us(lambda: None, args.reps, args.inner)
+    rows.append(("(Python timing loop calling an empty function)", med, low, float("nan")))
     load_after = os.getloadavg()[0]
 
     base = rows[0][1]
@@ -235,7 +238,8 @@ def main() -> None:
     print("| solver | µs per set (median) | min | ratio to aplomb | largest disagreement with aplomb |")
     print("|---|---|---|---|---|")
     for label, med, low, worst in rows:
-        print(f"| {label} | {med:.3f} | {low:.3f} | {med / base:.1f} | {worst:.1e} |")
+        agree = "–" if worst != worst else f"{worst:.1e}"
+        print(f"| {label} | {med:.3f} | {low:.3f} | {med / base:.1f} | {agree} |")
     if args.json:
         args.json.write_text(
             json.dumps(
