@@ -89,7 +89,8 @@ fn bird_drinks(cascaded: bool) -> (f64, f64, f64, String) {
     ];
     let mut levels = vec![reach];
     if cascaded {
-        levels.push(vec![Task::center_of_mass(Axes::X, data.com)]);
+        // the centre of mass over the palm joint (the support), below the reach
+        levels.push(vec![Task::center_of_mass(Axes::X, Vector3::new(palm.x, 0.0, 0.0))]);
     }
     let params = SolverParams { max_iterations: 1, ..Default::default() };
     let mut solver = Solver::new(&model, levels, vec![], params).unwrap();
@@ -121,7 +122,7 @@ fn bird_drinking_keeps_its_balance_only_with_cascaded_control() {
         beak_ik
     );
     assert!(beak_c < 1e-4 && beak_ik < 1e-4, "both reach the water: {beak_c}, {beak_ik}");
-    assert!((offset_c - rest).abs() < 1e-3, "cascaded: CoM offset {offset_c} m vs rest {rest} m");
+    assert!(offset_c.abs() < 1e-3, "cascaded: CoM {offset_c} m from the palm joint");
     assert!((offset_ik - rest).abs() > 1e-2, "IK alone moves the CoM by centimetres, found {} m", offset_ik - rest);
 }
 
