@@ -10,6 +10,8 @@
 //!   centre of mass > reach while the balance guard is engaged — the paper's eq. 16 and 17
 //!   orderings) from the measured posture, a few iterations per tick, posture attraction in
 //!   the null space;
+//! - **start**: nothing is commanded until every servo has answered; then the measured pose
+//!   is commanded, torque goes on, and the soft start ramps from there;
 //! - **act**: servo sag compensation (gravity torque at the measured posture divided by the
 //!   servo stiffness), soft start, the fault policy, then the limits every command passes —
 //!   joint range with a margin, a velocity limit, a maximum step per tick, no NaN — and one

@@ -12,6 +12,27 @@
 //!   [`hardware`] opens the Dynamixel buses of a robot file.
 //!
 //! It is where files, clocks and threads meet the synchronous [`aplomb_control::Controller`].
+//! It is not the controller (`aplomb-control`), not a backend (the `aplomb-hal-*` crates) and
+//! not a physics engine: its simulated robot cannot fall (each servo carries the gravity load
+//! of the model at the simulated posture, the support foot fixed); falling is hil-sim's.
+//!
+//! # Example
+//! A scenario on the simulated backend, judged by its assertions:
+//! ```
+//! use aplomb_description::Robot;
+//! use aplomb_runtime::{run_sim, Scenario};
+//!
+//! let robot = Robot::from_yaml_str(include_str!("../../../configs/so_arm100.yaml"), "so_arm100.yaml").unwrap();
+//! let scenario = Scenario::from_yaml_str(
+//!     "name: nudge\nduration: 2.5\nevents:\n  - {at: 1.6, effector: tool, offset: [0.02, 0, 0], over: 0.5}\n\
+//!      assert: {max_reach_error: {tool: 0.005}, no_fault: true}\n",
+//!     "nudge.yaml",
+//! )
+//! .unwrap();
+//! let run = run_sim(&robot, &scenario, |_| {}).unwrap();
+//! assert_eq!(run.records.len(), 500); // one record per tick at the default 200 Hz
+//! assert!(run.summary.passed(), "{:?}", run.summary.failures);
+//! ```
 
 #![deny(missing_docs)]
 
