@@ -13,4 +13,3 @@ fn the_demo_reaches_on_one_foot_and_keeps_its_balance() {
     assert_eq!(run.records.len(), 2000);
     assert!(s.passed(), "{:?}", s.failures);
 }
-
