@@ -166,31 +166,7 @@ fn run_hardware(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs, back
     let stats = run_realtime(&mut controller, &mut buses, scenario, &stop, &options, &telemetry)?;
     std::fs::write(args.report.join("summary.json"), serde_json::to_string_pretty(&stats)? + "\n")?;
     aplomb_runtime::telemetry_csv(&telemetry, &args.report.join("telemetry.csv"))?;
-    let ms = |x: f64| x * 1e3;
-    println!("ended by      {}", stats.ended_by);
-    println!("final mode    {}", stats.final_mode);
-    println!(
-        "ticks         {} at {} Hz, {} skipped, {} overruns",
-        stats.ticks, stats.rate, stats.skipped, stats.overruns
-    );
-    println!(
-        "tick compute  p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
-        ms(stats.compute[0]),
-        ms(stats.compute[1]),
-        ms(stats.compute[2])
-    );
-    println!(
-        "start jitter  p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
-        ms(stats.jitter[0]),
-        ms(stats.jitter[1]),
-        ms(stats.jitter[2])
-    );
-    println!(
-        "telemetry     {} records written, {} dropped, {}",
-        stats.records_written,
-        stats.records_dropped,
-        telemetry.display()
-    );
+    println!("{stats} ({})", telemetry.display());
     if stats.records_dropped > 0 {
         bail!("{} telemetry records were dropped", stats.records_dropped);
     }

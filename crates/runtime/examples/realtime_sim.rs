@@ -70,28 +70,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let telemetry = std::env::temp_dir().join("aplomb-realtime-sim.jsonl");
     let mut dyn_buses: Vec<&mut dyn Bus> = buses.iter_mut().map(|b| b as &mut dyn Bus).collect();
     let stats = run_realtime(&mut controller, &mut dyn_buses, Some(&scenario), &stop, &options, &telemetry)?;
-    let us = |x: f64| x * 1e6;
-    println!(
-        "rate {rate} Hz for {seconds} s: {} ticks, {} skipped, {} overruns",
-        stats.ticks, stats.skipped, stats.overruns
-    );
-    println!(
-        "tick compute  p50 {:.1} µs  p99 {:.1} µs  max {:.1} µs",
-        us(stats.compute[0]),
-        us(stats.compute[1]),
-        us(stats.compute[2])
-    );
-    println!(
-        "start jitter  p50 {:.1} µs  p99 {:.1} µs  max {:.1} µs",
-        us(stats.jitter[0]),
-        us(stats.jitter[1]),
-        us(stats.jitter[2])
-    );
-    println!(
-        "telemetry     {} written, {} dropped ({})",
-        stats.records_written,
-        stats.records_dropped,
-        telemetry.display()
-    );
+    println!("{stats} ({})", telemetry.display());
     Ok(())
 }

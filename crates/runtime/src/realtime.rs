@@ -53,6 +53,24 @@ pub struct LoopStats {
     pub final_mode: String,
 }
 
+impl std::fmt::Display for LoopStats {
+    /// The figures as a table for the terminal, times in µs.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let us = |x: f64| x * 1e6;
+        writeln!(f, "ended by      {}", self.ended_by)?;
+        writeln!(f, "final mode    {}", self.final_mode)?;
+        writeln!(
+            f,
+            "ticks         {} at {} Hz, {} skipped, {} overruns",
+            self.ticks, self.rate, self.skipped, self.overruns
+        )?;
+        for (name, [p50, p99, max]) in [("tick compute", self.compute), ("start jitter", self.jitter)] {
+            writeln!(f, "{name:13} p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs", us(p50), us(p99), us(max))?;
+        }
+        write!(f, "telemetry     {} records written, {} dropped", self.records_written, self.records_dropped)
+    }
+}
+
 /// Options of [`run_realtime`].
 #[derive(Clone, Debug)]
 pub struct LoopOptions {
