@@ -1,31 +1,10 @@
 //! Reads, writes and steps never allocate once the bus is built.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use aplomb_hal::{ContactSet, ContactSource, ErrorKind, ServoBus, ServoCommand};
 use aplomb_hal_sim::{CommFault, ServoParams, SimBus, SimParams};
 
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+#[path = "../../../tests/support/counting_allocator.rs"]
+mod counting_allocator;
 
 #[test]
 fn the_loop_allocates_nothing() {
@@ -38,7 +17,7 @@ fn the_loop_allocates_nothing() {
     let loads = vec![0.2; ids.len()];
     let mut contacts = ContactSet::default();
 
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = counting_allocator::allocations();
     for tick in 0..500 {
         for (k, target) in targets.iter_mut().enumerate() {
             target.position = 0.3 * ((tick + k) as f64 * 0.01).sin();
@@ -49,7 +28,7 @@ fn the_loop_allocates_nothing() {
         bus.step_with(0.001, |slot, state| loads[slot] * state.position.cos());
         bus.read_contacts(&mut contacts).unwrap();
     }
-    let after = ALLOCATIONS.load(Ordering::Relaxed);
+    let after = counting_allocator::allocations();
     assert_eq!(after - before, 0, "{} allocations in 500 ticks", after - before);
     assert!(readings[0].is_ok() && readings[4] == Err(ErrorKind::Timeout));
 }

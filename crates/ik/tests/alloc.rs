@@ -3,32 +3,12 @@
 
 mod common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use aplomb_ik::{Axes, Behaviour, Boundary, Cascade, Side, Solver, SolverParams, Task};
 use aplomb_model::{center_of_mass, fix_support_here, forward_kinematics, Data};
 use nalgebra::{Matrix3, Vector3};
 
-struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+#[path = "../../../tests/support/counting_allocator.rs"]
+mod counting_allocator;
 
 #[test]
 fn solve_does_not_allocate() {
@@ -72,7 +52,7 @@ fn solve_does_not_allocate() {
         let mut solver = Solver::new(&model, levels.clone(), behaviours.clone(), params).unwrap();
         let mut q = q0.clone();
         solver.solve(&model, &mut data, &mut q); // warm-up outside the count
-        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        let before = counting_allocator::allocations();
         let mut iterations = 0;
         for tick in 0..20 {
             // move targets and the reference posture every tick
@@ -84,7 +64,7 @@ fn solve_does_not_allocate() {
             }
             iterations += solver.solve(&model, &mut data, &mut q).iterations;
         }
-        let after = ALLOCATIONS.load(Ordering::SeqCst);
+        let after = counting_allocator::allocations();
         assert!(iterations > 20, "the solves did work ({iterations} iterations)");
         assert_eq!(after - before, 0, "{cascade:?}: {} allocations in 20 solves", after - before);
     }

@@ -3,33 +3,12 @@
 
 mod common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use aplomb_model::*;
 use common::{random_q, random_tree, Rng};
 use nalgebra::{Matrix3xX, Matrix6xX};
 
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+#[path = "../../../tests/support/counting_allocator.rs"]
+mod counting_allocator;
 
 #[test]
 fn kinematics_allocate_nothing_after_data_new() {
@@ -42,7 +21,7 @@ fn kinematics_allocate_nothing_after_data_new() {
     let mut tau = vec![0.0; model.nq];
     let bodies = [model.nbody - 1, model.nbody / 2, 1];
 
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = counting_allocator::allocations();
     for support in [None, Some(model.nbody - 1)] {
         if let Some(body) = support {
             fix_support_here(&model, &mut data, body);
@@ -57,7 +36,7 @@ fn kinematics_allocate_nothing_after_data_new() {
             gravity_torques(&model, &data, &GRAVITY, &mut tau);
         }
     }
-    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    let after = counting_allocator::allocations();
     assert_eq!(after - before, 0, "the kinematics allocated {} times", after - before);
     assert!(jac_com.norm() > 0.0);
 }

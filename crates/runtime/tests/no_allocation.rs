@@ -1,35 +1,14 @@
 //! One controller tick allocates nothing after warm-up: a counting global allocator proves it
 //! on the OP3-class humanoid, through a stance change, a moving target and the balance guard.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use aplomb_control::{Bus, ControlParams, Controller};
 use aplomb_description::load_robot;
 use aplomb_hal_sim::{ServoParams, SimBus, SimParams};
 use aplomb_runtime::assemble;
 use nalgebra::Vector3;
 
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+#[path = "../../../tests/support/counting_allocator.rs"]
+mod counting_allocator;
 
 #[test]
 fn a_control_tick_allocates_nothing_after_warm_up() {
@@ -55,13 +34,13 @@ fn a_control_tick_allocates_nothing_after_warm_up() {
     };
     // warm-up: soft start, first solves
     run(&mut controller, &mut sims, 0, 400);
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = counting_allocator::allocations();
     controller.set_effector_target(hand, Some(Vector3::new(0.05, 0.12, 0.3)));
     run(&mut controller, &mut sims, 400, 500);
     controller.set_stance(1);
     controller.force_guard(Some(true));
     run(&mut controller, &mut sims, 500, 600);
-    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    let after = counting_allocator::allocations();
     assert_eq!(controller.mode(), aplomb_control::Mode::Running);
     assert_eq!(after - before, 0, "200 ticks allocated {} times", after - before);
 }
