@@ -3,9 +3,13 @@
 use clap::{Parser, Subcommand};
 
 mod check;
+mod correct;
+mod export;
 mod ik;
 mod jobs;
 mod kinematics;
+mod pose;
+mod rig;
 mod scan;
 
 /// Reach, pose and move servo robots while keeping their balance.
@@ -32,6 +36,18 @@ enum Command {
     Ik(ik::Args),
     /// List serial ports and ping every servo id on them.
     Scan(scan::Args),
+    /// Write a robot file as MJCF for MuJoCo (free-floating base, floor, position actuators).
+    Export(export::Args),
+    /// Serve teleoperated posing on the control loop (JSON lines over WebSocket or TCP), or connect to a server.
+    Pose(pose::Args),
+    /// Calibrate a rig held by hand: zero offsets in a reference posture, then joint ranges.
+    Calibrate(rig::CalibrateArgs),
+    /// Record poses while the rig is moved by hand, into a pose library.
+    Record(rig::RecordArgs),
+    /// Drive a follower rig from a leader rig's effector poses (leader–follower retargeting).
+    Follow(rig::FollowArgs),
+    /// Correct a joint motion under Cartesian half-space constraints (coach–trainee).
+    Correct(correct::Args),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -43,5 +59,11 @@ fn main() -> anyhow::Result<()> {
         Command::Kinematics(args) => kinematics::run(args),
         Command::Ik(args) => ik::run(args),
         Command::Scan(args) => scan::run(args),
+        Command::Export(args) => export::run(args),
+        Command::Pose(args) => pose::run(args),
+        Command::Calibrate(args) => rig::calibrate(args),
+        Command::Record(args) => rig::record(args),
+        Command::Follow(args) => rig::follow(args),
+        Command::Correct(args) => correct::run(args),
     }
 }

@@ -1,0 +1,2 @@
+//! Teleoperated posing of servo rigs (work in progress: the pose server lands here).
+#![deny(missing_docs)]
