@@ -163,7 +163,15 @@ fn run_hardware(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs, back
     std::fs::create_dir_all(&args.report).with_context(|| format!("creating {}", args.report.display()))?;
     let telemetry = args.report.join("telemetry.jsonl");
     eprintln!("running at {} Hz on {} bus(es); Ctrl-C or SIGTERM stops safely", options.rate, buses.len());
-    let stats = run_realtime(&mut controller, &mut buses, scenario, &stop, &options, &telemetry)?;
+    let stats = run_realtime(
+        &mut controller,
+        &mut buses,
+        scenario,
+        &stop,
+        &options,
+        &telemetry,
+        &mut aplomb_runtime::realtime::NoHook,
+    )?;
     std::fs::write(args.report.join("summary.json"), serde_json::to_string_pretty(&stats)? + "\n")?;
     aplomb_runtime::telemetry_csv(&telemetry, &args.report.join("telemetry.csv"))?;
     println!("{stats} ({})", telemetry.display());

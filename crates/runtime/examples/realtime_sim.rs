@@ -69,7 +69,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let options = LoopOptions { rate, duration: Some(seconds), ..LoopOptions::default() };
     let telemetry = std::env::temp_dir().join("aplomb-realtime-sim.jsonl");
     let mut dyn_buses: Vec<&mut dyn Bus> = buses.iter_mut().map(|b| b as &mut dyn Bus).collect();
-    let stats = run_realtime(&mut controller, &mut dyn_buses, Some(&scenario), &stop, &options, &telemetry)?;
+    let stats = run_realtime(
+        &mut controller,
+        &mut dyn_buses,
+        Some(&scenario),
+        &stop,
+        &options,
+        &telemetry,
+        &mut aplomb_runtime::realtime::NoHook,
+    )?;
     println!("{stats} ({})", telemetry.display());
     Ok(())
 }

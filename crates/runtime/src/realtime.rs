@@ -23,6 +23,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use aplomb_control::{Bus, Controller, Mode, TickRecord};
+use aplomb_hal::ContactSet;
 
 use crate::report::telemetry_line;
 use crate::run::Player;
@@ -90,6 +91,34 @@ impl Default for LoopOptions {
     }
 }
 
+/// What a caller adds to each tick of [`run_realtime`]: commands from outside the loop (a
+/// teleoperation server), measured contacts (a foot-sensor board), a look at each record.
+/// Every method runs on the loop's thread, inside the tick's budget: none may block or
+/// allocate.
+pub trait LoopHook {
+    /// Before the tick, after the scenario's events: change the controller's goals. A hook
+    /// that raises `stop` asks for the safe stop.
+    fn before_tick(&mut self, controller: &mut Controller, now: f64, stop: &AtomicBool) {
+        let _ = (controller, now, stop);
+    }
+    /// The measured ground contacts of this tick, written into `out` (cleared on entry);
+    /// `false` when there is no contact sensor (the controller then uses its soles).
+    fn contacts(&mut self, out: &mut ContactSet, now: f64) -> bool {
+        let _ = (out, now);
+        false
+    }
+    /// After the tick, with its record.
+    fn after_tick(&mut self, record: &TickRecord) {
+        let _ = record;
+    }
+}
+
+/// A [`LoopHook`] that adds nothing.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NoHook;
+
+impl LoopHook for NoHook {}
+
 /// Raises `flag` on Ctrl-C or SIGTERM, from a small tokio runtime on its own thread.
 pub fn stop_on_signals(flag: Arc<AtomicBool>) -> io::Result<()> {
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
@@ -115,7 +144,7 @@ pub fn stop_on_signals(flag: Arc<AtomicBool>) -> io::Result<()> {
 
 /// Runs `controller` on `buses` at `options.rate` until the duration ends or `stop` is
 /// raised, then runs the safe stop (ramp to rest, torque off) and returns the figures.
-/// Telemetry goes to `telemetry` as JSON lines, one per tick.
+/// Telemetry goes to `telemetry` as JSON lines, one per tick; `hook` runs around each tick.
 pub fn run_realtime(
     controller: &mut Controller,
     buses: &mut [&mut dyn Bus],
@@ -123,6 +152,7 @@ pub fn run_realtime(
     stop: &AtomicBool,
     options: &LoopOptions,
     telemetry: &Path,
+    hook: &mut dyn LoopHook,
 ) -> io::Result<LoopStats> {
     let period = 1.0 / options.rate;
     let joints = controller.model().joint_name.clone();
@@ -172,6 +202,7 @@ pub fn run_realtime(
     let start = Instant::now();
     let mut deadline = 0.0f64;
     let mut stop_asked: Option<f64> = None;
+    let mut contacts = ContactSet::default();
     loop {
         // wait for the deadline: sleep, then spin the last 200 µs
         loop {
@@ -207,7 +238,13 @@ pub fn run_realtime(
             }
         }
         let tick_start = Instant::now();
-        let record = controller.tick(buses, None, now);
+        if stop_asked.is_none() {
+            hook.before_tick(controller, now, stop);
+        }
+        contacts.clear();
+        let measured = hook.contacts(&mut contacts, now);
+        let record = controller.tick(buses, measured.then_some(&contacts), now);
+        hook.after_tick(record);
         let elapsed = tick_start.elapsed().as_secs_f64();
         match free_rx.try_recv() {
             Ok(mut slot) => {
