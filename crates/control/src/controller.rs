@@ -429,8 +429,10 @@ impl Controller {
 
     /// One control tick at time `now` (s, monotonic): reads every bus, estimates from the
     /// measured joints, solves, limits and writes the commands. `contacts`, when given and not
-    /// empty, are the measured ground contacts; otherwise the stance's soles at their measured
-    /// pose make the support polygon.
+    /// empty, are the measured ground contacts (world frame, or a sole's foot frame placed at
+    /// the measured pose of that foot; a sole index beyond [`ControllerSpec::soles`] is the
+    /// caller's error and the contact is left out); otherwise the stance's soles at their
+    /// measured pose make the support polygon.
     pub fn tick(&mut self, buses: &mut [&mut dyn Bus], contacts: Option<&ContactSet>, now: f64) -> &TickRecord {
         let started = Instant::now();
         let nq = self.model.nq;
@@ -524,7 +526,14 @@ impl Controller {
         let measured = contacts.filter(|c| !c.is_empty());
         if let Some(contacts) = measured {
             for c in contacts.as_slice() {
-                self.polygon.add_point(&Vector3::from(c.position));
+                let p = Vector3::from(c.position);
+                match c.sole.and_then(|s| self.spec.soles.get(s as usize)) {
+                    // a foot-sensor board's contact, placed with the measured pose of its foot
+                    Some(sole) => self
+                        .polygon
+                        .add_point(&(self.data.body_rotation[sole.body] * p + self.data.body_position[sole.body])),
+                    None => self.polygon.add_point(&p),
+                }
             }
         } else {
             for &s in &self.spec.stances[self.stance].soles {
@@ -597,6 +606,8 @@ impl Controller {
         for (k, e) in self.spec.effectors.iter().enumerate() {
             let at = self.data.point_in_world(e.body, &e.point);
             self.record.reach_error[k] = self.targets[k].map_or(f64::NAN, |t| (t - at).norm());
+            self.record.effector_position[k] = at.into();
+            self.record.effector_target[k] = self.targets[k].map_or([f64::NAN; 3], Into::into);
         }
 
         // act: desired command per mode, then the limits

@@ -158,6 +158,10 @@ pub struct TickRecord {
     pub support: Vec<[f64; 2]>,
     /// Distance of each effector to its target, m; NaN without a target.
     pub reach_error: Vec<f64>,
+    /// Each effector's position estimated from the measured joints, world frame, m.
+    pub effector_position: Vec<[f64; 3]>,
+    /// Each effector's target, world frame, m; NaN without a target.
+    pub effector_target: Vec<[f64; 3]>,
     /// Residual norm per solver level.
     pub residuals: Vec<f64>,
     /// Index of the reach level in `residuals`.
@@ -194,6 +198,8 @@ impl TickRecord {
             measured_contacts: false,
             support: Vec::with_capacity(aplomb_balance::MAX_POINTS),
             reach_error: vec![f64::NAN; neffector],
+            effector_position: vec![[0.0; 3]; neffector],
+            effector_target: vec![[f64::NAN; 3]; neffector],
             residuals: Vec::with_capacity(nlevel.max(1)),
             reach_level: 0,
             solver_status: None,
@@ -225,6 +231,8 @@ impl TickRecord {
             measured_contacts,
             support,
             reach_error,
+            effector_position,
+            effector_target,
             residuals,
             reach_level,
             solver_status,
@@ -249,6 +257,8 @@ impl TickRecord {
         self.measured_contacts = *measured_contacts;
         self.support.clone_from(support);
         self.reach_error.clone_from(reach_error);
+        self.effector_position.clone_from(effector_position);
+        self.effector_target.clone_from(effector_target);
         self.residuals.clone_from(residuals);
         self.reach_level = *reach_level;
         self.solver_status = *solver_status;

@@ -250,7 +250,7 @@ fn time_advances_in_whole_internal_steps_and_the_clock_follows() {
 fn contacts_set_by_the_caller_are_reported_once_as_new() {
     let mut bus = SimBus::uniform(SimParams::default(), &[1], no_friction()).unwrap();
     let mut set = ContactSet::default();
-    set.push(Contact { position: [0.1, 0.0, 0.0], normal_force: 12.0 });
+    set.push(Contact { position: [0.1, 0.0, 0.0], normal_force: 12.0, sole: None });
     bus.step(0.01, &[0.0]).unwrap();
     bus.set_contacts(&set);
     let mut out = ContactSet::default();

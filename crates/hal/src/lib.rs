@@ -318,10 +318,15 @@ impl<T: ServoBus + ?Sized> ServoBus for &mut T {
 /// One measured ground contact.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Contact {
-    /// Contact point in m, expressed in the world frame.
+    /// Contact point in m, in the world frame, or in the frame of sole `sole` when given.
     pub position: [f64; 3],
     /// Normal force in N (≥ 0); 0 where the sensor reports presence only.
     pub normal_force: f64,
+    /// `Some(k)`: `position` is expressed in the body frame of the foot that carries the
+    /// user's sole `k` (a foot-sensor board knows where its cells sit on the foot, not where
+    /// the foot is); the user places it with its own estimate of that foot's pose. `None`:
+    /// the world frame.
+    pub sole: Option<u16>,
 }
 
 /// The most contacts one [`ContactSet`] holds.
@@ -372,8 +377,8 @@ impl ContactSet {
 
 /// A device that measures ground contacts (foot pressure boards, a simulator).
 pub trait ContactSource: ErrorType {
-    /// Replaces `out` with the latest measured contacts, expressed in the world frame of
-    /// the robot (its support foot fixed). `Ok(false)` when no new measurement is available.
+    /// Replaces `out` with the latest measured contacts, in the world frame of the robot
+    /// (its support foot fixed) or in a sole's frame (see [`Contact::sole`]). `Ok(false)` when no new measurement is available.
     fn read_contacts(&mut self, out: &mut ContactSet) -> Result<bool, Self::Error>;
 }
 
@@ -418,7 +423,7 @@ mod tests {
     fn contact_set_is_bounded_and_keeps_what_it_has() {
         let mut set = ContactSet::default();
         for i in 0..MAX_CONTACTS {
-            assert!(set.push(Contact { position: [i as f64, 0.0, 0.0], normal_force: 1.0 }));
+            assert!(set.push(Contact { position: [i as f64, 0.0, 0.0], normal_force: 1.0, sole: None }));
         }
         assert!(!set.push(Contact::default()));
         assert_eq!(set.len(), MAX_CONTACTS);

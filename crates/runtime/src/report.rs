@@ -108,6 +108,13 @@ pub(crate) fn telemetry_line(joints: &[String], effectors: &[String], r: &TickRe
         "q_command": q(&r.q_command),
         "q_solution": q(&r.q_solution),
         "reach_error": reach,
+        "effectors": effectors.iter().zip(&r.effector_position).map(|(n, p)| (n.clone(), serde_json::json!(p))).collect::<serde_json::Map<_, _>>(),
+        "targets": effectors
+            .iter()
+            .zip(&r.effector_target)
+            .filter(|(_, t)| t.iter().all(|x| x.is_finite()))
+            .map(|(n, t)| (n.clone(), serde_json::json!(t)))
+            .collect::<serde_json::Map<_, _>>(),
         "residuals": r.residuals,
         "solver_status": r.solver_status.map(|s| format!("{s:?}")),
         "iterations": r.iterations,

@@ -104,7 +104,7 @@ impl SimRobot {
         for (body, vertices) in &self.soles {
             for v in vertices {
                 let p = self.data.point_in_world(*body, v);
-                self.contacts.push(Contact { position: [p.x, p.y, p.z], normal_force: 0.0 });
+                self.contacts.push(Contact { position: [p.x, p.y, p.z], normal_force: 0.0, sole: None });
             }
         }
     }
