@@ -7,6 +7,7 @@ use aplomb_hal::{
     ErrorKind, ErrorType, FaultFlags, ServoBus, ServoCommand, ServoId, ServoInfo, ServoReading, ServoState,
 };
 
+use crate::contact_board::{BoardReading, ContactBoard};
 use crate::error::fault_flags;
 use crate::link::{Link, LinkConfig, LinkStats};
 use crate::table::{addr, mode, Model, RAD_PER_PULSE, RAD_S_PER_VELOCITY_UNIT, VOLT_PER_UNIT};
@@ -204,6 +205,7 @@ pub struct DynamixelBus<T = SerialTransport> {
     profile_velocity: Vec<u32>,
     last_goal: Vec<i32>,
     torque_enabled: Vec<bool>,
+    board: Option<ContactBoard>,
 }
 
 impl DynamixelBus<SerialTransport> {
@@ -260,6 +262,7 @@ impl<T: Transport> DynamixelBus<T> {
             profile_velocity: vec![0; config.servos.len()],
             last_goal: vec![0; config.servos.len()],
             torque_enabled: vec![false; config.servos.len()],
+            board: None,
             servos: config.servos,
             read_mode: config.read_mode,
             state_address,
@@ -319,6 +322,17 @@ impl<T: Transport> DynamixelBus<T> {
         self.retried(|link| link.read(servo.id, addr::PRESENT_POSITION, &mut position))?;
         self.last_goal[k] = i32::from_le_bytes(position);
         Ok(())
+    }
+
+    /// Attaches the foot-sensor board `id` on this bus (pinged, its model checked): from now
+    /// on every [`read_states`](ServoBus::read_states) reads it after the servos, and the
+    /// returned handle holds its latest reading.
+    pub fn attach_contact_board(&mut self, id: u8) -> Result<Arc<std::sync::Mutex<BoardReading>>, Error> {
+        let board = ContactBoard::new(id);
+        board.check(&mut self.link)?;
+        let reading = board.reading();
+        self.board = Some(board);
+        Ok(reading)
     }
 
     /// The packet-level link.
@@ -414,7 +428,7 @@ impl<T: Transport> ServoBus for DynamixelBus<T> {
         let torque = &mut self.torque_enabled;
         let block = self.state_block;
         let len = block.len();
-        self.link.group_read(fast, self.state_address, len, &self.raw_ids, |k, result| {
+        let result = self.link.group_read(fast, self.state_address, len, &self.raw_ids, |k, result| {
             out[k] = match result {
                 Ok((err, data)) if err & 0x7F == 0 && data.len() == len as usize => {
                     let mut state = Self::decode_state(&servos[k], block, data, torque[k]);
@@ -434,7 +448,12 @@ impl<T: Transport> ServoBus for DynamixelBus<T> {
                 }
                 Err(kind) => Err(kind),
             };
-        })
+        });
+        // the foot-sensor board is read whatever the servos did: its faults are its own
+        if let Some(board) = &mut self.board {
+            board.read(&mut self.link);
+        }
+        result
     }
 
     fn write_targets(&mut self, targets: &[ServoCommand]) -> Result<(), Error> {

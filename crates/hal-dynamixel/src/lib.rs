@@ -80,6 +80,7 @@
 #![deny(missing_docs)]
 
 pub mod bus;
+pub mod contact_board;
 pub mod emulator;
 mod error;
 pub mod link;
@@ -89,6 +90,7 @@ pub mod table;
 pub mod transport;
 
 pub use bus::{BusConfig, Calibration, DynamixelBus, ReadMode, ServoConfig, StateBlock};
+pub use contact_board::{BoardContact, BoardReading, ContactBoard};
 pub use error::{fault_flags, Error};
 pub use link::{Link, LinkConfig, LinkStats, SlotResult};
 pub use multibus::MultiBus;

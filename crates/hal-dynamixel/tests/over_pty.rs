@@ -407,3 +407,76 @@ fn the_simulated_servo_reads_the_same_in_process_and_over_the_wire() {
         assert!((over_wire[k].unwrap().position - targets[k].position).abs() < 5e-3);
     }
 }
+
+/// A plant that reports fixed contacts, numbered by its step count in their force.
+struct ContactPlant {
+    steps: u32,
+    contacts: Vec<aplomb_hal_dynamixel::BoardContact>,
+}
+
+impl aplomb_hal_dynamixel::emulator::Plant for ContactPlant {
+    fn step(
+        &mut self,
+        _dt: f64,
+        _inputs: &[aplomb_hal_dynamixel::emulator::PlantInput],
+        _outputs: &mut [aplomb_hal_dynamixel::emulator::PlantOutput],
+    ) {
+        self.steps += 1;
+        for c in &mut self.contacts {
+            c.force = self.steps as f64;
+        }
+    }
+    fn contacts(&self) -> &[aplomb_hal_dynamixel::BoardContact] {
+        &self.contacts
+    }
+}
+
+#[test]
+fn a_foot_sensor_board_on_the_bus_is_read_with_the_servos_every_cycle() {
+    use aplomb_hal_dynamixel::emulator::StepMode;
+    use aplomb_hal_dynamixel::BoardContact;
+    let contacts = vec![
+        BoardContact { channel: 0, position: [0.0875, 0.0515, -0.0305], force: 0.0 },
+        BoardContact { channel: 0, position: [-0.0395, -0.0265, -0.0305], force: 0.0 },
+        BoardContact { channel: 1, position: [0.081, -0.0515, -0.0305], force: 0.0 },
+    ];
+    let mut config = EmulatorConfig::new(&[1, 2], Model::XM430_W350);
+    config.step_mode = StepMode::PerGroupWrite { dt: 0.01 };
+    let mut emulator = Emulator::with_plant(config, Box::new(ContactPlant { steps: 0, contacts: contacts.clone() }));
+    emulator.add_contact_board(200);
+    let server = PtyServer::spawn(emulator, PtyServerConfig::default()).expect("pty");
+    let mut bus = open(&server, &[1, 2], Model::XM430_W350, ReadMode::SyncRead);
+
+    // a servo is not a board, and a missing board is named
+    let servo_as_board = bus.attach_contact_board(2).expect_err("servo 2 is not a board");
+    assert!(servo_as_board.to_string().contains("not a foot-sensor board"), "{servo_as_board}");
+    assert!(bus.attach_contact_board(201).is_err(), "nothing answers at 201");
+
+    let reading = bus.attach_contact_board(200).expect("the board answers");
+    let mut out = readings(2);
+    let targets = [ServoCommand::position(0.0); 2];
+    for cycle in 1..=3u32 {
+        bus.write_targets(&targets).unwrap(); // one lock-step plant step per cycle
+        bus.read_states(&mut out).unwrap();
+        assert!(out.iter().all(|r| r.is_ok()), "servos still read: {out:?}");
+        let r = reading.lock().unwrap();
+        assert_eq!(r.last_error, None);
+        assert_eq!(r.contacts().len(), 3);
+        for (got, sent) in r.contacts().iter().zip(&contacts) {
+            assert_eq!(got.channel, sent.channel);
+            for k in 0..3 {
+                assert!((got.position[k] - sent.position[k]).abs() <= 0.5e-4, "{got:?} vs {sent:?}");
+            }
+            assert!((got.force - cycle as f64).abs() < 1e-9, "force carries the plant step {cycle}: {got:?}");
+        }
+        assert_eq!(r.unchanged, 0, "every cycle brought a new measurement");
+    }
+    // a read with no plant step in between: same sequence, counted as unchanged
+    bus.read_states(&mut out).unwrap();
+    assert_eq!(reading.lock().unwrap().unchanged, 1);
+    // the board goes silent: counted, its contacts cleared, the servos unaffected
+    drop(server);
+    bus.read_states(&mut out).ok();
+    let r = reading.lock().unwrap();
+    assert!(r.errors >= 1 && r.count == 0 && r.last_error.is_some(), "{r:?}");
+}

@@ -11,6 +11,13 @@
 //! (`{"dt": DT, "inputs": [{"goal_position", "torque_enabled", "profile_velocity",
 //! "operating_mode"}, …]}`, motor-side rad) to stdout and waits for one `StepReply` line
 //! (`{"outputs": [{"position", "velocity", "torque", "voltage", "temperature"}, …]}`) on stdin.
+//! Right after the ports line it sends one request with `"dt": 0`, which asks the plant for its
+//! initial state without stepping it.
+//!
+//! `--contact-sensor ID` adds a foot-sensor board (`aplomb_hal_dynamixel::contact_board`) on
+//! the first bus. A lock-step plant feeds it: its reply may carry `"contacts": [{"channel": K,
+//! "position": [x, y, z], "force": N}, …]`, each point in channel K's foot frame (m, N), at most
+//! 32 in all.
 
 use std::io::{BufRead, Write};
 use std::time::Duration;
@@ -27,6 +34,7 @@ struct Options {
     model: Model,
     wire_baud: Option<u32>,
     lockstep: Option<f64>,
+    contact_sensor: Option<u8>,
     seed: u64,
     drop: f64,
     corrupt: f64,
@@ -35,7 +43,7 @@ struct Options {
 }
 
 const USAGE: &str = "usage: aplomb-dxl-emulator [--bus IDS]... [--model XM430-W350|XL430-W250|XL330-M288] \
-[--wire-baud BAUD] [--lockstep DT] [--seed N] [--drop P] [--corrupt P] [--time-constant S] \
+[--wire-baud BAUD] [--lockstep DT] [--contact-sensor ID] [--seed N] [--drop P] [--corrupt P] [--time-constant S] \
 [--plant first-order|sim]
   IDS: 1-10 or 1,2,7 (default: one bus with ids 1-3)";
 
@@ -63,6 +71,7 @@ fn parse_options() -> Result<Options, String> {
         model: Model::XM430_W350,
         wire_baud: None,
         lockstep: None,
+        contact_sensor: None,
         seed: 1,
         drop: 0.0,
         corrupt: 0.0,
@@ -83,6 +92,11 @@ fn parse_options() -> Result<Options, String> {
             }
             "--wire-baud" => options.wire_baud = Some(number(&value)? as u32),
             "--lockstep" => options.lockstep = Some(number(&value)?),
+            "--contact-sensor" => {
+                let id = parse_ids(&value)?;
+                options.contact_sensor =
+                    Some(*id.first().filter(|_| id.len() == 1).ok_or("--contact-sensor takes one id")?);
+            }
             "--seed" => options.seed = number(&value)? as u64,
             "--drop" => options.drop = number(&value)?,
             "--corrupt" => options.corrupt = number(&value)?,
@@ -137,6 +151,13 @@ fn main() {
             }
         };
         let mut emulator = emulator;
+        if let Some(id) = options.contact_sensor.filter(|_| index == 0) {
+            if ids.contains(&id) {
+                eprintln!("aplomb-dxl-emulator: --contact-sensor {id} is also a servo id");
+                std::process::exit(2);
+            }
+            emulator.add_contact_board(id);
+        }
         for &id in ids {
             emulator.set_faults(
                 id,
@@ -157,6 +178,8 @@ fn main() {
     let _ = writeln!(stdout, "{first}");
     let _ = stdout.flush();
     if options.lockstep.is_some() {
+        // the plant's initial state, before any controller cycle
+        servers[0].emulator().lock().unwrap_or_else(|e| e.into_inner()).step(0.0);
         loop {
             std::thread::park();
         }

@@ -43,6 +43,7 @@ pub use sim_plant::{SimServoPlant, SIM_ZERO};
 
 use std::time::Instant;
 
+use crate::contact_board::{self, BoardContact};
 use crate::protocol::{self, error_number, Decoded, Instruction, BROADCAST_ID, ERR_ALERT};
 use crate::table::{addr, hw_error, mode, Model, RAD_PER_PULSE, RAD_S_PER_VELOCITY_UNIT};
 
@@ -283,9 +284,41 @@ enum Fate {
     Corrupt,
 }
 
+/// A foot-sensor board on the bus (register map in [`crate::contact_board`]), fed with the
+/// plant's contacts after every step.
+struct Board {
+    id: u8,
+    table: [u8; contact_board::TABLE_BYTES],
+    sequence: u16,
+}
+
+impl Board {
+    fn new(id: u8) -> Self {
+        let mut table = [0u8; contact_board::TABLE_BYTES];
+        table[addr::MODEL_NUMBER as usize..addr::MODEL_NUMBER as usize + 2]
+            .copy_from_slice(&contact_board::MODEL_NUMBER.to_le_bytes());
+        table[addr::FIRMWARE_VERSION as usize] = FIRMWARE_VERSION;
+        table[addr::ID as usize] = id;
+        Self { id, table, sequence: 0 }
+    }
+
+    fn publish(&mut self, contacts: &[BoardContact]) {
+        let n = contacts.len().min(contact_board::MAX_BOARD_CONTACTS);
+        for (k, c) in contacts[..n].iter().enumerate() {
+            let at = contact_board::CONTACTS as usize + k * contact_board::CONTACT_BYTES;
+            self.table[at..at + contact_board::CONTACT_BYTES].copy_from_slice(&c.encode());
+        }
+        self.sequence = self.sequence.wrapping_add(1);
+        let s = contact_board::SEQUENCE as usize;
+        self.table[s..s + 2].copy_from_slice(&self.sequence.to_le_bytes());
+        self.table[contact_board::COUNT as usize] = n as u8;
+    }
+}
+
 /// The servos of one bus: control tables, protocol, fault injection and plant.
 pub struct Emulator {
     servos: Vec<Servo>,
+    board: Option<Board>,
     plant: Box<dyn Plant>,
     inputs: Vec<PlantInput>,
     outputs: Vec<PlantOutput>,
@@ -323,6 +356,7 @@ impl Emulator {
             inputs: vec![PlantInput::default(); servos.len()],
             outputs,
             servos,
+            board: None,
             plant,
             step_mode: config.step_mode,
             last_step: now,
@@ -423,12 +457,59 @@ impl Emulator {
         }
     }
 
+    /// Adds a foot-sensor board with `id` on the bus, fed with the plant's contacts after each
+    /// step. Panics if a servo has that id.
+    pub fn add_contact_board(&mut self, id: u8) {
+        assert!(self.index_of(id).is_none(), "emulator: id {id} is a servo, it cannot also be the contact board");
+        let mut board = Board::new(id);
+        board.publish(self.plant.contacts());
+        self.board = Some(board);
+    }
+
+    /// Steps the plant by `dt` s now (`dt` = 0 asks the plant for its state without moving
+    /// it: a lock-step plant reports its initial pose this way before the first cycle).
+    pub fn step(&mut self, dt: f64) {
+        self.step_plant(dt);
+    }
+
     fn step_plant(&mut self, dt: f64) {
         for (input, servo) in self.inputs.iter_mut().zip(&self.servos) {
             *input = servo.plant_input();
         }
         self.plant.step(dt, &self.inputs, &mut self.outputs);
         self.refresh_present();
+        if let Some(board) = &mut self.board {
+            board.publish(self.plant.contacts());
+        }
+    }
+
+    /// Ping and Read addressed to the foot-sensor board; anything else gets an Instruction
+    /// Error, as from a read-only device.
+    fn board_execute(&mut self, instruction: u8, params: &[u8], out: &mut Vec<u8>) {
+        let Some(board) = &self.board else { return };
+        let id = board.id;
+        let mut data = Vec::new();
+        let err = match instruction {
+            x if x == Instruction::Ping as u8 => {
+                data.extend_from_slice(&board.table[0..2]);
+                data.push(board.table[addr::FIRMWARE_VERSION as usize]);
+                0
+            }
+            x if x == Instruction::Read as u8 && params.len() == 4 => {
+                let address = u16::from_le_bytes([params[0], params[1]]) as usize;
+                let len = u16::from_le_bytes([params[2], params[3]]) as usize;
+                match board.table.get(address..address + len).filter(|_| len > 0) {
+                    Some(bytes) => {
+                        data.extend_from_slice(bytes);
+                        0
+                    }
+                    None => error_number::ACCESS,
+                }
+            }
+            x if x == Instruction::Read as u8 => error_number::DATA_LENGTH,
+            _ => error_number::INSTRUCTION,
+        };
+        self.status(out, id, err, &data);
     }
 
     fn next_random(&mut self) -> f64 {
@@ -567,6 +648,18 @@ impl Emulator {
     }
 
     fn execute(&mut self, id: u8, instruction: u8, params: &[u8], out: &mut Vec<u8>) {
+        if self.board.as_ref().is_some_and(|b| b.id == id) {
+            return self.board_execute(instruction, params, out);
+        }
+        if id == BROADCAST_ID && instruction == Instruction::Ping as u8 && self.board.is_some() {
+            // the board answers a broadcast ping after the servos
+            self.execute_servos(id, instruction, params, out);
+            return self.board_execute(instruction, params, out);
+        }
+        self.execute_servos(id, instruction, params, out)
+    }
+
+    fn execute_servos(&mut self, id: u8, instruction: u8, params: &[u8], out: &mut Vec<u8>) {
         let word = |i: usize| u16::from_le_bytes([params[i], params[i + 1]]);
         match instruction {
             x if x == Instruction::Ping as u8 => {

@@ -4,6 +4,8 @@ use std::io::{BufRead, Write};
 
 use serde::{Deserialize, Serialize};
 
+use crate::contact_board::BoardContact;
+
 /// One servo's command to the plant, motor side, SI units.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct PlantInput {
@@ -41,6 +43,12 @@ pub trait Plant: Send {
     /// Advances the plant by `dt` s under `inputs` and writes the new states into `outputs`
     /// (which hold the previous states on entry).
     fn step(&mut self, dt: f64, inputs: &[PlantInput], outputs: &mut [PlantOutput]);
+
+    /// The ground contacts measured at the last step, for a foot-sensor board on the bus
+    /// (see [`crate::contact_board`]); none by default.
+    fn contacts(&self) -> &[BoardContact] {
+        &[]
+    }
 }
 
 /// A first-order position servo: the position approaches the goal with time constant
@@ -105,6 +113,9 @@ pub struct StepRequest {
 pub struct StepReply {
     /// One output per servo, in the emulator's servo order.
     pub outputs: Vec<PlantOutput>,
+    /// Ground contacts for a foot-sensor board, each in its channel's foot frame (optional).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub contacts: Vec<BoardContact>,
 }
 
 /// A plant in another process (MuJoCo, for example), driven by JSON lines: each step writes
@@ -117,13 +128,21 @@ pub struct LineProcessPlant<R, W> {
     writer: W,
     line: String,
     request: StepRequest,
+    contacts: Vec<BoardContact>,
     failures: u64,
 }
 
 impl<R: BufRead + Send, W: Write + Send> LineProcessPlant<R, W> {
     /// A plant that talks over `reader` / `writer`.
     pub fn new(reader: R, writer: W) -> Self {
-        Self { reader, writer, line: String::new(), request: StepRequest { dt: 0.0, inputs: Vec::new() }, failures: 0 }
+        Self {
+            reader,
+            writer,
+            line: String::new(),
+            request: StepRequest { dt: 0.0, inputs: Vec::new() },
+            contacts: Vec::new(),
+            failures: 0,
+        }
     }
 
     /// Steps that got no valid reply.
@@ -147,6 +166,7 @@ impl<R: BufRead + Send, W: Write + Send> LineProcessPlant<R, W> {
             return None;
         }
         outputs.copy_from_slice(&reply.outputs);
+        self.contacts = reply.contacts;
         Some(())
     }
 }
@@ -156,6 +176,10 @@ impl<R: BufRead + Send, W: Write + Send> Plant for LineProcessPlant<R, W> {
         if self.exchange(dt, inputs, outputs).is_none() {
             self.failures += 1;
         }
+    }
+
+    fn contacts(&self) -> &[BoardContact] {
+        &self.contacts
     }
 }
 
@@ -182,7 +206,10 @@ mod tests {
 
     #[test]
     fn line_process_plant_exchanges_one_line_each_way() {
-        let reply = StepReply { outputs: vec![PlantOutput { position: 0.5, ..Default::default() }] };
+        let reply = StepReply {
+            outputs: vec![PlantOutput { position: 0.5, ..Default::default() }],
+            contacts: vec![BoardContact { channel: 1, position: [0.01, 0.02, -0.03], force: 4.0 }],
+        };
         let input = format!("{}\n", serde_json::to_string(&reply).unwrap());
         let mut written = Vec::new();
         let mut outputs = [PlantOutput::default()];
@@ -190,6 +217,7 @@ mod tests {
             let mut plant = LineProcessPlant::new(input.as_bytes(), &mut written);
             plant.step(0.01, &[PlantInput { goal_position: 0.7, ..Default::default() }], &mut outputs);
             assert_eq!(plant.failures(), 0);
+            assert_eq!(plant.contacts(), &reply.contacts[..]);
             // The reader is exhausted: the next step fails and keeps the outputs.
             plant.step(0.01, &[PlantInput::default()], &mut outputs);
             assert_eq!(plant.failures(), 1);
