@@ -104,6 +104,20 @@
 //! name of an imported frame (an MJCF site, a URDF fixed link is a body, not a frame)
 //! replaces it.
 //!
+//! # `contact_sensors`
+//! Foot-sensor boards on a servo bus (see `aplomb_hal_dynamixel::contact_board` for the
+//! register map). A list of:
+//!
+//! | key | type | meaning |
+//! |---|---|---|
+//! | `name` | string | for messages; default `board ID` |
+//! | `backend` | `dynamixel` | the bus protocol |
+//! | `bus`, `id` | string, 0–252 | where it answers; no servo of that bus may use the id |
+//! | `soles` | list of sole names | channel `k` of the board measures `soles[k]` |
+//!
+//! With a board, the controller's support polygon is the hull of the measured contacts
+//! (each placed at the measured pose of its foot) instead of the soles in support.
+//!
 //! # A complete example
 //! ```yaml
 //! name: tiny_biped_leg
@@ -143,6 +157,8 @@
 //! effectors:
 //!   toe: {body: foot, position: [0.06, 0, -0.03]}
 //!   ankle_frame: {body: foot, rpy: [0, 0, 1.5707963]}
+//! contact_sensors:
+//!   - {name: foot board, backend: dynamixel, bus: leg, id: 200, soles: [sole]}
 //! ```
 //!
 //! A file that points at an MJCF model and adds soles and bus addresses:

@@ -20,6 +20,8 @@ pub struct Robot {
     pub servos: BTreeMap<String, Servo>,
     /// Named effector frames declared in the YAML file (also present in `spec.frames`).
     pub effectors: Vec<Effector>,
+    /// Foot-sensor boards that measure the contacts of some soles.
+    pub contact_sensors: Vec<ContactSensor>,
     /// The file the robot was loaded from (the YAML file when it points at a URDF or MJCF).
     pub source: Option<PathBuf>,
 }
@@ -42,6 +44,22 @@ impl Sole {
     pub fn points(&self) -> impl Iterator<Item = Vector3<f64>> + '_ {
         self.vertices.iter().map(|v| Vector3::new(v.x, v.y, self.z))
     }
+}
+
+/// A foot-sensor board on a servo bus: it measures the ground contacts of `soles`, its
+/// channel `k` being `soles[k]`, each contact in the frame of that sole's body.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ContactSensor {
+    /// Name, for messages.
+    pub name: String,
+    /// The bus protocol (only `dynamixel` boards exist so far).
+    pub backend: Backend,
+    /// The bus it sits on (the name the servos use).
+    pub bus: String,
+    /// Its id on that bus.
+    pub id: u32,
+    /// The soles it measures, by name, in channel order.
+    pub soles: Vec<String>,
 }
 
 /// Which servo backend drives a joint.

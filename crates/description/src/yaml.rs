@@ -12,7 +12,7 @@ use serde::Deserialize;
 
 use crate::error::{DescriptionError, ErrorKind};
 use crate::locate::locate;
-use crate::robot::{Backend, Effector, Robot, Servo, Sole};
+use crate::robot::{Backend, ContactSensor, Effector, Robot, Servo, Sole};
 use crate::rotation::{from_rpy, from_wxyz};
 
 /// A YAML mapping kept in file order; a repeated key is an error.
@@ -65,6 +65,18 @@ struct FileY {
     servos: Ordered<ServoY>,
     #[serde(default)]
     effectors: Ordered<EffectorY>,
+    #[serde(default)]
+    contact_sensors: Vec<ContactSensorY>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ContactSensorY {
+    name: Option<String>,
+    backend: Backend,
+    bus: String,
+    id: u32,
+    soles: Vec<String>,
 }
 
 #[derive(Deserialize)]
@@ -491,6 +503,44 @@ pub(crate) fn load(text: &str, file: &str, base: Option<&Path>) -> Result<Robot,
             source: locate(text, &path),
         });
         robot.effectors.push(Effector { name: name.clone(), body: e.body.clone(), body_from_frame });
+    }
+
+    // foot-sensor boards
+    for (k, c) in parsed.contact_sensors.iter().enumerate() {
+        let path = format!("contact_sensors[{k}]");
+        if c.backend != Backend::Dynamixel {
+            return Err(ctx.err(
+                &format!("{path}.backend"),
+                format!("expected `dynamixel` (the only foot-sensor board so far), found `{}`", c.backend.as_str()),
+            ));
+        }
+        if c.id > 252 {
+            return Err(ctx.err(&format!("{path}.id"), format!("expected an id 0-252, found {}", c.id)));
+        }
+        if let Some((joint, _)) = robot.servos.iter().find(|(_, s)| s.bus == c.bus && s.id == c.id) {
+            return Err(ctx.err(
+                &format!("{path}.id"),
+                format!("expected an id no servo uses on bus `{}`, found {} (servo of `{joint}`)", c.bus, c.id),
+            ));
+        }
+        if c.soles.is_empty() || c.soles.len() > 255 {
+            return Err(ctx.err(&format!("{path}.soles"), format!("expected 1 to 255 soles, found {}", c.soles.len())));
+        }
+        for (i, sole) in c.soles.iter().enumerate() {
+            if !robot.soles.iter().any(|s| s.name == *sole) {
+                return Err(ctx.err(
+                    &format!("{path}.soles[{i}]"),
+                    format!("expected the name of a sole, found `{sole}`, which no sole has"),
+                ));
+            }
+        }
+        robot.contact_sensors.push(ContactSensor {
+            name: c.name.clone().unwrap_or_else(|| format!("board {}", c.id)),
+            backend: c.backend,
+            bus: c.bus.clone(),
+            id: c.id,
+            soles: c.soles.clone(),
+        });
     }
     Ok(robot)
 }

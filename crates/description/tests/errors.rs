@@ -23,6 +23,22 @@ type Case = (Format, &'static str, &'static str, usize, &'static str, &'static [
 const BASE_YAML: &str = "links:\n  base: {}\n";
 
 const CASES: &[Case] = &[
+    (
+        Format::Yaml,
+        "board_sole.yaml",
+        "links:\n  base: {}\nsoles:\n  - {name: left, body: base, polygon: [[0, 0], [1, 0], [0, 1]]}\ncontact_sensors:\n  - {backend: dynamixel, bus: legs, id: 200, soles: [left, right]}\n",
+        6,
+        "contact_sensors[0].soles[1]",
+        &["expected the name of a sole", "`right`"],
+    ),
+    (
+        Format::Yaml,
+        "board_id.yaml",
+        "links:\n  base: {}\n  arm: {parent: base, joint: {name: j, type: revolute}}\nservos:\n  j: {backend: dynamixel, bus: legs, id: 7}\ncontact_sensors:\n  - {backend: dynamixel, bus: legs, id: 7, soles: []}\n",
+        7,
+        "contact_sensors[0].id",
+        &["expected an id no servo uses on bus `legs`", "servo of `j`"],
+    ),
     (Format::Yaml, "missing_parent.yaml", "links:\n  base: {}\n  arm:\n    parent: nobody\n", 4, "links.arm.parent", &["expected the name of a body", "`nobody`"]),
     (
         Format::Yaml,

@@ -52,6 +52,11 @@ fn the_documented_example_loads_with_every_field() {
     assert_eq!((knee.backend, knee.bus.as_str(), knee.id, knee.direction), (Backend::Dynamixel, "leg", 2, -1));
     assert_eq!(robot.servo("hip_pitch").unwrap().kv, Some(1.0));
     assert_eq!(robot.effectors.len(), 2);
+    let board = &robot.contact_sensors[0];
+    assert_eq!(
+        (board.name.as_str(), board.bus.as_str(), board.id, &board.soles[..]),
+        ("foot board", "leg", 200, &["sole".to_string()][..])
+    );
 
     // toe at q = 0: pelvis z 0.3, hip y 0.05, knee z -0.12, toe (0.06, 0, -0.03)
     let mut data = Data::new(&model);
