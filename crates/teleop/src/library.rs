@@ -1,0 +1,530 @@
+//! The pose library: named joint-space poses and timed sequences of them, in a YAML file.
+//!
+//! ```yaml
+//! # aplomb pose library: joint angles in rad, durations in s
+//! poses:
+//!   rest: {l_sho_pitch: 0.0, l_el: 0.0}
+//!   up: {l_sho_pitch: -1.2, l_el: 0.5}
+//! sequences:
+//!   wave: [{pose: rest, duration: 1.0}, {pose: up, duration: 1.5}]
+//! ```
+//!
+//! A pose names only the joints it sets; the others keep whatever they had. Angles are in
+//! rad (m for a prismatic joint), durations in s: a step's duration is the time to go from
+//! the previous pose (or the current posture, for the first step) to its own.
+//!
+//! [`PoseLibrary::load`] reads and parses (a missing file is an empty library);
+//! [`PoseLibrary::validate`] checks the contents against a [`Model`]; [`PoseLibrary::save`]
+//! writes to a temporary file in the same folder and renames it over the old one, so a
+//! reader never sees half a file.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+
+use aplomb_model::Model;
+use serde::{Deserialize, Serialize};
+
+/// A pose: joint name → angle in rad (m for a prismatic joint).
+pub type Pose = BTreeMap<String, f64>;
+
+/// One step of a sequence: go to `pose` in `duration` seconds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SequenceStep {
+    /// Name of a pose of the library.
+    pub pose: String,
+    /// Time to reach it from the previous step, in s (> 0).
+    pub duration: f64,
+}
+
+/// Named poses and sequences; see the [module docs](self) for the file format.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoseLibrary {
+    /// Poses by name.
+    #[serde(default)]
+    pub poses: BTreeMap<String, Pose>,
+    /// Sequences by name.
+    #[serde(default)]
+    pub sequences: BTreeMap<String, Vec<SequenceStep>>,
+}
+
+/// What is wrong with a pose library, and where: the file, the pose or sequence, the field.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum LibraryError {
+    /// The file could not be read or written.
+    #[error("{file}: {action}: {source}")]
+    Io {
+        /// The library file.
+        file: PathBuf,
+        /// What was being done (`read`, `write`, `rename`).
+        action: &'static str,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The file is not a pose library (YAML syntax, unknown key, wrong type).
+    #[error("{file}: {message}")]
+    Parse {
+        /// The library file.
+        file: String,
+        /// The parser's message, with line and column when it has them.
+        message: String,
+    },
+    /// A pose names a joint the robot does not have.
+    #[error("{file}: poses.{pose}.{joint}: no joint `{joint}` in robot `{robot}`")]
+    UnknownJoint {
+        /// The library file.
+        file: String,
+        /// The pose.
+        pose: String,
+        /// The joint name.
+        joint: String,
+        /// The robot's name.
+        robot: String,
+    },
+    /// A pose angle is NaN or infinite.
+    #[error("{file}: poses.{pose}.{joint}: expected a finite angle, found {value}")]
+    NonFinite {
+        /// The library file.
+        file: String,
+        /// The pose.
+        pose: String,
+        /// The joint name.
+        joint: String,
+        /// The value found.
+        value: f64,
+    },
+    /// A pose angle lies outside the joint's limits.
+    #[error("{file}: poses.{pose}.{joint}: expected an angle in [{lower}, {upper}] rad, found {value}")]
+    OutOfLimits {
+        /// The library file.
+        file: String,
+        /// The pose.
+        pose: String,
+        /// The joint name.
+        joint: String,
+        /// The value found, in rad.
+        value: f64,
+        /// Lower limit, in rad.
+        lower: f64,
+        /// Upper limit, in rad.
+        upper: f64,
+    },
+    /// A sequence step names a pose the library does not have.
+    #[error("{file}: sequences.{sequence}[{step}].pose: no pose `{pose}` in the library")]
+    UnknownPose {
+        /// The library file.
+        file: String,
+        /// The sequence.
+        sequence: String,
+        /// Index of the step.
+        step: usize,
+        /// The pose name.
+        pose: String,
+    },
+    /// A sequence step's duration is not a positive finite number of seconds.
+    #[error("{file}: sequences.{sequence}[{step}].duration: expected a duration > 0 s, found {duration}")]
+    BadDuration {
+        /// The library file.
+        file: String,
+        /// The sequence.
+        sequence: String,
+        /// Index of the step.
+        step: usize,
+        /// The duration found.
+        duration: f64,
+    },
+    /// A sequence has no step.
+    #[error("{file}: sequences.{sequence}: expected at least one step")]
+    EmptySequence {
+        /// The library file.
+        file: String,
+        /// The sequence.
+        sequence: String,
+    },
+    /// A pose or sequence name is empty or has characters outside `[A-Za-z0-9_.-]`.
+    #[error("{file}: {section}.{name:?}: expected a name of letters, digits, `_`, `-` or `.`")]
+    BadName {
+        /// The library file.
+        file: String,
+        /// `poses` or `sequences`.
+        section: &'static str,
+        /// The name found.
+        name: String,
+    },
+}
+
+/// The header comment every saved library starts with.
+pub const HEADER: &str = "# aplomb pose library: joint angles in rad, durations in s\n";
+
+/// `true` for a name that [`PoseLibrary::validate`] accepts: 1–64 characters among
+/// letters, digits, `_`, `-` and `.`.
+pub fn valid_name(name: &str) -> bool {
+    !name.is_empty()
+        && name.len() <= 64
+        && name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-' || b == b'.')
+}
+
+impl PoseLibrary {
+    /// Reads a library file. A missing file is an empty library; a file that does not
+    /// parse is a [`LibraryError::Parse`] naming the file, line and column.
+    pub fn load(path: impl AsRef<Path>) -> Result<PoseLibrary, LibraryError> {
+        let path = path.as_ref();
+        match std::fs::read_to_string(path) {
+            Ok(text) => PoseLibrary::from_yaml_str(&text, &path.display().to_string()),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(PoseLibrary::default()),
+            Err(source) => Err(LibraryError::Io { file: path.to_owned(), action: "read", source }),
+        }
+    }
+
+    /// Parses a library from YAML text; `name_for_errors` names it in error messages.
+    pub fn from_yaml_str(text: &str, name_for_errors: &str) -> Result<PoseLibrary, LibraryError> {
+        // an empty or comment-only file is an empty library
+        if text.lines().all(|l| l.trim().is_empty() || l.trim_start().starts_with('#')) {
+            return Ok(PoseLibrary::default());
+        }
+        serde_yaml::from_str(text)
+            .map_err(|e| LibraryError::Parse { file: name_for_errors.to_owned(), message: e.to_string() })
+    }
+
+    /// Writes the library to `path`: a temporary file next to it, then a rename over it.
+    /// The file starts with [`HEADER`]; poses and sequences are sorted by name, one a line.
+    pub fn save(&self, path: impl AsRef<Path>) -> Result<(), LibraryError> {
+        let path = path.as_ref();
+        let io = |action, source| LibraryError::Io { file: path.to_owned(), action, source };
+        let file_name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let tmp = path.with_file_name(format!(".{file_name}.tmp{}", std::process::id()));
+        let text = self.to_yaml_string();
+        let written = (|| {
+            let mut f = std::fs::File::create(&tmp)?;
+            f.write_all(text.as_bytes())?;
+            f.sync_all()
+        })();
+        if let Err(e) = written {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(io("write", e));
+        }
+        std::fs::rename(&tmp, path).map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            io("rename", e)
+        })
+    }
+
+    /// The library as the YAML text [`save`](Self::save) writes.
+    pub fn to_yaml_string(&self) -> String {
+        let mut out = String::from(HEADER);
+        if self.poses.is_empty() {
+            out.push_str("poses: {}\n");
+        } else {
+            out.push_str("poses:\n");
+            for (name, pose) in &self.poses {
+                let _ = write!(out, "  {}: {{", yaml_key(name));
+                for (i, (joint, angle)) in pose.iter().enumerate() {
+                    let sep = if i == 0 { "" } else { ", " };
+                    let _ = write!(out, "{sep}{}: {}", yaml_key(joint), yaml_float(*angle));
+                }
+                out.push_str("}\n");
+            }
+        }
+        if self.sequences.is_empty() {
+            out.push_str("sequences: {}\n");
+        } else {
+            out.push_str("sequences:\n");
+            for (name, steps) in &self.sequences {
+                let _ = write!(out, "  {}: [", yaml_key(name));
+                for (i, step) in steps.iter().enumerate() {
+                    let sep = if i == 0 { "" } else { ", " };
+                    let _ =
+                        write!(out, "{sep}{{pose: {}, duration: {}}}", yaml_key(&step.pose), yaml_float(step.duration));
+                }
+                out.push_str("]\n");
+            }
+        }
+        out
+    }
+
+    /// Adds or replaces the pose `name`; returns the pose it replaced.
+    pub fn insert_pose(&mut self, name: impl Into<String>, pose: Pose) -> Option<Pose> {
+        self.poses.insert(name.into(), pose)
+    }
+
+    /// Checks the library against `model`: joints exist, angles are finite and within the
+    /// joint limits, sequences name poses of the library, durations are > 0 and finite,
+    /// names are [`valid_name`]s. Errors name the library as `<pose library>`; see
+    /// [`validate_file`](Self::validate_file) to name the file.
+    pub fn validate(&self, model: &Model) -> Result<(), LibraryError> {
+        self.validate_file(model, "<pose library>")
+    }
+
+    /// [`validate`](Self::validate), naming `file` in the errors.
+    pub fn validate_file(&self, model: &Model, file: &str) -> Result<(), LibraryError> {
+        for (name, pose) in &self.poses {
+            if !valid_name(name) {
+                return Err(LibraryError::BadName { file: file.into(), section: "poses", name: name.clone() });
+            }
+            validate_pose(model, pose).map_err(|e| e.into_library_error(file, name, &model.name))?;
+        }
+        for (name, steps) in &self.sequences {
+            if !valid_name(name) {
+                return Err(LibraryError::BadName { file: file.into(), section: "sequences", name: name.clone() });
+            }
+            if steps.is_empty() {
+                return Err(LibraryError::EmptySequence { file: file.into(), sequence: name.clone() });
+            }
+            for (i, step) in steps.iter().enumerate() {
+                if !self.poses.contains_key(&step.pose) {
+                    return Err(LibraryError::UnknownPose {
+                        file: file.into(),
+                        sequence: name.clone(),
+                        step: i,
+                        pose: step.pose.clone(),
+                    });
+                }
+                if !(step.duration.is_finite() && step.duration > 0.0) {
+                    return Err(LibraryError::BadDuration {
+                        file: file.into(),
+                        sequence: name.clone(),
+                        step: i,
+                        duration: step.duration,
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// [`load`](Self::load) then [`validate_file`](Self::validate_file) with the file's name.
+    pub fn load_validated(path: impl AsRef<Path>, model: &Model) -> Result<PoseLibrary, LibraryError> {
+        let path = path.as_ref();
+        let library = PoseLibrary::load(path)?;
+        library.validate_file(model, &path.display().to_string())?;
+        Ok(library)
+    }
+}
+
+/// What is wrong with one pose, before it is placed in a file.
+#[derive(Clone, Debug, PartialEq)]
+pub enum PoseFault {
+    /// No such joint in the model.
+    UnknownJoint(String),
+    /// NaN or infinite angle.
+    NonFinite(String, f64),
+    /// Outside `[lower, upper]`.
+    OutOfLimits(String, f64, [f64; 2]),
+}
+
+impl PoseFault {
+    fn into_library_error(self, file: &str, pose: &str, robot: &str) -> LibraryError {
+        let (file, pose) = (file.to_owned(), pose.to_owned());
+        match self {
+            PoseFault::UnknownJoint(joint) => LibraryError::UnknownJoint { file, pose, joint, robot: robot.into() },
+            PoseFault::NonFinite(joint, value) => LibraryError::NonFinite { file, pose, joint, value },
+            PoseFault::OutOfLimits(joint, value, [lower, upper]) => {
+                LibraryError::OutOfLimits { file, pose, joint, value, lower, upper }
+            }
+        }
+    }
+}
+
+/// Checks one pose against `model`: every joint exists, every angle is finite and within
+/// the joint's limits.
+pub fn validate_pose(model: &Model, pose: &Pose) -> Result<(), PoseFault> {
+    for (joint, &value) in pose {
+        let Some(j) = model.joint(joint) else {
+            return Err(PoseFault::UnknownJoint(joint.clone()));
+        };
+        if !value.is_finite() {
+            return Err(PoseFault::NonFinite(joint.clone(), value));
+        }
+        let [lower, upper] = model.joint_limits[j];
+        if value < lower || value > upper {
+            return Err(PoseFault::OutOfLimits(joint.clone(), value, [lower, upper]));
+        }
+    }
+    Ok(())
+}
+
+/// A mapping key as YAML: plain when it is a valid name that YAML would not read as
+/// something else, double-quoted (JSON escaping, which YAML accepts) otherwise.
+fn yaml_key(name: &str) -> String {
+    let plain = valid_name(name)
+        && name.bytes().next().is_some_and(|b| b.is_ascii_alphabetic() || b == b'_')
+        && !matches!(
+            name.to_ascii_lowercase().as_str(),
+            "true" | "false" | "yes" | "no" | "on" | "off" | "null" | "y" | "n" | "nan" | "inf"
+        );
+    if plain {
+        name.to_owned()
+    } else {
+        serde_json::to_string(name).unwrap_or_else(|_| format!("{name:?}"))
+    }
+}
+
+/// A number as YAML: the shortest text that reads back as the same f64.
+fn yaml_float(value: f64) -> String {
+    if value.is_nan() {
+        ".nan".into()
+    } else if value.is_infinite() {
+        if value > 0.0 { ".inf" } else { "-.inf" }.into()
+    } else {
+        let s = format!("{value:?}");
+        // `1e-7` is a YAML 1.2 float but some readers want a dot: keep the mantissa dotted
+        match s.split_once('e') {
+            Some((m, e)) if !m.contains('.') => format!("{m}.0e{e}"),
+            _ => s,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use aplomb_description::Robot;
+
+    const ARM: &str = "
+links:
+  base: {}
+  upper:
+    parent: base
+    joint: {name: l_sho_pitch, type: revolute, axis: [0, 1, 0], limits: [-2.0, 2.0]}
+    inertial: {mass: 0.2, com: [0, 0, -0.1]}
+  lower:
+    parent: upper
+    joint: {name: l_el, type: revolute, axis: [0, 1, 0], origin: {xyz: [0, 0, -0.2]}, limits: [-1.0, 1.5]}
+    inertial: {mass: 0.1, com: [0, 0, -0.1]}
+";
+
+    fn model() -> Model {
+        Robot::from_yaml_str(ARM, "arm.yaml").unwrap().spec.compile().unwrap()
+    }
+
+    fn temp_dir(tag: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("aplomb-teleop-{tag}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    const EXAMPLE: &str = "# aplomb pose library: joint angles in rad, durations in s
+poses:
+  rest: {l_sho_pitch: 0.0, l_el: 0.0}
+  up: {l_sho_pitch: -1.2, l_el: 0.5}
+sequences:
+  wave: [{pose: rest, duration: 1.0}, {pose: up, duration: 1.5}]
+";
+
+    #[test]
+    fn the_documented_example_parses_and_validates() {
+        let lib = PoseLibrary::from_yaml_str(EXAMPLE, "ex.yaml").unwrap();
+        assert_eq!(lib.poses.len(), 2);
+        assert_eq!(lib.poses["up"]["l_sho_pitch"], -1.2);
+        assert_eq!(lib.sequences["wave"][1], SequenceStep { pose: "up".into(), duration: 1.5 });
+        lib.validate(&model()).unwrap();
+    }
+
+    #[test]
+    fn missing_file_is_an_empty_library_and_save_load_round_trips() {
+        let dir = temp_dir("roundtrip");
+        let path = dir.join("poses.yaml");
+        let _ = std::fs::remove_file(&path);
+        assert_eq!(PoseLibrary::load(&path).unwrap(), PoseLibrary::default());
+
+        let mut lib = PoseLibrary::from_yaml_str(EXAMPLE, "ex.yaml").unwrap();
+        // awkward numbers and names survive the trip
+        let odd: Pose = [("l_el".to_string(), 0.1 + 0.2), ("l_sho_pitch".to_string(), -1.0e-7)].into();
+        assert!(lib.insert_pose("odd-one.2", odd.clone()).is_none());
+        lib.insert_pose("yes", [("l_el".to_string(), 1.0 / 3.0)].into());
+        lib.sequences.insert("back".into(), vec![SequenceStep { pose: "yes".into(), duration: 0.25 }]);
+        lib.save(&path).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.starts_with(HEADER), "{text}");
+        let back = PoseLibrary::load(&path).unwrap();
+        assert_eq!(back, lib);
+        assert_eq!(back.poses["odd-one.2"]["l_el"].to_bits(), (0.1f64 + 0.2).to_bits());
+        // serde_yaml reads it the same way as our own writer meant it
+        let via_serde: PoseLibrary = serde_yaml::from_str(&text).unwrap();
+        assert_eq!(via_serde, lib);
+        // no temporary file left behind
+        let leftovers: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(leftovers.len(), 1, "{leftovers:?}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn replacing_a_pose_returns_the_old_one() {
+        let mut lib = PoseLibrary::default();
+        lib.insert_pose("a", [("l_el".to_string(), 0.1)].into());
+        let old = lib.insert_pose("a", [("l_el".to_string(), 0.2)].into()).unwrap();
+        assert_eq!(old["l_el"], 0.1);
+        assert_eq!(lib.poses["a"]["l_el"], 0.2);
+    }
+
+    #[test]
+    fn empty_and_comment_only_files_are_empty_libraries() {
+        assert_eq!(PoseLibrary::from_yaml_str("", "e.yaml").unwrap(), PoseLibrary::default());
+        assert_eq!(PoseLibrary::from_yaml_str(HEADER, "e.yaml").unwrap(), PoseLibrary::default());
+        assert_eq!(PoseLibrary::from_yaml_str("poses: {}\n", "e.yaml").unwrap(), PoseLibrary::default());
+    }
+
+    #[test]
+    fn parse_errors_name_the_file_and_the_line() {
+        let err = PoseLibrary::from_yaml_str("poses:\n  rest: {l_el: zero}\n", "lib.yaml").unwrap_err();
+        let msg = err.to_string();
+        assert!(msg.starts_with("lib.yaml: "), "{msg}");
+        assert!(msg.contains("line 2"), "{msg}");
+        let err = PoseLibrary::from_yaml_str("posse: {}\n", "lib.yaml").unwrap_err();
+        assert!(err.to_string().contains("posse"), "{err}");
+        let err = PoseLibrary::from_yaml_str("sequences:\n  w: [{pose: a, duration: 1, speed: 2}]\n", "lib.yaml")
+            .unwrap_err();
+        assert!(err.to_string().contains("speed"), "{err}");
+    }
+
+    #[test]
+    fn validation_names_file_pose_and_field() {
+        let m = model();
+        let check = |yaml: &str| {
+            PoseLibrary::from_yaml_str(yaml, "lib.yaml").unwrap().validate_file(&m, "lib.yaml").unwrap_err().to_string()
+        };
+        assert_eq!(
+            check("poses:\n  a: {l_wrist: 0.1}\n"),
+            "lib.yaml: poses.a.l_wrist: no joint `l_wrist` in robot `arm`"
+        );
+        assert_eq!(check("poses:\n  a: {l_el: .nan}\n"), "lib.yaml: poses.a.l_el: expected a finite angle, found NaN");
+        assert_eq!(
+            check("poses:\n  a: {l_el: -.inf}\n"),
+            "lib.yaml: poses.a.l_el: expected a finite angle, found -inf"
+        );
+        assert_eq!(
+            check("poses:\n  a: {l_el: 1.6}\n"),
+            "lib.yaml: poses.a.l_el: expected an angle in [-1, 1.5] rad, found 1.6"
+        );
+        assert_eq!(
+            check("poses:\n  a: {l_el: 0.0}\nsequences:\n  s: [{pose: a, duration: 1}, {pose: b, duration: 1}]\n"),
+            "lib.yaml: sequences.s[1].pose: no pose `b` in the library"
+        );
+        assert_eq!(
+            check("poses:\n  a: {l_el: 0.0}\nsequences:\n  s: [{pose: a, duration: 0}]\n"),
+            "lib.yaml: sequences.s[0].duration: expected a duration > 0 s, found 0"
+        );
+        assert_eq!(
+            check("poses:\n  a: {l_el: 0.0}\nsequences:\n  s: [{pose: a, duration: -1}]\n"),
+            "lib.yaml: sequences.s[0].duration: expected a duration > 0 s, found -1"
+        );
+        assert_eq!(check("sequences:\n  s: []\n"), "lib.yaml: sequences.s: expected at least one step");
+        assert!(check("poses:\n  \"a b\": {l_el: 0.0}\n").contains("poses.\"a b\""));
+        // limits are inclusive
+        PoseLibrary::from_yaml_str("poses:\n  a: {l_el: 1.5, l_sho_pitch: -2.0}\n", "x").unwrap().validate(&m).unwrap();
+    }
+
+    #[test]
+    fn load_validated_names_the_path() {
+        let dir = temp_dir("validated");
+        let path = dir.join("bad.yaml");
+        std::fs::write(&path, "poses:\n  a: {knee: 0.1}\n").unwrap();
+        let err = PoseLibrary::load_validated(&path, &model()).unwrap_err().to_string();
+        assert!(err.starts_with(&format!("{}: poses.a.knee", path.display())), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
