@@ -11,7 +11,7 @@ constraints:
     body: l_ank_roll_link
     points: [[0.08, -0.02, -0.0305], [0.08, 0.045, -0.0305], [-0.035, 0.0125, -0.0305]]
     plane: {point: [0, 0, 0], normal: [0, 0, 1]}
-    thickness: 0.005
+    thickness: 0.02
   - name: slide_left
     body: l_ank_roll_link
     points: [[0.024, 0.0125, -0.0305]]

@@ -26,7 +26,7 @@ fn op3_walk_csv(robot: &str) -> String {
     let motion = walk(&model, [&left, &right], &bent_knees(&model), &GaitParams::default()).expect("the walk solves");
     format!(
         "# aplomb reference walk for configs/op3.yaml: aplomb_motion::gait::walk with GaitParams::default()\n\
-         # (5 cm steps of 0.5 s, 20 % double support, 3 cm lift, torso 3 cm lower, 4 steps, 100 Hz).\n\
+         # (5 cm steps of 0.5 s, 20 % double support, 4 cm lift, torso 3 cm lower, 4 steps, 100 Hz).\n\
          # Regenerate: cargo run -p aplomb-motion --example gait\n{}",
         motion.to_csv()
     )

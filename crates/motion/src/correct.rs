@@ -41,7 +41,9 @@
 //! against the plane's normal (the foot has landed and begins to slide back), and it passes
 //! through the trainee's point of the frame before. The trainee's point is then on the plane
 //! with a velocity near the coach's, which is near zero there: the trainee keeps the foot
-//! where it stopped, and its forward motion is never held back.
+//! where it stopped, and its forward motion is never held back. Before that frame, within the
+//! window, its rows are there with `f = 0`: the point follows the coach's motion along the
+//! normal (eq. 17 with `f = 0`), so the trainee lands the foot where the coach does.
 //!
 //! A body's rows enter `J` only while at least one of them has `f > 0`; when all are 0 the
 //! step is exactly `z`, so adding or removing them changes nothing (no jump).
@@ -178,8 +180,9 @@ pub struct Constraint {
     pub gate: Option<usize>,
     /// Anchored at the end of the coach's forward motion in contact.
     pub anchored: bool,
-    /// Per window, the first frame where the constraint acts (`usize::MAX`: never); set by
-    /// [`Corrector::correct`] for anchored constraints, 0 otherwise.
+    /// Per window, the first frame where the constraint's factor may be positive
+    /// (`usize::MAX`: never; before it, `f = 0`); set by [`Corrector::correct`] for anchored
+    /// constraints, 0 otherwise.
     pub starts: Vec<usize>,
     /// Its rows, indices into [`Corrector::rows`].
     pub rows: Vec<usize>,
@@ -406,10 +409,9 @@ impl Corrector {
         self.constraints.iter().position(|c| c.name == name)
     }
 
-    /// The window of constraint `c` acting at frame `k` (time `t`).
-    fn window_at(&self, c: usize, k: usize, t: f64) -> Option<usize> {
-        let con = &self.constraints[c];
-        con.windows.iter().position(|w| t >= w[0] && t <= w[1]).filter(|&w| k >= con.starts[w])
+    /// The window of constraint `c` at time `t`.
+    fn window_at(&self, c: usize, t: f64) -> Option<usize> {
+        self.constraints[c].windows.iter().position(|w| t >= w[0] && t <= w[1])
     }
 
     /// Corrects `coach` (nframe × nq, rad) sampled at `time` (s), the root displaced by
@@ -461,7 +463,7 @@ impl Corrector {
                     .filter(|&r| {
                         let b = self.rows[r].body;
                         let c = self.rows[r].constraint;
-                        self.window_at(c, k, time[k]).is_some() && (0..nr).any(|o| self.rows[o].body == b && f[o] > 0.0)
+                        self.window_at(c, time[k]).is_some() && (0..nr).any(|o| self.rows[o].body == b && f[o] > 0.0)
                     })
                     .collect();
                 let mut dq = DVector::from_column_slice(&z);
@@ -482,8 +484,8 @@ impl Corrector {
                                 jz += v * z[j];
                             }
                         }
-                        let e = -out.trainee_distance[k][r];
-                        rhs[i] = f[r] * (e - jz);
+                        // f = 0 rows follow the coach (their distance may be unset)
+                        rhs[i] = if f[r] > 0.0 { f[r] * (-out.trainee_distance[k][r] - jz) } else { 0.0 };
                     }
                     let pinv = jm.pseudo_inverse(1e-9).expect("pseudo-inverse with a non-negative tolerance");
                     dq += pinv * rhs;
@@ -526,7 +528,7 @@ impl Corrector {
         let mut f = vec![0.0; nr];
         // gates come first in `constraints`
         for (ci, c) in self.constraints.iter().enumerate() {
-            let Some(w) = self.window_at(ci, k, t) else {
+            let Some(w) = self.window_at(ci, t) else {
                 for &r in &c.rows {
                     out.coach_distance[k][r] = f64::NAN;
                     out.trainee_distance[k][r] = f64::NAN;
@@ -534,6 +536,16 @@ impl Corrector {
                 continue;
             };
             let b = &c.boundaries[w];
+            if k < c.starts[w] {
+                // an anchored plane not placed yet: its rows follow the coach (f = 0)
+                for &r in &c.rows {
+                    let row = &self.rows[r];
+                    grads[r] = b.signed_distance(&(data.point_in_world(row.body, &row.point) + offset)).1;
+                    out.coach_distance[k][r] = f64::NAN;
+                    out.trainee_distance[k][r] = f64::NAN;
+                }
+                continue;
+            }
             let gate = c.gate.map_or(1.0, |g| {
                 let rows = &self.constraints[g].rows;
                 rows.iter().map(|&r| f[r]).sum::<f64>() / rows.len() as f64

@@ -39,10 +39,10 @@ pub struct GaitParams {
 }
 
 impl Default for GaitParams {
-    /// A small humanoid's walk: 5 cm steps of 0.5 s, 20 % double support, 3 cm lift, 3 cm
+    /// A small humanoid's walk: 5 cm steps of 0.5 s, 20 % double support, 4 cm lift, 3 cm
     /// crouch, 4 steps at 100 Hz.
     fn default() -> Self {
-        Self { step_length: 0.05, step_time: 0.5, double_support: 0.2, lift: 0.03, crouch: 0.03, steps: 4, rate: 100.0 }
+        Self { step_length: 0.05, step_time: 0.5, double_support: 0.2, lift: 0.04, crouch: 0.03, steps: 4, rate: 100.0 }
     }
 }
 

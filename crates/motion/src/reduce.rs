@@ -10,8 +10,9 @@
 //! 2. [`reduce`]: the same keys joined by a C¹ cubic Hermite curve (tangents by the
 //!    non-uniform three-point difference at each key, one-sided at the ends); wherever a sample
 //!    leaves the tolerance, the worst sample of that segment becomes a key, until none does.
-//!    The smooth curve re-sampled at the original times is within tolerance of every sample,
-//!    checked on the result.
+//!    Then each key the smooth curve can do without (still within tolerance everywhere) is
+//!    dropped, in time order. The smooth curve re-sampled at the original times is within
+//!    tolerance of every sample, checked on the result.
 
 /// The result of reducing one curve.
 #[derive(Clone, Debug, PartialEq)]
@@ -118,17 +119,22 @@ pub fn hermite(key_time: &[f64], key_value: &[f64], times: &[f64]) -> Vec<f64> {
 /// let t: Vec<f64> = (0..200).map(|i| i as f64 * 0.01).collect();
 /// let y: Vec<f64> = t.iter().map(|&x| (3.0 * x).sin()).collect();
 /// let r = reduce(&t, &y, 1e-3);
-/// assert!(r.keys.len() < 20);
 /// assert!(r.max_error <= 1e-3);
+/// // a smooth curve needs fewer keys than the fewest linear ones, and far fewer than samples
+/// assert!(r.keys.len() < r.linear_keys && r.linear_keys < 200 / 2, "{} {}", r.keys.len(), r.linear_keys);
 /// ```
 pub fn reduce(time: &[f64], y: &[f64], tolerance: f64) -> Reduction {
     let linear = fewest_linear_keys(time, y, tolerance);
     let mut keys = linear.clone();
-    loop {
+    let smooth = |keys: &[usize]| {
         let kt: Vec<f64> = keys.iter().map(|&k| time[k]).collect();
         let kv: Vec<f64> = keys.iter().map(|&k| y[k]).collect();
-        let resampled = hermite(&kt, &kv, time);
-        // the worst sample of each segment that leaves the tolerance becomes a key
+        hermite(&kt, &kv, time)
+    };
+    let within = |r: &[f64]| r.iter().zip(y).all(|(a, b)| (a - b).abs() <= tolerance);
+    // where the smooth curve leaves the tolerance, the worst sample of the segment becomes a key
+    let mut resampled = smooth(&keys);
+    loop {
         let mut added = Vec::new();
         for w in keys.windows(2) {
             let worst = (w[0] + 1..w[1])
@@ -140,12 +146,27 @@ pub fn reduce(time: &[f64], y: &[f64], tolerance: f64) -> Reduction {
             }
         }
         if added.is_empty() {
-            let max_error = resampled.iter().zip(y).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-            return Reduction { keys, linear_keys: linear.len(), resampled, max_error };
+            break;
         }
         keys.extend(added);
         keys.sort_unstable();
+        resampled = smooth(&keys);
     }
+    // the smooth curve needs fewer keys than the linear one: drop each key it can do without
+    let mut k = 1;
+    while k + 1 < keys.len() {
+        let mut fewer = keys.clone();
+        fewer.remove(k);
+        let r = smooth(&fewer);
+        if within(&r) {
+            keys = fewer;
+            resampled = r;
+        } else {
+            k += 1;
+        }
+    }
+    let max_error = resampled.iter().zip(y).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    Reduction { keys, linear_keys: linear.len(), resampled, max_error }
 }
 
 /// Reduces every joint curve of `motion` within `tolerance` (rad); returns the smoothly

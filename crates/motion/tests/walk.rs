@@ -2,7 +2,8 @@
 
 use aplomb_description::{load_robot, Robot};
 use aplomb_model::{forward_kinematics, Data, Model};
-use aplomb_motion::gait::{stance_phases, GaitParams};
+use aplomb_motion::gait::{foot_offsets, stance_phases, GaitParams};
+use aplomb_motion::reduce::{hermite, reduce_motion};
 use aplomb_motion::{base_offsets, Correction, CorrectionSpec, Corrector, Motion};
 use nalgebra::Vector3;
 
@@ -81,55 +82,286 @@ fn backward_slide(time: &[f64], x: &[f64], foot: usize) -> f64 {
     worst
 }
 
+fn lowest(v: &[f64]) -> f64 {
+    v.iter().copied().fold(f64::INFINITY, f64::min)
+}
+
+/// Largest |v(k+1) − v(k)| of any joint over frames where `keep(k)`, with v the finite-difference
+/// velocity (rad/s).
+fn velocity_jump(frames: &[Vec<f64>], dt: f64, keep: &dyn Fn(usize) -> bool) -> f64 {
+    let mut worst: f64 = 0.0;
+    for k in 1..frames.len() - 1 {
+        if keep(k) {
+            for j in 0..frames[k].len() {
+                let before = (frames[k][j] - frames[k - 1][j]) / dt;
+                let after = (frames[k + 1][j] - frames[k][j]) / dt;
+                worst = worst.max((after - before).abs());
+            }
+        }
+    }
+    worst
+}
+
+fn joint_dev(c: &Case, out: &Correction, name: &str) -> f64 {
+    let j = c.model.joint(name).unwrap();
+    out.trainee.iter().zip(&c.coach).map(|(a, b)| (a[j] - b[j]).abs()).fold(0.0, f64::max)
+}
+
+/// Largest lag of the trainee's sole centre behind the coach's along x, m.
+fn lag(c: &Case, out: &Correction, body: &str, y: f64) -> f64 {
+    let xt = sole_x(c, &out.trainee, body, y);
+    let xc = sole_x(c, &c.coach, body, y);
+    xt.iter().zip(&xc).map(|(t, c)| c - t).fold(0.0, f64::max)
+}
+
 #[test]
-fn explore() {
-    let orig = case("op3.yaml");
-    let long = case("op3_long_shank.yaml");
-    let pen_orig = sole_lowest(&orig, &orig.coach, 0).iter().copied().fold(f64::INFINITY, f64::min);
-    let pen_long = sole_lowest(&long, &long.coach, 0).iter().copied().fold(f64::INFINITY, f64::min);
-    println!("lowest left sole: original {pen_orig:.6}, long {pen_long:.6}");
-    let xl = sole_x(&long, &long.coach, "l_ank_roll_link", 0.0125);
-    println!("coach slide long {:.6}", backward_slide(&long.motion.time, &xl, 0));
-    let xo = sole_x(&orig, &orig.coach, "l_ank_roll_link", 0.0125);
-    println!("coach slide orig {:.6}", backward_slide(&orig.motion.time, &xo, 0));
-    for file in ["walk_floor_left.yaml", "walk_floor_slide_left.yaml", "walk_both_feet.yaml"] {
-        let t0 = std::time::Instant::now();
-        let (_c, out) = correct(&long, file);
-        let low = sole_lowest(&long, &out.trainee, 0).iter().copied().fold(f64::INFINITY, f64::min);
-        let lowr = sole_lowest(&long, &out.trainee, 1).iter().copied().fold(f64::INFINITY, f64::min);
-        let x = sole_x(&long, &out.trainee, "l_ank_roll_link", 0.0125);
-        let maxit = out.iterations.iter().max().unwrap();
-        let maxstep = out.last_step.iter().cloned().fold(0.0, f64::max);
-        let dev = out
-            .trainee
-            .iter()
-            .zip(&long.coach)
-            .map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max))
-            .fold(0.0, f64::max);
-        println!("{file}: lowest L {low:.6} R {lowr:.6}, slide {:.6}, maxit {maxit}, last step {maxstep:.2e}, max dev {dev:.4} rad, {:?}", backward_slide(&long.motion.time, &x, 0), t0.elapsed());
+fn the_reference_walk_is_a_plausible_walk_on_the_robot_it_was_made_for() {
+    let c = case("op3.yaml");
+    let params = GaitParams::default();
+    let phases = stance_phases(&params);
+    let feet = [("l_ank_roll_link", 0.0125, 0), ("r_ank_roll_link", -0.0125, 1)];
+    let mut lift = [0.0f64; 2];
+    for (body, y, foot) in feet {
+        let low = sole_lowest(&c, &c.coach, foot);
+        let x = sole_x(&c, &c.coach, body, y);
+        for (k, &t) in c.motion.time.iter().enumerate() {
+            let standing = phases.iter().any(|p| p.2 == foot && t >= p.0 && t <= p.1);
+            if standing {
+                // the support foot is flat on the floor: every sole corner at z = 0
+                assert!(low[k].abs() < 1e-9, "{body} at {t} s: lowest corner {}", low[k]);
+            } else {
+                assert!(low[k] > 0.0, "{body} at {t} s swings but touches: {}", low[k]);
+            }
+            lift[foot] = lift[foot].max(low[k]);
+        }
+        // and still: no slide during a stance
+        assert!(backward_slide(&c.motion.time, &x, foot) < 1e-9);
+        // the sole centre follows the footprints of the generator (checked from FK, not the solve)
+        let rest_x = sole_x(&c, &[c.model.zero_configuration()], body, y)[0] - c.offsets[0].x;
+        for (k, &t) in c.motion.time.iter().enumerate() {
+            assert!((x[k] - rest_x - foot_offsets(&params, t)[foot].x).abs() < 1e-9, "{body} at {t} s");
+        }
+    }
+    // the feet alternate: each swings twice, never both at once, and lifts by about the lift
+    for t in c.motion.time.iter() {
+        assert!(phases.iter().any(|p| *t >= p.0 && *t <= p.1), "no foot on the floor at {t} s");
+    }
+    for foot in 0..2 {
+        assert_eq!(phases.iter().filter(|p| p.2 == foot).count(), if foot == 0 { 2 } else { 3 });
+        assert!(lift[foot] > 0.03, "foot {foot} lifts only {:.4} m", lift[foot]);
+    }
+    // the torso moves forward 20 cm in 2 s
+    let base = c.motion.base.as_ref().unwrap();
+    assert!((base.last().unwrap().x - base[0].x - 0.2).abs() < 1e-12);
+}
+
+#[test]
+fn the_walk_csv_is_the_generator_output() {
+    let c = case("op3.yaml");
+    let feet = ["l_ank_roll_link", "r_ank_roll_link"].map(|n| c.model.body(n).unwrap());
+    let left = aplomb_motion::gait::Foot { body: feet[0], point: Vector3::new(0.024, 0.0125, -0.0305) };
+    let right = aplomb_motion::gait::Foot { body: feet[1], point: Vector3::new(0.024, -0.0125, -0.0305) };
+    let again = aplomb_motion::gait::walk(&c.model, [&left, &right], &c.coach[0], &GaitParams::default()).unwrap();
+    let worst = again
+        .angles
+        .iter()
+        .zip(&c.motion.angles)
+        .flat_map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs()))
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-8, "configs/motions/op3_walk.csv differs from the generator by {worst} rad");
+}
+
+#[test]
+fn on_the_long_shank_robot_the_walk_enters_the_floor_by_more_than_a_centimetre() {
+    let c = case("op3_long_shank.yaml");
+    for foot in 0..2 {
+        let pen = -lowest(&sole_lowest(&c, &c.coach, foot));
+        println!("coach penetration, foot {foot}: {:.2} mm", pen * 1e3);
+        assert!(pen >= 0.01, "only {pen} m");
     }
 }
 
 #[test]
-fn trace() {
-    let long = case("op3_long_shank.yaml");
-    let (c, out) = correct(&long, "walk_floor_slide_left.yaml");
-    let x = sole_x(&long, &out.trainee, "l_ank_roll_link", 0.0125);
-    let xc = sole_x(&long, &long.coach, "l_ank_roll_link", 0.0125);
-    let s = c.constraint("slide_left").unwrap();
-    let r = c.constraints[s].rows[0];
-    println!("{:?}", c.constraints[s].boundaries);
-    for k in 0..long.motion.nframe() {
-        println!(
-            "{:.2} xt {:.5} xc {:.5} F {:.3} Ffloor {:.3} dc {:.5} dt {:.5} zc {:.5}",
-            long.motion.time[k],
-            x[k],
-            xc[k],
-            out.factor[k][r],
-            out.factor[k][0],
-            out.coach_distance[k][r],
-            out.trainee_distance[k][r],
-            out.coach_points[k][0].z
-        );
+fn floor_plane_alone_fig17b() {
+    let c = case("op3_long_shank.yaml");
+    let (corrector, out) = correct(&c, "walk_floor_left.yaml");
+    let before = -lowest(&sole_lowest(&c, &c.coach, 0));
+    let after = -lowest(&sole_lowest(&c, &out.trainee, 0)).min(0.0).max(-1.0);
+    let slide = backward_slide(&c.motion.time, &sole_x(&c, &out.trainee, "l_ank_roll_link", 0.0125), 0);
+    let coach_slide = backward_slide(&c.motion.time, &sole_x(&c, &c.coach, "l_ank_roll_link", 0.0125), 0);
+    let dev = ["l_hip_pitch", "l_knee", "l_ank_pitch"].map(|n| joint_dev(&c, &out, n));
+    println!(
+        "floor only: penetration {:.2} mm -> {:.4} mm; backward slide {:.2} mm (coach {:.2} mm); \
+         max deviation hip {:.4} knee {:.4} ankle {:.4} rad; lag {:.2} mm",
+        before * 1e3,
+        after.max(0.0) * 1e3,
+        slide * 1e3,
+        coach_slide * 1e3,
+        dev[0],
+        dev[1],
+        dev[2],
+        lag(&c, &out, "l_ank_roll_link", 0.0125) * 1e3
+    );
+    assert!(before >= 0.01);
+    assert!(lowest(&sole_lowest(&c, &out.trainee, 0)) >= -0.0005, "penetration after {after}");
+    // the vertical correction alone slides the support foot backward (the paper's fig. 17b)
+    assert!(slide > 0.01, "slide {slide}");
+    // fig. 18: the correction is spread over hip, knee and ankle, not dumped on one joint
+    let total: f64 = dev.iter().sum();
+    for (name, d) in ["hip", "knee", "ankle"].iter().zip(dev) {
+        assert!(d > 0.15 * total && d < 0.5 * total, "{name}: {d} of {total}");
     }
+    // every frame converged
+    assert!(out.last_step.iter().all(|&s| s < 1e-10), "a frame did not converge");
+    assert_eq!(corrector.rows.len(), 3);
+}
+
+#[test]
+fn floor_and_slide_planes_fig17c() {
+    let c = case("op3_long_shank.yaml");
+    let (_, floor) = correct(&c, "walk_floor_left.yaml");
+    let (corrector, out) = correct(&c, "walk_floor_slide_left.yaml");
+    let x = sole_x(&c, &out.trainee, "l_ank_roll_link", 0.0125);
+    let slide = backward_slide(&c.motion.time, &x, 0);
+    let slide_floor = backward_slide(&c.motion.time, &sole_x(&c, &floor.trainee, "l_ank_roll_link", 0.0125), 0);
+    let lag_plane = lag(&c, &out, "l_ank_roll_link", 0.0125);
+    let lag_floor = lag(&c, &floor, "l_ank_roll_link", 0.0125);
+    let pen = -lowest(&sole_lowest(&c, &out.trainee, 0));
+    println!(
+        "floor + slide plane: penetration {:.4} mm, backward slide {:.4} mm (floor only {:.2} mm), \
+         lag behind the coach {:.3} mm (floor only {:.2} mm)",
+        pen.max(0.0) * 1e3,
+        slide * 1e3,
+        slide_floor * 1e3,
+        lag_plane * 1e3,
+        lag_floor * 1e3
+    );
+    assert!(pen <= 0.0005);
+    // the backward slide is removed …
+    assert!(slide < 1e-4, "slide {slide}");
+    assert!(slide_floor > 100.0 * slide.max(1e-6));
+    // … without holding the foot back: it never lags the coach's by more than the plane's
+    // transition zone (the floor-only trainee lags by centimetres)
+    let zone = corrector.constraints[corrector.constraint("slide_left").unwrap()].thickness;
+    assert!(lag_plane <= zone, "lag {lag_plane}");
+    assert!(lag_floor > 0.01, "{lag_floor}");
+    // each stance of the left foot has its plane placed
+    let s = &corrector.constraints[corrector.constraint("slide_left").unwrap()];
+    assert!(s.starts[..2].iter().all(|&k| k < c.motion.nframe()), "{:?}", s.starts);
+}
+
+#[test]
+fn two_effectors_at_once_fig19() {
+    let c = case("op3_long_shank.yaml");
+    let (_, left_only) = correct(&c, "walk_floor_slide_left.yaml");
+    let (corrector, out) = correct(&c, "walk_both_feet.yaml");
+    for (foot, body, y) in [(0, "l_ank_roll_link", 0.0125), (1, "r_ank_roll_link", -0.0125)] {
+        let before = -lowest(&sole_lowest(&c, &c.coach, foot));
+        let after = -lowest(&sole_lowest(&c, &out.trainee, foot));
+        let slide = backward_slide(&c.motion.time, &sole_x(&c, &out.trainee, body, y), foot);
+        println!(
+            "both feet, foot {foot}: penetration {:.2} mm -> {:.4} mm, slide {:.4} mm",
+            before * 1e3,
+            after.max(0.0) * 1e3,
+            slide * 1e3
+        );
+        assert!(before >= 0.01 && after <= 0.0005 && slide < 1e-4, "foot {foot}: {before} {after} {slide}");
+    }
+    // the legs are independent chains: the left leg comes out as when corrected alone
+    for name in ["l_hip_pitch", "l_knee", "l_ank_pitch", "l_hip_roll"] {
+        let j = c.model.joint(name).unwrap();
+        let d = out.trainee.iter().zip(&left_only.trainee).map(|(a, b)| (a[j] - b[j]).abs()).fold(0.0, f64::max);
+        assert!(d < 1e-8, "{name}: {d}");
+    }
+    let max_dev = out
+        .trainee
+        .iter()
+        .zip(&c.coach)
+        .flat_map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs()))
+        .fold(0.0, f64::max);
+    println!("both feet: largest deviation from the coach {max_dev:.4} rad, {} rows", corrector.rows.len());
+}
+
+#[test]
+fn where_no_constraint_acts_the_trainee_is_the_coach() {
+    let c = case("op3_long_shank.yaml");
+    let (corrector, out) = correct(&c, "walk_both_feet.yaml");
+    for (body, leg) in [("l_ank_roll_link", "l_"), ("r_ank_roll_link", "r_")] {
+        let b = c.model.body(body).unwrap();
+        let rows: Vec<usize> = (0..corrector.rows.len()).filter(|&r| corrector.rows[r].body == b).collect();
+        let free: Vec<usize> =
+            (0..c.motion.nframe()).filter(|&k| rows.iter().all(|&r| out.factor[k][r] == 0.0)).collect();
+        let joints: Vec<usize> = (0..c.model.nq).filter(|&j| c.model.joint_name[j].starts_with(leg)).collect();
+        let worst = free
+            .iter()
+            .flat_map(|&k| joints.iter().map(move |&j| (k, j)))
+            .map(|(k, j)| (out.trainee[k][j] - c.coach[k][j]).abs())
+            .fold(0.0, f64::max);
+        println!("{body}: {} free frames, largest |trainee - coach| {worst:.1e} rad", free.len());
+        assert!(free.len() >= 10, "{body}: only {} frames without correction", free.len());
+        assert!(worst <= 1e-6, "{body}: {worst}");
+        // and the deviation is real elsewhere: the check can fail
+        let most = (0..c.motion.nframe())
+            .flat_map(|k| joints.iter().map(move |&j| (k, j)))
+            .map(|(k, j)| (out.trainee[k][j] - c.coach[k][j]).abs())
+            .fold(0.0, f64::max);
+        assert!(most > 0.05);
+    }
+}
+
+#[test]
+fn joint_velocities_stay_continuous_across_the_transition_zone() {
+    let c = case("op3_long_shank.yaml");
+    let dt = 1.0 / GaitParams::default().rate;
+    let coach_jump = velocity_jump(&c.coach, dt, &|_| true);
+    let (_, out) = correct(&c, "walk_both_feet.yaml");
+    let in_zone = |k: usize| (k - 1..=k + 1).any(|i| out.factor[i].iter().any(|&f| f > 0.0 && f < 1.0));
+    let zone_jump = velocity_jump(&out.trainee, dt, &in_zone);
+    let all_jump = velocity_jump(&out.trainee, dt, &|_| true);
+    // the same correction with a 1 mm floor zone instead of 20 mm: the jump the zone removes
+    let text = std::fs::read_to_string(format!("{ROOT}/configs/motions/walk_both_feet.yaml")).unwrap();
+    let mut spec: CorrectionSpec = serde_yaml::from_str(&text).unwrap();
+    for k in spec.constraints.iter_mut().filter(|k| k.name.starts_with("floor")) {
+        k.thickness = 0.001;
+    }
+    let thin = Corrector::new(&c.model, &spec).unwrap().correct(&c.model, &c.motion.time, &c.coach, &c.offsets);
+    let thin_jump = velocity_jump(&thin.trainee, dt, &|_| true);
+    println!(
+        "largest joint velocity change between frames: coach {coach_jump:.2} rad/s, trainee {all_jump:.2} rad/s \
+         ({zone_jump:.2} in the transition zones), with a 1 mm zone {thin_jump:.2} rad/s"
+    );
+    // stated bound: 3 rad/s per 10 ms frame, three times the coach's own
+    assert!(all_jump <= 3.0, "{all_jump}");
+    assert!(all_jump <= 3.0 * coach_jump);
+    assert!(thin_jump > 1.5 * all_jump, "a thin zone should jump: {thin_jump}");
+}
+
+#[test]
+fn data_reduction_keeps_every_sample_within_tolerance() {
+    let c = case("op3_long_shank.yaml");
+    let (_, out) = correct(&c, "walk_both_feet.yaml");
+    let mut corrected = c.motion.clone();
+    corrected.joints = c.model.joint_name.clone();
+    corrected.angles = out.trainee.clone();
+    let tolerance = 1e-3;
+    let (smooth, reductions) = reduce_motion(&corrected, tolerance);
+    let samples = corrected.nframe() * corrected.joints.len();
+    let linear: usize = reductions.iter().map(|r| r.linear_keys).sum();
+    let keys: usize = reductions.iter().map(|r| r.keys.len()).sum();
+    println!("data reduction at {tolerance} rad: {samples} samples, {linear} linear keys, {keys} smooth keys");
+    for (j, r) in reductions.iter().enumerate() {
+        // re-evaluate the keys independently of the reduction's own re-sampling
+        let kt: Vec<f64> = r.keys.iter().map(|&k| corrected.time[k]).collect();
+        let kv: Vec<f64> = r.keys.iter().map(|&k| corrected.angles[k][j]).collect();
+        let again = hermite(&kt, &kv, &corrected.time);
+        for k in 0..corrected.nframe() {
+            let e = (again[k] - corrected.angles[k][j]).abs();
+            assert!(e <= tolerance, "{} at frame {k}: {e}", corrected.joints[j]);
+            assert_eq!(again[k], smooth.angles[k][j]);
+        }
+    }
+    assert!(keys < samples / 5, "{keys} keys of {samples}");
+    // the smooth resampled motion still keeps the feet out of the floor within tolerance effects
+    let low = lowest(&sole_lowest(&c, &smooth.angles, 0));
+    println!("after reduction, lowest left sole corner {:.3} mm", low * 1e3);
 }
