@@ -145,11 +145,16 @@ fn run_hardware(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs, back
         ..LoopOptions::default()
     };
     // everything is checked before a port is opened
+    if !robot.contact_sensors.is_empty() && backend == Backend::Can {
+        bail!("the robot file declares contact sensors; they are read on Dynamixel buses only");
+    }
     let mut controller = Controller::new(model.clone(), spec)?;
     let (mut dxl, mut can) = (Vec::new(), Vec::new());
+    let mut boards = aplomb_runtime::hardware::ContactBoards::none();
     match backend {
         Backend::Dynamixel => {
-            dxl = open_dynamixel(&plans, dynamixel_configs(robot, &model, &plans, &ports, args.baud)?)?
+            dxl = open_dynamixel(&plans, dynamixel_configs(robot, &model, &plans, &ports, args.baud)?)?;
+            boards = aplomb_runtime::hardware::attach_contact_boards(robot, &plans, &mut dxl)?;
         }
         Backend::Can => {
             can = open_can(&plans, can_configs(robot, &model, &plans, &ports, args.can_bitrate, options.rate)?)?
@@ -163,16 +168,17 @@ fn run_hardware(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs, back
     std::fs::create_dir_all(&args.report).with_context(|| format!("creating {}", args.report.display()))?;
     let telemetry = args.report.join("telemetry.jsonl");
     eprintln!("running at {} Hz on {} bus(es); Ctrl-C or SIGTERM stops safely", options.rate, buses.len());
-    let stats = run_realtime(
-        &mut controller,
-        &mut buses,
-        scenario,
-        &stop,
-        &options,
-        &telemetry,
-        &mut aplomb_runtime::realtime::NoHook,
-    )?;
-    std::fs::write(args.report.join("summary.json"), serde_json::to_string_pretty(&stats)? + "\n")?;
+    let stats = run_realtime(&mut controller, &mut buses, scenario, &stop, &options, &telemetry, &mut boards)?;
+    let board_figures = boards.figures();
+    let mut summary = serde_json::to_value(&stats)?;
+    summary["contact_boards"] = serde_json::to_value(&board_figures)?;
+    std::fs::write(args.report.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
+    for b in &board_figures {
+        println!(
+            "contact board `{}`: {} reads, {} failed, {} without a new measurement, {} ticks without contacts, {} contacts on unknown channels",
+            b.name, b.reads, b.errors, b.unchanged, b.ticks_without, b.unknown_channel
+        );
+    }
     aplomb_runtime::telemetry_csv(&telemetry, &args.report.join("telemetry.csv"))?;
     println!("{stats} ({})", telemetry.display());
     if stats.records_dropped > 0 {

@@ -428,11 +428,11 @@ impl Controller {
     }
 
     /// One control tick at time `now` (s, monotonic): reads every bus, estimates from the
-    /// measured joints, solves, limits and writes the commands. `contacts`, when given and not
-    /// empty, are the measured ground contacts (world frame, or a sole's foot frame placed at
-    /// the measured pose of that foot; a sole index beyond [`ControllerSpec::soles`] is the
-    /// caller's error and the contact is left out); otherwise the stance's soles at their
-    /// measured pose make the support polygon.
+    /// measured joints, solves, limits and writes the commands. `contacts`, when given, are the
+    /// measured ground contacts, in the world frame or in a sole's foot frame (placed at the
+    /// measured pose of that foot; a sole index beyond [`ControllerSpec::soles`] is the
+    /// caller's error and the contact is left out); an empty set means no support (margin
+    /// −∞). Without them, the stance's soles at their measured pose make the support polygon.
     pub fn tick(&mut self, buses: &mut [&mut dyn Bus], contacts: Option<&ContactSet>, now: f64) -> &TickRecord {
         let started = Instant::now();
         let nq = self.model.nq;
@@ -523,7 +523,9 @@ impl Controller {
         center_of_mass(&self.model, &mut self.data);
         gravity_torques(&self.model, &self.data, &GRAVITY, &mut self.tau);
         self.polygon.clear();
-        let measured = contacts.filter(|c| !c.is_empty());
+        // measured contacts, when there is a sensor: none measured is no support (a lifted or
+        // falling robot), not a reason to trust the soles
+        let measured = contacts;
         if let Some(contacts) = measured {
             for c in contacts.as_slice() {
                 let p = Vector3::from(c.position);

@@ -4,15 +4,17 @@
 use std::collections::BTreeMap;
 
 use aplomb_description::{Backend, Robot};
+use aplomb_hal::{Contact, ContactSet};
 use aplomb_hal_can::config::{CanBusConfig, InterfaceConfig, MotorConfig};
 use aplomb_hal_can::motor::MotorModel;
 use aplomb_hal_can::transport::AnyTransport;
 use aplomb_hal_can::CanBus;
 use aplomb_hal_dynamixel::table::Model as DxlModel;
-use aplomb_hal_dynamixel::{BusConfig, Calibration, DynamixelBus, ServoConfig};
+use aplomb_hal_dynamixel::{BoardReading, BusConfig, Calibration, DynamixelBus, ServoConfig};
 use aplomb_model::Model;
 
 use crate::assemble::BusPlan;
+use crate::realtime::LoopHook;
 
 /// Why the hardware cannot be opened. Nothing has been sent to a servo when this is returned
 /// from a check; an error while opening names the bus and the port.
@@ -54,6 +56,16 @@ pub enum HardwareError {
         joint: String,
         /// The id.
         id: u16,
+    },
+    /// A foot-sensor board sits on a bus that has no servo in this robot file.
+    #[error("contact sensor `{sensor}` is on bus `{bus}`, which has no servo (buses: {known})")]
+    BoardBus {
+        /// The board.
+        sensor: String,
+        /// Its bus.
+        bus: String,
+        /// All buses.
+        known: String,
     },
     /// The bus could not be opened or set up.
     #[error("bus `{bus}` on {port}: {message}")]
@@ -215,4 +227,134 @@ pub fn open_can(plans: &[BusPlan], configs: Vec<CanBusConfig>) -> Result<Vec<Can
             })
         })
         .collect()
+}
+
+/// The foot-sensor boards of a robot, attached to their Dynamixel buses: a [`LoopHook`] that
+/// hands the controller their latest contacts every tick, each in the frame of its sole's
+/// foot (the controller places them at the measured foot pose).
+///
+/// A board whose last read failed contributes nothing that tick; when no board has a valid
+/// reading the hook reports none and the controller falls back to the soles in support.
+/// Failures are counted per board and reported by [`ContactBoards::figures`], never dropped.
+pub struct ContactBoards {
+    boards: Vec<AttachedBoard>,
+}
+
+struct AttachedBoard {
+    name: String,
+    reading: std::sync::Arc<std::sync::Mutex<BoardReading>>,
+    sole_of_channel: Vec<u16>,
+    unknown_channel: u64,
+    ticks_without: u64,
+}
+
+/// What one board did during a run.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct BoardFigures {
+    /// The board's name.
+    pub name: String,
+    /// Reads attempted (one per cycle of its bus).
+    pub reads: u64,
+    /// Reads that failed.
+    pub errors: u64,
+    /// Reads that found no new measurement (Sequence unchanged).
+    pub unchanged: u64,
+    /// Contacts on a channel the robot file does not declare (left out).
+    pub unknown_channel: u64,
+    /// Ticks at which the board had no valid reading.
+    pub ticks_without: u64,
+}
+
+/// Attaches the `contact_sensors` of `robot` to their buses (`buses[k]` is `plans[k]`): each
+/// board is pinged and its model checked.
+pub fn attach_contact_boards(
+    robot: &Robot,
+    plans: &[BusPlan],
+    buses: &mut [DynamixelBus],
+) -> Result<ContactBoards, HardwareError> {
+    let mut boards = Vec::new();
+    for sensor in &robot.contact_sensors {
+        let known = plans.iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(", ");
+        let k = plans.iter().position(|p| p.name == sensor.bus).ok_or_else(|| HardwareError::BoardBus {
+            sensor: sensor.name.clone(),
+            bus: sensor.bus.clone(),
+            known,
+        })?;
+        let reading = buses[k].attach_contact_board(sensor.id as u8).map_err(|e| HardwareError::Open {
+            bus: plans[k].name.clone(),
+            port: buses[k].link().port().to_string(),
+            message: format!("contact sensor `{}` (id {}): {e}", sensor.name, sensor.id),
+        })?;
+        let sole_of_channel = sensor
+            .soles
+            .iter()
+            .map(|name| robot.soles.iter().position(|s| s.name == *name).expect("validated when loaded") as u16)
+            .collect();
+        boards.push(AttachedBoard {
+            name: sensor.name.clone(),
+            reading,
+            sole_of_channel,
+            unknown_channel: 0,
+            ticks_without: 0,
+        });
+    }
+    Ok(ContactBoards { boards })
+}
+
+impl ContactBoards {
+    /// No board.
+    pub fn none() -> Self {
+        Self { boards: Vec::new() }
+    }
+
+    /// Number of boards.
+    pub fn len(&self) -> usize {
+        self.boards.len()
+    }
+
+    /// `true` without a board.
+    pub fn is_empty(&self) -> bool {
+        self.boards.is_empty()
+    }
+
+    /// What each board did so far.
+    pub fn figures(&self) -> Vec<BoardFigures> {
+        self.boards
+            .iter()
+            .map(|b| {
+                let r = b.reading.lock().unwrap_or_else(|e| e.into_inner());
+                BoardFigures {
+                    name: b.name.clone(),
+                    reads: r.reads,
+                    errors: r.errors,
+                    unchanged: r.unchanged,
+                    unknown_channel: b.unknown_channel,
+                    ticks_without: b.ticks_without,
+                }
+            })
+            .collect()
+    }
+}
+
+impl LoopHook for ContactBoards {
+    fn contacts(&mut self, out: &mut ContactSet, _now: f64) -> bool {
+        let mut any = false;
+        for board in &mut self.boards {
+            let reading = board.reading.lock().unwrap_or_else(|e| e.into_inner());
+            if reading.last_error.is_some() {
+                board.ticks_without += 1;
+                continue;
+            }
+            any = true;
+            for c in reading.contacts() {
+                match board.sole_of_channel.get(c.channel as usize) {
+                    Some(&sole) => {
+                        out.push(Contact { position: c.position, normal_force: c.force, sole: Some(sole) });
+                    }
+                    None => board.unknown_channel += 1,
+                }
+            }
+        }
+        any
+    }
 }

@@ -97,3 +97,68 @@ fn op3_reaches_in_double_support_with_sag_compensation() {
     assert!(with.final_error < 3e-3, "final error {}", with.final_error);
     assert!(without.final_error > with.final_error, "sag compensation must help");
 }
+
+/// A foot-sensor board reports contacts in its foot's frame; the controller places them at
+/// the measured foot pose. Here: only the left sole's corners in contact (the right foot
+/// lifted, as the board sees it), so the polygon is the left sole alone.
+#[test]
+fn contacts_in_a_foot_frame_are_placed_at_the_measured_pose_of_that_foot() {
+    use aplomb_hal::{Contact, ContactSet};
+    let (robot, model) = op3();
+    let (spec, plans) = assemble(&robot, &model, ControlParams::default()).unwrap();
+    let stance = &spec.stances[0];
+    let sim_soles = stance.soles.iter().map(|&s| (spec.soles[s].body, spec.soles[s].vertices.clone())).collect();
+    let q0 = vec![0.0; model.nq];
+    let mut sim = SimRobot::new(
+        model.clone(),
+        plans,
+        SimParams::default(),
+        |_| ServoParams::default(),
+        &q0,
+        stance.root,
+        sim_soles,
+    )
+    .unwrap();
+    let left = robot.soles.iter().position(|s| s.name == "left").unwrap();
+    let mut board = ContactSet::default();
+    for v in &spec.soles[left].vertices {
+        board.push(Contact { position: [v.x, v.y, v.z], normal_force: 3.0, sole: Some(left as u16) });
+    }
+    let mut controller = Controller::new(model.clone(), spec.clone()).unwrap();
+    let mut record = None;
+    for k in 0..4 {
+        let mut buses: Vec<&mut dyn aplomb_control::Bus> =
+            sim.buses.iter_mut().map(|b| b as &mut dyn aplomb_control::Bus).collect();
+        record = Some(controller.tick(&mut buses, Some(&board), k as f64 * DT).clone());
+        drop(buses);
+        sim.step(DT);
+    }
+    let record = record.unwrap();
+    assert!(record.measured_contacts);
+    // the expected polygon, from the simulator's own kinematics of the left foot
+    let body = spec.soles[left].body;
+    let (r, p) = (sim.data().body_rotation[body], sim.data().body_position[body]);
+    let world: Vec<[f64; 2]> = spec.soles[left]
+        .vertices
+        .iter()
+        .map(|v| {
+            let w = r * v + p;
+            [w.x, w.y]
+        })
+        .collect();
+    assert_eq!(record.support.len(), world.len(), "hull {:?}", record.support);
+    for h in &record.support {
+        let nearest =
+            world.iter().map(|w| ((w[0] - h[0]).powi(2) + (w[1] - h[1]).powi(2)).sqrt()).fold(f64::INFINITY, f64::min);
+        assert!(nearest < 1e-3, "hull vertex {h:?} is not a left-sole corner ({nearest} m away)");
+    }
+    // the CoM sits between the feet: outside the left sole alone
+    assert!(record.margin < 0.0, "margin {}", record.margin);
+
+    // a board that measures nothing: no support at all
+    let nothing = ContactSet::default();
+    let mut buses: Vec<&mut dyn aplomb_control::Bus> =
+        sim.buses.iter_mut().map(|b| b as &mut dyn aplomb_control::Bus).collect();
+    let record = controller.tick(&mut buses, Some(&nothing), 4.0 * DT);
+    assert!(record.support.is_empty() && record.margin == f64::NEG_INFINITY, "margin {}", record.margin);
+}
