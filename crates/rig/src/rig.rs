@@ -1,0 +1,210 @@
+//! [`Rig`]: the servo buses of a robot file read as joint angles, torque off.
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use aplomb_control::Bus;
+use aplomb_description::Robot;
+use aplomb_hal::{ErrorKind, ServoCommand, ServoId, ServoReading};
+use aplomb_hal_dynamixel::DynamixelBus;
+use aplomb_hal_sim::SimBus;
+use aplomb_model::Model;
+use aplomb_runtime::{assemble, hardware, BusPlan};
+
+use crate::RigError;
+
+/// Any bus a rig is read from: a simulated bus or a Dynamixel bus.
+// The variants differ in size; a rig has a handful of buses, built once.
+#[allow(clippy::large_enum_variant)]
+pub enum AnyBus {
+    /// The in-process simulated servos.
+    Sim(SimBus),
+    /// A Dynamixel Protocol 2.0 bus on a serial port.
+    Dynamixel(DynamixelBus),
+}
+
+impl Bus for AnyBus {
+    fn servo_ids(&self) -> &[ServoId] {
+        match self {
+            AnyBus::Sim(b) => Bus::servo_ids(b),
+            AnyBus::Dynamixel(b) => Bus::servo_ids(b),
+        }
+    }
+    fn read_states(&mut self, out: &mut [ServoReading]) -> Result<(), ErrorKind> {
+        match self {
+            AnyBus::Sim(b) => Bus::read_states(b, out),
+            AnyBus::Dynamixel(b) => Bus::read_states(b, out),
+        }
+    }
+    fn write_targets(&mut self, targets: &[ServoCommand]) -> Result<(), ErrorKind> {
+        match self {
+            AnyBus::Sim(b) => Bus::write_targets(b, targets),
+            AnyBus::Dynamixel(b) => Bus::write_targets(b, targets),
+        }
+    }
+    fn set_torque(&mut self, enable: bool) -> Result<(), ErrorKind> {
+        match self {
+            AnyBus::Sim(b) => Bus::set_torque(b, enable),
+            AnyBus::Dynamixel(b) => Bus::set_torque(b, enable),
+        }
+    }
+}
+
+/// How positions read from the servos are turned into angles.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Angles {
+    /// Joint angles, through the calibration of the robot file.
+    Joint,
+    /// Servo angles relative to the servo's centre (Dynamixel pulse 2048), motor side, in rad:
+    /// the calibration of the file is ignored (what calibration measures).
+    Servo,
+}
+
+/// The servos of a robot file, read as one posture (model joint order), never commanded.
+///
+/// A rig never writes a goal: it is what a person moves by hand. [`Rig::torque_off`]
+/// switches torque off on every bus and checks that each servo reports it off.
+pub struct Rig<B = AnyBus> {
+    plans: Vec<BusPlan>,
+    buses: Vec<B>,
+    readings: Vec<Vec<ServoReading>>,
+    joint_names: Vec<String>,
+}
+
+impl<B: Bus> Rig<B> {
+    /// A rig of `buses`, one per plan (same order, same servo ids).
+    pub fn new(model: &Model, plans: Vec<BusPlan>, buses: Vec<B>) -> Self {
+        assert_eq!(plans.len(), buses.len(), "Rig::new: one bus per plan");
+        let readings = plans.iter().map(|p| vec![Err(ErrorKind::NoResponse); p.ids.len()]).collect();
+        Self { plans, buses, readings, joint_names: model.joint_name.clone() }
+    }
+
+    /// The bus layout.
+    pub fn plans(&self) -> &[BusPlan] {
+        &self.plans
+    }
+
+    /// The buses, in plan order.
+    pub fn buses_mut(&mut self) -> &mut [B] {
+        &mut self.buses
+    }
+
+    /// Switches torque off on every bus, then reads once and checks every servo reports it
+    /// off; the error names the first servo that still holds.
+    pub fn torque_off(&mut self) -> Result<(), RigError> {
+        for (plan, bus) in self.plans.iter().zip(&mut self.buses) {
+            bus.set_torque(false).map_err(|kind| RigError::Bus { bus: plan.name.clone(), kind })?;
+        }
+        self.read_all()?;
+        for (b, plan) in self.plans.iter().enumerate() {
+            for (slot, reading) in self.readings[b].iter().enumerate() {
+                if matches!(reading, Ok(state) if state.torque_enabled) {
+                    return Err(RigError::TorqueOn {
+                        joint: self.joint_names[plan.joints[slot]].clone(),
+                        bus: plan.name.clone(),
+                        id: plan.ids[slot],
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn read_all(&mut self) -> Result<(), RigError> {
+        for (b, (plan, bus)) in self.plans.iter().zip(&mut self.buses).enumerate() {
+            bus.read_states(&mut self.readings[b]).map_err(|kind| RigError::Bus { bus: plan.name.clone(), kind })?;
+        }
+        Ok(())
+    }
+
+    /// One group read per bus; `q[j]` is joint `j`'s position (nq). A servo that did not
+    /// answer fails the read, naming its joint, bus and id. Does not allocate on success.
+    pub fn read(&mut self, q: &mut [f64]) -> Result<(), RigError> {
+        self.read_all()?;
+        for (b, plan) in self.plans.iter().enumerate() {
+            for (slot, reading) in self.readings[b].iter().enumerate() {
+                let j = plan.joints[slot];
+                match reading {
+                    Ok(state) => q[j] = state.position,
+                    Err(kind) => {
+                        return Err(RigError::Servo {
+                            joint: self.joint_names[j].clone(),
+                            bus: plan.name.clone(),
+                            id: plan.ids[slot],
+                            kind: *kind,
+                        })
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `robot` with every servo's calibration neutral (zero offset 0, direction +1, gear ratio 1):
+/// its buses then report servo angles.
+pub fn neutral(robot: &Robot) -> Robot {
+    let mut robot = robot.clone();
+    for servo in robot.servos.values_mut() {
+        servo.zero_offset = 0.0;
+        servo.direction = 1;
+        servo.gear_ratio = 1.0;
+    }
+    robot
+}
+
+/// The Dynamixel buses of `robot` on `ports` (bus name → serial port) at `baud`, torque off,
+/// reading `angles`. Opening pings every servo and checks its model.
+pub fn open_dynamixel(
+    robot: &Robot,
+    model: &Model,
+    ports: &BTreeMap<String, String>,
+    baud: u32,
+    angles: Angles,
+) -> Result<Rig<AnyBus>, RigError> {
+    let (_, plans) = assemble(robot, model, Default::default())?;
+    let source = match angles {
+        Angles::Joint => robot.clone(),
+        Angles::Servo => neutral(robot),
+    };
+    let mut configs = hardware::dynamixel_configs(&source, model, &plans, ports, baud)?;
+    for config in &mut configs {
+        // not a fast loop: a loaded machine or a slow adapter must not fail the calibration
+        config.reply_timeout = Duration::from_millis(20);
+    }
+    let buses = hardware::open_dynamixel(&plans, configs)?;
+    let mut rig = Rig::new(model, plans, buses.into_iter().map(AnyBus::Dynamixel).collect());
+    rig.torque_off()?;
+    Ok(rig)
+}
+
+/// Simulated servos for `robot` at posture `q0` (nq), torque off; move them with
+/// [`Rig::place`].
+pub fn open_sim(robot: &Robot, model: &Model, q0: &[f64]) -> Result<Rig<AnyBus>, RigError> {
+    let (_, plans) = assemble(robot, model, Default::default())?;
+    let mut buses = Vec::new();
+    for plan in &plans {
+        let mut bus = SimBus::uniform(Default::default(), &plan.ids, Default::default())
+            .map_err(|e| RigError::Sim(e.to_string()))?;
+        for (slot, &j) in plan.joints.iter().enumerate() {
+            bus.place(slot, q0[j]);
+        }
+        buses.push(AnyBus::Sim(bus));
+    }
+    let mut rig = Rig::new(model, plans, buses);
+    rig.torque_off()?;
+    Ok(rig)
+}
+
+impl Rig<AnyBus> {
+    /// Moves the simulated servos to `q` (nq) as a hand would; Dynamixel buses are left alone.
+    pub fn place(&mut self, q: &[f64]) {
+        for (plan, bus) in self.plans.iter().zip(&mut self.buses) {
+            if let AnyBus::Sim(bus) = bus {
+                for (slot, &j) in plan.joints.iter().enumerate() {
+                    bus.place(slot, q[j]);
+                }
+            }
+        }
+    }
+}
