@@ -20,6 +20,11 @@
 //!   [`rig::open_sim`] open them with torque off and check it is off.
 //! - [`calibrate`] — zero offsets from a reference posture ([`CalibrationPlan`]), range capture
 //!   ([`RangeCapture`]), limits with a margin, [`write_calibration`] with a `.bak` copy.
+//! - [`follow`] — leader–follower retargeting: [`follow::Retarget`] (leader forward
+//!   kinematics, scaled by the arm-length ratio), [`follow::follow_sim`] on a simulated
+//!   follower, [`follow::LeaderHook`] for the real-time loop; latency and tracking figures.
+//! - [`record`] — by-hand recording: median poses clamped into the limits, saved to the pose
+//!   library of `aplomb-teleop`, optionally as a timed sequence.
 //! - [`edit`] — the comment-preserving editor of `servos:` fields and joint `limits`.
 //!
 //! # Example
@@ -61,6 +66,8 @@
 
 pub mod calibrate;
 pub mod edit;
+pub mod follow;
+pub mod record;
 pub mod rig;
 
 use std::path::PathBuf;
@@ -126,6 +133,12 @@ pub enum RigError {
         /// The I/O error.
         source: std::io::Error,
     },
+    /// The pose library cannot be read, validated or written.
+    #[error("pose library: {0}")]
+    Library(String),
+    /// A leader–follower set-up that cannot work.
+    #[error("follow: {0}")]
+    Follow(String),
     /// A calibration result that does not hold.
     #[error("calibration: {0}")]
     Calibration(String),

@@ -1,0 +1,99 @@
+//! By-hand recording: poses read from a rig with torque off, saved to the pose library.
+//!
+//! Each pose is the median of a few reads (one spike of a servo does not make the pose),
+//! clamped into the joint limits of the robot file (calibrated limits sit a margin inside the
+//! range the hand can reach), and saved under its name; the poses of one recording can also be
+//! saved as a sequence whose step durations are the times between the captures.
+
+use std::path::Path;
+use std::time::Duration;
+
+use aplomb_control::Bus;
+use aplomb_model::Model;
+use aplomb_teleop::library::{Pose, PoseLibrary, SequenceStep};
+
+use crate::rig::Rig;
+use crate::RigError;
+
+/// One captured pose.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Captured {
+    /// Its name in the library.
+    pub name: String,
+    /// Joint name → angle, rad.
+    pub pose: Pose,
+    /// Joints that were outside their limits and were clamped onto them, with the angle read.
+    pub clamped: Vec<(String, f64)>,
+    /// When it was captured, s from the start of the recording.
+    pub at: f64,
+}
+
+/// Reads the rig `samples` times, `period` apart, and returns the median joint angles (nq,
+/// rad).
+pub fn median_posture<B: Bus>(
+    rig: &mut Rig<B>,
+    nq: usize,
+    samples: usize,
+    period: Duration,
+) -> Result<Vec<f64>, RigError> {
+    crate::calibrate::capture_reference(rig, nq, samples, period)
+}
+
+/// The pose of posture `q` (nq, rad) in `model`, clamped into the joint limits; the clamped
+/// joints are listed with the angle read.
+pub fn pose_of(model: &Model, q: &[f64]) -> (Pose, Vec<(String, f64)>) {
+    let mut pose = Pose::new();
+    let mut clamped = Vec::new();
+    for (j, name) in model.joint_name.iter().enumerate() {
+        let [lo, hi] = model.joint_limits[j];
+        let x = q[j].clamp(lo, hi);
+        if x != q[j] {
+            clamped.push((name.clone(), q[j]));
+        }
+        pose.insert(name.clone(), x);
+    }
+    (pose, clamped)
+}
+
+/// Reads one pose from the rig (median of `samples` reads) named `name`, captured at `at` s.
+pub fn capture<B: Bus>(
+    rig: &mut Rig<B>,
+    model: &Model,
+    name: &str,
+    at: f64,
+    samples: usize,
+) -> Result<Captured, RigError> {
+    let q = median_posture(rig, model.nq, samples, Duration::from_millis(5))?;
+    let (pose, clamped) = pose_of(model, &q);
+    Ok(Captured { name: name.to_string(), pose, clamped, at })
+}
+
+/// Adds `captured` to the library at `path` (created when missing), and with `sequence` a
+/// sequence of them whose step durations are the times between captures (the first step
+/// takes `first_step` s). The library is validated against `model` before it is saved.
+pub fn save_to_library(
+    path: &Path,
+    model: &Model,
+    captured: &[Captured],
+    sequence: Option<&str>,
+    first_step: f64,
+) -> Result<PoseLibrary, RigError> {
+    let library_error = |e: aplomb_teleop::library::LibraryError| RigError::Library(e.to_string());
+    let mut library = PoseLibrary::load(path).map_err(library_error)?;
+    for c in captured {
+        library.insert_pose(c.name.clone(), c.pose.clone());
+    }
+    if let Some(name) = sequence {
+        let mut steps = Vec::with_capacity(captured.len());
+        let mut previous = None;
+        for c in captured {
+            let duration = previous.map_or(first_step, |p: f64| (c.at - p).max(1e-3));
+            steps.push(SequenceStep { pose: c.name.clone(), duration });
+            previous = Some(c.at);
+        }
+        library.sequences.insert(name.to_string(), steps);
+    }
+    library.validate_file(model, &path.display().to_string()).map_err(library_error)?;
+    library.save(path).map_err(library_error)?;
+    Ok(library)
+}
