@@ -25,6 +25,7 @@ fn twenty_servos_on_two_emulated_buses_faults_and_a_sigterm() {
     let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let mut child = Command::new(env!("CARGO_BIN_EXE_aplomb"))
         .args(["run", "configs/op3.yaml", "--backend", "dynamixel", "--rate", "200", "--duration", "10"])
+        .args(["--budget-ms", "4"])
         .args(["--port", &format!("upper={}", upper.path()), "--port", &format!("legs={}", legs.path())])
         .args(["--report", dir.to_str().unwrap()])
         .current_dir(&repo)
@@ -62,6 +63,7 @@ fn twenty_servos_on_two_emulated_buses_faults_and_a_sigterm() {
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["ended_by"], "stop signal");
+    assert_eq!(summary["budget"].as_f64(), Some(0.004), "the configured tick budget");
     assert_eq!(summary["final_mode"], "torque-off");
     assert_eq!(summary["records_dropped"], 0);
     let ticks = summary["ticks"].as_u64().unwrap();

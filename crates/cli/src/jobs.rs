@@ -99,6 +99,9 @@ pub struct RunArgs {
     /// Control rate in Hz for hardware backends (default: the scenario's, else 200).
     #[arg(long)]
     rate: Option<f64>,
+    /// Compute-time budget of one tick in ms, for the overrun count (default: the period).
+    #[arg(long)]
+    budget_ms: Option<f64>,
 }
 
 /// Runs a robot file with a scenario.
@@ -142,8 +145,12 @@ fn run_hardware(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs, back
     let options = LoopOptions {
         rate: args.rate.or(scenario.map(|s| s.rate)).unwrap_or(200.0),
         duration: args.duration.or(scenario.map(|s| s.duration)),
+        budget: args.budget_ms.map(|ms| ms * 1e-3),
         ..LoopOptions::default()
     };
+    if let Some(ms) = args.budget_ms.filter(|ms| !(ms.is_finite() && *ms > 0.0)) {
+        bail!("--budget-ms {ms}: expected a positive number of milliseconds");
+    }
     // everything is checked before a port is opened
     if !robot.contact_sensors.is_empty() && backend == Backend::Can {
         bail!("the robot file declares contact sensors; they are read on Dynamixel buses only");

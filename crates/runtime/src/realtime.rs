@@ -38,7 +38,9 @@ pub struct LoopStats {
     pub ticks: u64,
     /// Deadlines skipped because a tick started more than a period late.
     pub skipped: u64,
-    /// Ticks whose compute time exceeded the period.
+    /// Tick compute-time budget, s (the period unless configured).
+    pub budget: f64,
+    /// Ticks whose compute time exceeded the budget.
     pub overruns: u64,
     /// Tick compute time, s: p50, p99, max.
     pub compute: [f64; 3],
@@ -62,8 +64,12 @@ impl std::fmt::Display for LoopStats {
         writeln!(f, "final mode    {}", self.final_mode)?;
         writeln!(
             f,
-            "ticks         {} at {} Hz, {} skipped, {} overruns",
-            self.ticks, self.rate, self.skipped, self.overruns
+            "ticks         {} at {} Hz, {} skipped, {} over the {:.0} µs budget",
+            self.ticks,
+            self.rate,
+            self.skipped,
+            self.overruns,
+            self.budget * 1e6
         )?;
         for (name, [p50, p99, max]) in [("tick compute", self.compute), ("start jitter", self.jitter)] {
             writeln!(f, "{name:13} p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs", us(p50), us(p99), us(max))?;
@@ -83,11 +89,14 @@ pub struct LoopOptions {
     pub stop_grace: f64,
     /// Telemetry records in the pool.
     pub pool: usize,
+    /// Compute-time budget of one tick, s; a tick over it counts as an overrun. `None`: the
+    /// period.
+    pub budget: Option<f64>,
 }
 
 impl Default for LoopOptions {
     fn default() -> Self {
-        Self { rate: 200.0, duration: None, stop_grace: 5.0, pool: 4096 }
+        Self { rate: 200.0, duration: None, stop_grace: 5.0, pool: 4096, budget: None }
     }
 }
 
@@ -198,7 +207,8 @@ pub fn run_realtime(
     let capacity = options.duration.map_or(1 << 16, |d| (d * options.rate) as usize + 16);
     let mut compute = Vec::with_capacity(capacity);
     let mut lateness = Vec::with_capacity(capacity);
-    let mut stats = LoopStats { rate: options.rate, ..Default::default() };
+    let budget = options.budget.unwrap_or(period);
+    let mut stats = LoopStats { rate: options.rate, budget, ..Default::default() };
     let start = Instant::now();
     let mut deadline = 0.0f64;
     let mut stop_asked: Option<f64> = None;
@@ -254,7 +264,7 @@ pub fn run_realtime(
             Err(_) => stats.records_dropped += 1,
         }
         compute.push(elapsed);
-        if elapsed > period {
+        if elapsed > budget {
             stats.overruns += 1;
         }
         stats.ticks += 1;
