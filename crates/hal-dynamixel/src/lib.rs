@@ -17,6 +17,8 @@
 //! - [`Link`]: packet-level transactions — ping, broadcast ping, read, write, reboot, Sync
 //!   Write, Sync Read and Fast Sync Read with per-servo outcomes.
 //! - [`DynamixelBus`]: the `ServoBus` of one bus; [`MultiBus`]: several at once.
+//! - [`contact_board`]: a foot-sensor board on the bus (its register map; read after the
+//!   servos in every cycle when attached).
 //! - [`emulator`]: X-series servos behind a pty, with fault injection and a pluggable plant;
 //!   the `aplomb-dxl-emulator` binary serves it to other processes.
 //!

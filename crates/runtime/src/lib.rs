@@ -8,8 +8,10 @@
 //!   [`write_report`] writes its summary, lossless telemetry and plots.
 //! - [`regress`] — every scenario of a folder, in parallel, sharded, merged.
 //! - [`realtime`] — the fixed-rate loop for hardware: deadlines, skipped ticks, jitter and
-//!   compute statistics, lossless telemetry off the hot path, the safe stop on signals;
-//!   [`hardware`] opens the Dynamixel buses of a robot file.
+//!   compute statistics against a tick budget, lossless telemetry off the hot path, the safe
+//!   stop on signals, and a [`realtime::LoopHook`] around each tick for what comes from
+//!   outside the loop (teleoperation commands, measured contacts); [`hardware`] opens the
+//!   Dynamixel and CAN buses of a robot file and attaches its foot-sensor boards.
 //!
 //! It is where files, clocks and threads meet the synchronous [`aplomb_control::Controller`].
 //! It is not the controller (`aplomb-control`), not a backend (the `aplomb-hal-*` crates) and
