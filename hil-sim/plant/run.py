@@ -19,6 +19,7 @@ import math
 import os
 import pathlib
 import re
+import shutil
 import queue
 import subprocess
 import threading
@@ -108,6 +109,9 @@ class RunResult:
     plant_requests: int
     zero_requests: int
     settle_error: float
+    sole_pose0: list
+    sole_names: list
+    attempts: int = 1
 
 
 def _supports_contact_sensors(aplomb: pathlib.Path, emulator: pathlib.Path, variant: pathlib.Path) -> bool:
@@ -126,8 +130,23 @@ def _pump(stream, lines: queue.Queue) -> None:
     lines.put("")
 
 
-def run(config: RunConfig) -> RunResult:
+def run(config: RunConfig, attempts: int = 3) -> RunResult:
+    """Runs the scenario; retries (fresh emulator and plant) when the controller gave up at
+    start-up because a servo missed its 5 ms reply timeout on this loaded machine (the error
+    `servo N did not answer` before any tick), at most `attempts` times."""
+    for attempt in range(1, attempts + 1):
+        result = _run_once(config)
+        log = (config.out / "aplomb.log").read_text()
+        if result.telemetry or "did not answer" not in log or attempt == attempts:
+            result.attempts = attempt
+            return result
+    raise AssertionError("unreachable")
+
+
+def _run_once(config: RunConfig) -> RunResult:
     out = config.out
+    if (out / "aplomb").exists():
+        shutil.rmtree(out / "aplomb")
     out.mkdir(parents=True, exist_ok=True)
     robot = RobotFile.read(config.robot)
     variant = out / "robot.yaml"
@@ -201,7 +220,7 @@ def run(config: RunConfig) -> RunResult:
             reply = {"outputs": plant.outputs(), "contacts": plant.contacts_reply()}
             emulator.stdin.write(json.dumps(reply) + "\n")
             emulator.stdin.flush()
-            if dt > 0.0:
+            if dt > 0.0 or not truth:
                 state = plant.truth()
                 state["time"] -= settled_time
                 state["fallen"] = fall.update(state["time"], state["tilt"], state["height"])
@@ -220,7 +239,9 @@ def run(config: RunConfig) -> RunResult:
         emulator_log.close()
         aplomb_log.close()
     telemetry_path = out / "aplomb" / "telemetry.jsonl"
-    telemetry = [json.loads(l) for l in telemetry_path.read_text().splitlines()] if telemetry_path.exists() else []
+    telemetry = []
+    if telemetry_path.exists():
+        telemetry = [json.loads(line) for line in telemetry_path.read_text().splitlines()]
     summary_path = out / "aplomb" / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     return RunResult(
@@ -234,6 +255,8 @@ def run(config: RunConfig) -> RunResult:
         plant_requests=requests,
         zero_requests=zero_requests,
         settle_error=settle_error,
+        sole_pose0=plant.sole_pose0,
+        sole_names=plant.sole_names,
     )
 
 

@@ -1,0 +1,262 @@
+"""Hardware-in-the-loop on MuJoCo: the unmodified `aplomb run --backend dynamixel` drives the
+Dynamixel emulator in lock-step with MuJoCo (plant/), on the OP3 of configs/op3.yaml with every
+servo on one bus and the foot-sensor board, at 100 Hz with `--lockstep 0.01`.
+
+Run with `-s` to see the figures (from hil-sim/):
+
+    .venv/bin/python -m pytest -s tests/test_mujoco_hil.py
+
+Each run writes its folder (robot variant, aplomb's MJCF, MuJoCo truth log, the controller's
+report folder, report.json and margin.svg) under $HILSIM_REPORTS (default: pytest's tmp dir).
+
+What is not met with this build is marked `xfail(strict=True)` with the measured reason, so the
+suite stays green while the cause is on the Rust side, and turns red (XPASS) once it is fixed.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import pathlib
+
+import pytest
+
+from conftest import cargo_bin
+from plant import report as rep
+from plant import run as hil
+
+PATHS = hil.default_paths()
+SCENARIOS = PATHS["scenarios"]
+MARGIN_TOLERANCE = 0.003  # m
+HAND_TOLERANCE = 0.005  # m
+# reach.yaml: (label, controller time at the end of the hold, effector)
+REACH_CHECKPOINTS = [
+    ("both feet, front", 4.45, "l_hand"),
+    ("both feet, left", 6.95, "l_hand"),
+    ("both feet, right", 9.45, "r_hand"),
+    ("right foot, front", 14.95, "l_hand"),
+    ("right foot, left", 17.45, "l_hand"),
+    ("right foot, right", 19.95, "r_hand"),
+]
+# lean sweep: CoM target x in m (controller frame); the ankle axis is at x = -0.024 m, the CoM
+# at z = 0.274 m and the ankle at z = 0.0305 m at rest, the toes at x = 0.0635 m
+LEAN_TARGETS = [0.030, 0.040, 0.046, 0.052, 0.060]
+ANKLE_X, ANKLE_Z, COM_Z = -0.024, 0.0305, 0.274
+
+
+def lean_angle(x: float) -> float:
+    return math.degrees(math.atan2(x - ANKLE_X, COM_Z - ANKLE_Z))
+
+
+@pytest.fixture(scope="session")
+def binaries():
+    return cargo_bin("aplomb", "aplomb-cli"), cargo_bin("aplomb-dxl-emulator", "aplomb-hal-dynamixel")
+
+
+@pytest.fixture(scope="session")
+def reports_dir(tmp_path_factory) -> pathlib.Path:
+    root = os.environ.get("HILSIM_REPORTS")
+    return pathlib.Path(root) if root else tmp_path_factory.mktemp("hil")
+
+
+def scenario_copy(folder: pathlib.Path, name: str, replace: dict[str, str]) -> pathlib.Path:
+    """A copy of scenarios/NAME with text replaced (a flag flipped, a target moved)."""
+    text = (SCENARIOS / name).read_text()
+    for old, new in replace.items():
+        assert old in text, f"{name}: `{old}` not found"
+        text = text.replace(old, new)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / name
+    path.write_text(text)
+    return path
+
+
+def run_scenario(binaries, reports_dir, tag: str, scenario: pathlib.Path, checkpoints=()) -> dict:
+    aplomb, emulator = binaries
+    config = hil.RunConfig(
+        scenario=scenario, out=reports_dir / tag, aplomb=aplomb, emulator=emulator, robot=PATHS["robot"]
+    )
+    report = rep.run_and_report(config, checkpoints)
+    result = report["result"]
+    assert result.telemetry, f"{tag}: the controller wrote no telemetry; see {config.out / 'aplomb.log'}"
+    print(f"\n[{tag}] {config.out}")
+    m = report["margins"]
+    fall = report["fall"]
+    print(
+        f"  ticks {report['ticks']} (skipped {report['controller']['skipped']}, overruns "
+        f"{report['controller']['overruns']}, read-error ticks {report['ticks_with_read_errors']}), "
+        f"alignment {report['alignment_pulses']:.2f} pulse (offset {report['alignment_offset']}), "
+        f"measured contacts used: {report['measured_contacts_used']}"
+    )
+    print(
+        f"  min margin MuJoCo {m['min_mujoco'] * 1e3:.1f} mm, aplomb {m['min_aplomb'] * 1e3:.1f} mm, "
+        f"largest difference {m['max_difference'] * 1e3:.1f} mm; fall: {fall['reason'] or 'none'}"
+        + (f" at {fall['time']:.2f} s" if fall["time"] is not None else "")
+    )
+    for h in report["hand"]:
+        if h["error_world"] is not None:
+            print(
+                f"  {h['label']:18} {h['effector']}: MuJoCo {h['error_world'] * 1e3:5.1f} mm (world), "
+                f"{h['error_root_foot'] * 1e3:5.1f} mm (stance-foot frame), aplomb {h['error_aplomb'] * 1e3:5.1f} mm"
+            )
+    return report
+
+
+def assert_aligned(report):
+    # the pairing of ticks with MuJoCo states is right: measured joints = MuJoCo's ± 1 pulse
+    assert report["alignment_pulses"] <= 1.0, report["alignment_pulses"]
+
+
+# -- standing ----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="session")
+def stand(binaries, reports_dir):
+    return run_scenario(binaries, reports_dir, "stand", SCENARIOS / "stand.yaml")
+
+
+def test_standing_10_s_on_both_feet(stand):
+    assert_aligned(stand)
+    assert stand["fall"]["time"] is None, stand["fall"]
+    assert stand["margins"]["ticks"] >= 900  # 10 s at 100 Hz, less the skipped ticks
+    assert stand["margins"]["max_difference"] <= MARGIN_TOLERANCE, stand["margins"]
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="double-support sag compensation takes the whole robot's gravity torques on the root "
+    "(right) leg (the tree is rooted there), so it over-drives that leg: the feet rock in "
+    "MuJoCo (contacts 4 → 1–2 per foot), the measured-contact margin jumps, and MuJoCo's margin "
+    "goes negative (≈ −12 mm) while aplomb's differs from it by up to ≈ 50 mm",
+)
+def test_standing_with_sag_compensation(binaries, reports_dir):
+    scenario = scenario_copy(reports_dir / "scenarios", "stand.yaml", {"sag_compensation: false": "sag_compensation: true"})
+    report = run_scenario(binaries, reports_dir, "stand-sag", scenario)
+    assert report["fall"]["time"] is None
+    assert report["margins"]["max_difference"] <= MARGIN_TOLERANCE, report["margins"]
+
+
+# -- reaching ----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="session")
+def reach(binaries, reports_dir):
+    return run_scenario(binaries, reports_dir, "reach", SCENARIOS / "reach.yaml", REACH_CHECKPOINTS)
+
+
+@pytest.fixture(scope="session")
+def reach_without_sag(binaries, reports_dir):
+    scenario = scenario_copy(
+        reports_dir / "scenarios-nosag", "reach.yaml", {"sag_compensation: true": "sag_compensation: false"}
+    )
+    return run_scenario(binaries, reports_dir, "reach-nosag", scenario, REACH_CHECKPOINTS)
+
+
+def hand_table(reach, reach_without_sag):
+    print("\n  final hand error in MuJoCo (world frame), with / without sag compensation:")
+    for a, b in zip(reach["hand"], reach_without_sag["hand"]):
+        mm = lambda e: "  -  " if e is None else f"{e * 1e3:5.1f}"  # noqa: E731
+        print(f"    {a['label']:18} {mm(a['error_world'])} mm / {mm(b['error_world'])} mm")
+
+
+def test_reaching_without_sag_compensation(reach, reach_without_sag):
+    hand_table(reach, reach_without_sag)
+    report = reach_without_sag
+    assert_aligned(report)
+    assert report["fall"]["time"] is None, report["fall"]
+    hands = {h["label"]: h for h in report["hand"]}
+    for label, h in hands.items():
+        assert h["error_world"] is not None, label
+        # aplomb's own estimate of its hand (from the measured joints) is MuJoCo's hand
+        assert abs(h["error_root_foot"] - h["error_aplomb"]) <= 0.001, h
+        if label.startswith("both feet"):
+            assert h["error_world"] <= HAND_TOLERANCE, h
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="with sag compensation on, the double-support phase falls in MuJoCo (≈ 2.3 s: the "
+    "over-driven root leg rocks the feet, the measured-contact margin jumps, the balance guard "
+    "chatters), so no one-foot checkpoint is reached upright",
+)
+def test_reaching_with_sag_compensation_does_not_fall_and_ends_within_5_mm(reach, reach_without_sag):
+    hand_table(reach, reach_without_sag)
+    assert_aligned(reach)
+    assert reach["fall"]["time"] is None, reach["fall"]
+    errors = {h["label"]: h["error_world"] for h in reach["hand"]}
+    assert all(e is not None and e <= HAND_TOLERANCE for e in errors.values()), errors
+
+
+# -- the reach above the CoM, guard off and on ---------------------------------------------
+
+
+@pytest.fixture(scope="session")
+def over_com(binaries, reports_dir):
+    off = run_scenario(binaries, reports_dir, "reach-over-com-guard-off", SCENARIOS / "reach_over_com.yaml")
+    scenario = scenario_copy(
+        reports_dir / "scenarios-guard", "reach_over_com.yaml", {"balance_guard: false": "balance_guard: true"}
+    )
+    on = run_scenario(binaries, reports_dir, "reach-over-com-guard-on", scenario)
+    return off, on
+
+
+def test_reach_above_com_without_the_guard_falls(over_com):
+    off, _ = over_com
+    assert_aligned(off)
+    assert not off["guard_engaged"]
+    assert off["fall"]["time"] is not None, off["fall"]
+    # a real fall: the CoM leaves the contacts in MuJoCo, not only a bend of the trunk
+    assert off["margins_active"]["min_mujoco"] < 0.0, off["margins_active"]
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="with the guard on (eq. 17) the CoM stays within ≈ 10 mm of the middle of the feet "
+    "while the reach bends the trunk sideways in the CoM's null space (tilt 30° at ≈ 3.5 s, 50° "
+    "at ≈ 4 s); the feet then roll (contacts 4 → 2), aplomb's estimate cannot see the roll "
+    "(≈ 20 mm margin when MuJoCo's is −3 mm) and the guard engages only when the robot is "
+    "already falling",
+)
+def test_reach_above_com_with_the_guard_stands(over_com):
+    _, on = over_com
+    assert_aligned(on)
+    assert on["guard_engaged"]
+    assert on["fall"]["time"] is None, on["fall"]
+
+
+# -- lean sweep --------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="session")
+def lean_sweep(binaries, reports_dir):
+    runs = []
+    for x in LEAN_TARGETS:
+        scenario = scenario_copy(
+            reports_dir / f"scenarios-lean-{x:.3f}", "lean.yaml", {"target: [0.050, 0.0]": f"target: [{x:.3f}, 0.0]"}
+        )
+        runs.append((x, run_scenario(binaries, reports_dir, f"lean-{x:.3f}", scenario)))
+    return runs
+
+
+def test_lean_sweep_negative_margin_predicts_the_falls(lean_sweep):
+    table = {"TP": 0, "FP": 0, "FN": 0, "TN": 0}
+    print("\n  CoM target x (m)  lean (°)  CoM x reached, aplomb (m)  aplomb margin < 0 (s)  predicted  MuJoCo")
+    for x, report in lean_sweep:
+        assert_aligned(report)
+        result = report["result"]
+        fall_time = report["fall"]["time"]
+        reached = max(
+            r["com"][0]
+            for r, s in zip(result.telemetry, result.truth)
+            if r["mode"] in rep.ACTIVE and (fall_time is None or s["time"] < fall_time)
+        )
+        predicted = report["negative_margin_s"] >= 0.02 - 1e-9
+        fell = report["fall"]["time"] is not None
+        table[("T" if predicted == fell else "F") + ("P" if predicted else "N")] += 1
+        print(
+            f"  {x:16.3f}  {lean_angle(x):8.1f}  {reached:25.3f}  {report['negative_margin_s']:21.2f}  "
+            f"{'fall' if predicted else 'stand':9}  {report['fall']['reason'] or 'stands'}"
+        )
+    print(f"  confusion: {table}")
+    assert table["TP"] >= 1 and table["TN"] >= 1, f"the sweep does not straddle the tipping point: {table}"
+    assert table["FP"] == 0 and table["FN"] == 0, table
