@@ -38,6 +38,12 @@ REACH_CHECKPOINTS = [
     ("right foot, left", 17.45, "l_hand"),
     ("right foot, right", 19.95, "r_hand"),
 ]
+# reach_one_foot.yaml
+ONE_FOOT_CHECKPOINTS = [
+    ("right foot, front", 4.95, "l_hand"),
+    ("right foot, left", 7.45, "l_hand"),
+    ("right foot, right", 9.95, "r_hand"),
+]
 # lean sweep: CoM target x in m (controller frame); the ankle axis is at x = -0.024 m, the CoM
 # at z = 0.274 m and the ankle at z = 0.0305 m at rest, the toes at x = 0.0635 m
 LEAN_TARGETS = [0.030, 0.040, 0.046, 0.052, 0.060]
@@ -76,7 +82,7 @@ def run_scenario(binaries, reports_dir, tag: str, scenario: pathlib.Path, checkp
     config = hil.RunConfig(
         scenario=scenario, out=reports_dir / tag, aplomb=aplomb, emulator=emulator, robot=PATHS["robot"]
     )
-    report = rep.run_and_report(config, checkpoints)
+    report = rep.run_and_report(config, checkpoints, f"{tag}: MuJoCo's contact margin and aplomb's estimate")
     result = report["result"]
     assert result.telemetry, f"{tag}: the controller wrote no telemetry; see {config.out / 'aplomb.log'}"
     print(f"\n[{tag}] {config.out}")
@@ -127,7 +133,7 @@ def test_standing_10_s_on_both_feet(stand):
     reason="double-support sag compensation takes the whole robot's gravity torques on the root "
     "(right) leg (the tree is rooted there), so it over-drives that leg: the feet rock in "
     "MuJoCo (contacts 4 → 1–2 per foot), the measured-contact margin jumps, and MuJoCo's margin "
-    "goes negative (≈ −12 mm) while aplomb's differs from it by up to ≈ 50 mm",
+    "goes negative (≈ −20 mm) while aplomb's differs from it by up to ≈ 46–58 mm",
 )
 def test_standing_with_sag_compensation(binaries, reports_dir):
     scenario = scenario_copy(reports_dir / "scenarios", "stand.yaml", {"sag_compensation: false": "sag_compensation: true"})
@@ -185,6 +191,30 @@ def test_reaching_with_sag_compensation_does_not_fall_and_ends_within_5_mm(reach
     assert reach["fall"]["time"] is None, reach["fall"]
     errors = {h["label"]: h["error_world"] for h in reach["hand"]}
     assert all(e is not None and e <= HAND_TOLERANCE for e in errors.values()), errors
+
+
+@pytest.fixture(scope="session")
+def one_foot(binaries, reports_dir):
+    with_sag = run_scenario(binaries, reports_dir, "reach-one-foot", SCENARIOS / "reach_one_foot.yaml", ONE_FOOT_CHECKPOINTS)
+    scenario = scenario_copy(
+        reports_dir / "scenarios-one-foot-nosag", "reach_one_foot.yaml", {"sag_compensation: true": "sag_compensation: false"}
+    )
+    without = run_scenario(binaries, reports_dir, "reach-one-foot-nosag", scenario, ONE_FOOT_CHECKPOINTS)
+    return with_sag, without
+
+
+def test_reaching_on_one_foot_with_sag_compensation_ends_within_5_mm(one_foot):
+    with_sag, without = one_foot
+    hand_table(with_sag, without)
+    for report in (with_sag, without):
+        assert_aligned(report)
+        assert report["fall"]["time"] is None, report["fall"]
+        assert len([h for h in report["hand"] if h["error_world"] is not None]) == 3
+    for h in with_sag["hand"]:
+        assert h["error_world"] <= HAND_TOLERANCE, h
+    # sag compensation is what closes the gap: without it the same reaches miss by more
+    worst = lambda r: max(h["error_world"] for h in r["hand"])  # noqa: E731
+    assert worst(without) > worst(with_sag) + 0.002, (worst(without), worst(with_sag))
 
 
 # -- the reach above the CoM, guard off and on ---------------------------------------------
@@ -245,9 +275,10 @@ def test_lean_sweep_negative_margin_predicts_the_falls(lean_sweep):
         assert_aligned(report)
         result = report["result"]
         fall_time = report["fall"]["time"]
+        aligned = rep.Aligned.of(result.telemetry, result.truth)
         reached = max(
             r["com"][0]
-            for r, s in zip(result.telemetry, result.truth)
+            for r, s in zip(aligned.telemetry, aligned.truth)
             if r["mode"] in rep.ACTIVE and (fall_time is None or s["time"] < fall_time)
         )
         predicted = report["negative_margin_s"] >= 0.02 - 1e-9
@@ -258,5 +289,16 @@ def test_lean_sweep_negative_margin_predicts_the_falls(lean_sweep):
             f"{'fall' if predicted else 'stand':9}  {report['fall']['reason'] or 'stands'}"
         )
     print(f"  confusion: {table}")
+    # the rigid-joint prediction: the commanded lean at which the commanded CoM reaches the toes
+    toes = max(p[0] for p in lean_sweep[0][1]["result"].truth[0]["hull"])
+    stands = [lean_angle(x) for x, r in lean_sweep if r["fall"]["time"] is None]
+    falls = [lean_angle(x) for x, r in lean_sweep if r["fall"]["time"] is not None]
+    if stands and falls:
+        rigid, lo, hi = lean_angle(toes), max(stands), min(falls)
+        print(
+            f"  rigid-joint tipping lean {rigid:.1f}° (CoM target at the toes, x = {toes:.4f} m); MuJoCo tips "
+            f"between {lo:.1f}° and {hi:.1f}° commanded: the rigid prediction is "
+            f"{(rigid / hi - 1) * 100:.0f}–{(rigid / lo - 1) * 100:.0f} % too optimistic"
+        )
     assert table["TP"] >= 1 and table["TN"] >= 1, f"the sweep does not straddle the tipping point: {table}"
     assert table["FP"] == 0 and table["FN"] == 0, table
