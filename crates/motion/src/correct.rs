@@ -303,7 +303,7 @@ impl Corrector {
         };
         let step_tolerance = spec.step_tolerance.unwrap_or(1e-11);
         let iterations = spec.iterations.unwrap_or(50);
-        if iterations == 0 || !(step_tolerance > 0.0) {
+        if iterations == 0 || step_tolerance.is_nan() || step_tolerance <= 0.0 {
             return Err(MotionError::Invalid {
                 field: "iterations, step_tolerance".into(),
                 expected: "iterations ≥ 1 and step_tolerance > 0",

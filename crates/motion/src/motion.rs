@@ -65,7 +65,7 @@ impl Motion {
             }
         }
         for (k, w) in self.time.windows(2).enumerate() {
-            if !(w[1] > w[0]) {
+            if w[1].is_nan() || w[1] <= w[0] {
                 return bad(
                     format!("time[{}]", k + 1),
                     "strictly increasing times",

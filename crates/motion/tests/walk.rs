@@ -1,5 +1,8 @@
 //! The paper's walking case (sec. 4.2, figs. 17–19) on the OP3-class humanoid.
 
+// frame- and joint-indexed loops run over several arrays at once
+#![allow(clippy::needless_range_loop)]
+
 use aplomb_description::{load_robot, Robot};
 use aplomb_model::{forward_kinematics, Data, Model};
 use aplomb_motion::gait::{foot_offsets, stance_phases, GaitParams};
@@ -186,7 +189,7 @@ fn floor_plane_alone_fig17b() {
     let c = case("op3_long_shank.yaml");
     let (corrector, out) = correct(&c, "walk_floor_left.yaml");
     let before = -lowest(&sole_lowest(&c, &c.coach, 0));
-    let after = -lowest(&sole_lowest(&c, &out.trainee, 0)).min(0.0).max(-1.0);
+    let after = (-lowest(&sole_lowest(&c, &out.trainee, 0))).max(0.0);
     let slide = backward_slide(&c.motion.time, &sole_x(&c, &out.trainee, "l_ank_roll_link", 0.0125), 0);
     let coach_slide = backward_slide(&c.motion.time, &sole_x(&c, &c.coach, "l_ank_roll_link", 0.0125), 0);
     let dev = ["l_hip_pitch", "l_knee", "l_ank_pitch"].map(|n| joint_dev(&c, &out, n));
@@ -194,7 +197,7 @@ fn floor_plane_alone_fig17b() {
         "floor only: penetration {:.2} mm -> {:.4} mm; backward slide {:.2} mm (coach {:.2} mm); \
          max deviation hip {:.4} knee {:.4} ankle {:.4} rad; lag {:.2} mm",
         before * 1e3,
-        after.max(0.0) * 1e3,
+        after * 1e3,
         slide * 1e3,
         coach_slide * 1e3,
         dev[0],
