@@ -40,9 +40,9 @@ REACH_CHECKPOINTS = [
 ]
 # reach_one_foot.yaml
 ONE_FOOT_CHECKPOINTS = [
-    ("right foot, front", 4.95, "l_hand"),
-    ("right foot, left", 7.45, "l_hand"),
-    ("right foot, right", 9.95, "r_hand"),
+    ("right foot, front", 5.45, "l_hand"),
+    ("right foot, left", 8.45, "l_hand"),
+    ("right foot, right", 11.45, "r_hand"),
 ]
 # lean sweep: CoM target x in m (controller frame); the ankle axis is at x = -0.024 m, the CoM
 # at z = 0.274 m and the ankle at z = 0.0305 m at rest, the toes at x = 0.0635 m
