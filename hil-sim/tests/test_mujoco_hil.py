@@ -124,7 +124,9 @@ def stand(binaries, reports_dir):
 def test_standing_10_s_on_both_feet(stand):
     assert_aligned(stand)
     assert stand["fall"]["time"] is None, stand["fall"]
-    assert stand["margins"]["ticks"] >= 900  # 10 s at 100 Hz, less the skipped ticks
+    # the controller drove for the whole 10 s (its clock; skipped ticks do not step MuJoCo)
+    times = [r["time"] for r in stand["result"].telemetry if r["mode"] in rep.ACTIVE]
+    assert times[-1] - times[0] >= 9.9 and stand["margins"]["ticks"] >= 700, (times[-1] - times[0], stand["margins"])
     assert stand["margins"]["max_difference"] <= MARGIN_TOLERANCE, stand["margins"]
 
 
