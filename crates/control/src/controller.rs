@@ -5,7 +5,10 @@ use std::time::Instant;
 use aplomb_balance::SupportPolygon;
 use aplomb_hal::{ContactSet, ErrorKind, ServoCommand, ServoReading};
 use aplomb_ik::{Axes, Behaviour, Cascade, Solver, SolverParams, Status, Task};
-use aplomb_model::{center_of_mass, forward_kinematics, gravity_torques, set_support, BodyId, Data, Model, GRAVITY};
+use aplomb_model::{
+    center_of_mass, forward_kinematics, gravity_torques, lever_share, set_support, share_gravity_torques, BodyId, Data,
+    Model, GRAVITY,
+};
 use nalgebra::{Vector2, Vector3};
 
 use crate::bus::Bus;
@@ -427,6 +430,35 @@ impl Controller {
         matches!(self.mode, Mode::TorqueOff(_))
     }
 
+    /// The share of the weight on the held foot `held` of the stance: from the measured normal
+    /// forces when a foot-sensor board gives them per sole, otherwise from where the CoM lies
+    /// between the centres of the root and held soles (all on the root foot when it is beyond
+    /// that foot, all on the held foot beyond the held one). Needs the estimate's kinematics.
+    fn held_share(&self, held: BodyId, contacts: Option<&ContactSet>) -> f64 {
+        if let Some(contacts) = contacts {
+            let (mut on_held, mut total, mut attributed) = (0.0, 0.0, true);
+            for c in contacts.as_slice() {
+                total += c.normal_force;
+                match c.sole.and_then(|s| self.spec.soles.get(s as usize)) {
+                    Some(sole) if sole.body == held => on_held += c.normal_force,
+                    Some(_) => {}
+                    None => attributed &= c.normal_force == 0.0,
+                }
+            }
+            if total > 0.0 && attributed {
+                return on_held / total;
+            }
+        }
+        let centre = |body: BodyId| {
+            let (r, p) = (self.data.body_rotation[body], self.data.body_position[body]);
+            match self.spec.soles.iter().find(|s| s.body == body).filter(|s| !s.vertices.is_empty()) {
+                Some(s) => r * (s.vertices.iter().sum::<Vector3<f64>>() / s.vertices.len() as f64) + p,
+                None => p,
+            }
+        };
+        lever_share(&self.data.com, &centre(self.spec.stances[self.stance].root), &centre(held))
+    }
+
     /// One control tick at time `now` (s, monotonic): reads every bus, estimates from the
     /// measured joints, solves, limits and writes the commands. `contacts`, when given, are the
     /// measured ground contacts, in the world frame or in a sole's foot frame (placed at the
@@ -522,6 +554,11 @@ impl Controller {
         forward_kinematics(&self.model, &mut self.data, &self.q_meas);
         center_of_mass(&self.model, &mut self.data);
         gravity_torques(&self.model, &self.data, &GRAVITY, &mut self.tau);
+        // a held foot carries its share of the weight (the tree puts it all on the root foot)
+        if let Some(&held) = self.spec.stances[self.stance].held.first() {
+            let share = self.held_share(held, contacts);
+            share_gravity_torques(&self.model, &self.data, &GRAVITY, held, share, &mut self.tau);
+        }
         self.polygon.clear();
         // measured contacts, when there is a sensor: none measured is no support (a lifted or
         // falling robot), not a reason to trust the soles

@@ -339,6 +339,52 @@ pub fn gravity_torques(model: &Model, data: &Data, gravity: &Vector3<f64>, out: 
     }
 }
 
+/// Removes from the holding torques `out` (from [`gravity_torques`]) the part of the weight
+/// that rests on a second support, body `held`: `share` ∈ [0, 1] of the robot's weight.
+///
+/// With the tree rooted at one foot and the other held (double support), [`gravity_torques`]
+/// puts the whole weight on the root foot: the root leg's joints carry the robot, the held
+/// leg's none. Statics with two supports are indeterminate; a convex combination of the two
+/// single-support equilibria is one of them: `τ = (1 − s) τ_root + s τ_held`. Rooting at the
+/// held foot flips the side each joint between the feet moves, so for those joints `τ_held =
+/// τ_root − τ_all`, `τ_all` being the torque of the whole weight at the CoM about the joint;
+/// the other joints carry the same load either way. Needs [`center_of_mass`].
+pub fn share_gravity_torques(
+    model: &Model,
+    data: &Data,
+    gravity: &Vector3<f64>,
+    held: BodyId,
+    share: f64,
+    out: &mut [f64],
+) {
+    debug_assert_eq!(out.len(), model.nq);
+    let share = share.clamp(0.0, 1.0);
+    if share == 0.0 {
+        return;
+    }
+    for (j, tau) in out.iter_mut().enumerate() {
+        let step = &model.joint_step[j];
+        if !moves(step, data.joint_sign[j], held) {
+            continue;
+        }
+        let a = data.joint_axis[j] * (data.joint_sign[j] * model.mass);
+        let lever = if step.prismatic { a } else { a.cross(&(data.com - data.joint_origin[j])) };
+        *tau -= share * -gravity.dot(&lever);
+    }
+}
+
+/// The share of the weight on the second of two supports whose centres are `first` and
+/// `second` (world frame): where the ground projection of `com` lies along the line between
+/// them, 0 at or beyond `first`, 1 at or beyond `second` (lever rule); ½ for coincident
+/// centres.
+pub fn lever_share(com: &Vector3<f64>, first: &Vector3<f64>, second: &Vector3<f64>) -> f64 {
+    let (d, c) = ((second - first).xy(), (com - first).xy());
+    if d.norm_squared() < 1e-12 {
+        return 0.5;
+    }
+    (c.dot(&d) / d.norm_squared()).clamp(0.0, 1.0)
+}
+
 /// World placement of a named frame: (rotation world_from_frame, origin). Needs
 /// [`forward_kinematics`].
 pub fn frame_placement(model: &Model, data: &Data, frame: usize) -> (Matrix3<f64>, Vector3<f64>) {

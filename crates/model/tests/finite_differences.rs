@@ -147,3 +147,40 @@ fn augmented_bodies_partition_the_mass_about_each_joint() {
         assert!((data.augmented_mass[j] - expected).abs() < 1e-12, "joint {j}");
     }
 }
+
+/// Double support: the tree rooted at one support with a share of the weight on a second.
+/// The whole share on the second support equals re-rooting there, for every joint (a second
+/// computation through the other root); a half share is the mean of both; the share
+/// balances: the torques change only on the joints between the two supports.
+#[test]
+fn sharing_the_weight_with_a_second_support_equals_re_rooting_there() {
+    let mut worst = 0.0f64;
+    for seed in 300..340 {
+        let mut rng = Rng(seed);
+        let model = random_tree(&mut rng, 14).compile().unwrap();
+        let q = random_q(&mut rng, &model);
+        let (a, b) = (model.nbody - 1, model.nbody / 2);
+        let holding = |support: BodyId| {
+            let mut data = Data::new(&model);
+            forward_kinematics(&model, &mut data, &q);
+            fix_support_here(&model, &mut data, support);
+            forward_kinematics(&model, &mut data, &q);
+            center_of_mass(&model, &mut data);
+            let mut tau = vec![0.0; model.nq];
+            gravity_torques(&model, &data, &GRAVITY, &mut tau);
+            (data, tau)
+        };
+        let (data_a, tau_a) = holding(a);
+        let (_, tau_b) = holding(b);
+        for share in [1.0, 0.5, 0.0] {
+            let mut tau = tau_a.clone();
+            share_gravity_torques(&model, &data_a, &GRAVITY, b, share, &mut tau);
+            for j in 0..model.nq {
+                let expected = (1.0 - share) * tau_a[j] + share * tau_b[j];
+                worst = worst.max((tau[j] - expected).abs());
+            }
+        }
+    }
+    println!("largest disagreement of the shared holding torques with re-rooting: {worst:.2e} N·m");
+    assert!(worst < 1e-9, "{worst}");
+}

@@ -3,7 +3,10 @@
 
 use aplomb_hal::{Contact, ContactSet};
 use aplomb_hal_sim::{ServoParams, SimBus, SimError, SimParams};
-use aplomb_model::{center_of_mass, fix_support_here, forward_kinematics, gravity_torques, Data, Model, GRAVITY};
+use aplomb_model::{
+    center_of_mass, fix_support_here, forward_kinematics, gravity_torques, lever_share, share_gravity_torques, Data,
+    Model, GRAVITY,
+};
 use nalgebra::Vector3;
 
 use crate::assemble::BusPlan;
@@ -12,7 +15,9 @@ use crate::assemble::BusPlan;
 ///
 /// The plant is quasi-static in its coupling: each servo is its own 1-dof system (inertia,
 /// damping, friction, torque limit), loaded by the gravity torque of its augmented body at
-/// the simulated posture. It cannot fall; hil-sim with MuJoCo is where robots fall.
+/// the simulated posture. A second foot in support carries its share of the weight by the
+/// lever rule (the CoM's position between the soles' centres), as the controller estimates it
+/// without force sensors. It cannot fall; hil-sim with MuJoCo is where robots fall.
 #[derive(Debug)]
 pub struct SimRobot {
     model: Model,
@@ -100,6 +105,15 @@ impl SimRobot {
         forward_kinematics(&self.model, &mut self.data, &self.q);
         center_of_mass(&self.model, &mut self.data);
         gravity_torques(&self.model, &self.data, &GRAVITY, &mut self.tau);
+        let support = self.data.support_body();
+        let centre = |data: &Data, body: usize, vertices: &[Vector3<f64>]| {
+            data.point_in_world(body, &(vertices.iter().sum::<Vector3<f64>>() / vertices.len().max(1) as f64))
+        };
+        let root = self.soles.iter().find(|(b, _)| Some(*b) == support).map(|(b, v)| centre(&self.data, *b, v));
+        if let (Some(root), Some((held, v))) = (root, self.soles.iter().find(|(b, _)| Some(*b) != support)) {
+            let share = lever_share(&self.data.com, &root, &centre(&self.data, *held, v));
+            share_gravity_torques(&self.model, &self.data, &GRAVITY, *held, share, &mut self.tau);
+        }
         self.contacts.clear();
         for (body, vertices) in &self.soles {
             for v in vertices {
