@@ -109,6 +109,8 @@ struct StanceSolvers {
     /// eq. 17: held > centre of mass > reach.
     com_first: Solver,
     held_level: Option<usize>,
+    /// the level of the locked effectors (one 6-D task per effector, weight 0 unless locked)
+    lock_level: Option<usize>,
 }
 
 /// The synchronous controller. Build it once; call [`tick`](Self::tick) at a fixed rate.
@@ -131,6 +133,8 @@ pub struct Controller {
     q_from: Vec<f64>,
     tau: Vec<f64>,
     targets: Vec<Option<Vector3<f64>>>,
+    orientations: Vec<Option<nalgebra::Matrix3<f64>>>,
+    locks: Vec<Option<(Vector3<f64>, nalgebra::Matrix3<f64>)>>,
     com_target: Option<Vector2<f64>>,
     mode: Mode,
     mode_since: f64,
@@ -197,7 +201,7 @@ impl Controller {
 
         let mut solvers = Vec::with_capacity(spec.stances.len());
         for stance in &spec.stances {
-            let build = |order_com_first: bool| -> Result<(Solver, Option<usize>), ControlError> {
+            let build = |order_com_first: bool| -> Result<(Solver, Option<usize>, Option<usize>), ControlError> {
                 let mut levels: Vec<Vec<Task>> = Vec::new();
                 let mut held_level = None;
                 if !stance.held.is_empty() {
@@ -209,6 +213,21 @@ impl Controller {
                             .map(|&b| {
                                 Task::pose(b, Vector3::zeros(), Vector3::zeros(), nalgebra::Matrix3::identity())
                                     .with_axes(HOLD_ORIENTATION)
+                            })
+                            .collect(),
+                    );
+                }
+                // locked effectors: above the reach, below the held feet (their error goes to
+                // zero in the main task while the others move)
+                let mut lock_level = None;
+                if !spec.effectors.is_empty() {
+                    lock_level = Some(levels.len());
+                    levels.push(
+                        spec.effectors
+                            .iter()
+                            .map(|e| {
+                                Task::pose(e.body, e.point, Vector3::zeros(), nalgebra::Matrix3::identity())
+                                    .with_weight(0.0)
                             })
                             .collect(),
                     );
@@ -233,11 +252,11 @@ impl Controller {
                 let posture = Behaviour::posture(spec.params.posture_gain, spec.rest.clone());
                 let solver = Solver::new(&model, levels, vec![posture], params)
                     .map_err(|e| ControlError::Solver { stance: stance.name.clone(), message: e.to_string() })?;
-                Ok((solver, held_level))
+                Ok((solver, held_level, lock_level))
             };
-            let (reach_first, held_level) = build(false)?;
-            let (com_first, _) = build(true)?;
-            solvers.push(StanceSolvers { reach_first, com_first, held_level });
+            let (reach_first, held_level, lock_level) = build(false)?;
+            let (com_first, _, _) = build(true)?;
+            solvers.push(StanceSolvers { reach_first, com_first, held_level, lock_level });
         }
 
         let nlevels = solvers.iter().map(|s| s.reach_first.nlevels()).max().unwrap_or(0);
@@ -254,6 +273,8 @@ impl Controller {
             q_from: vec![0.0; nq],
             tau: vec![0.0; nq],
             targets: vec![None; spec.effectors.len()],
+            orientations: vec![None; spec.effectors.len()],
+            locks: vec![None; spec.effectors.len()],
             com_target: None,
             mode: Mode::WaitingForStates,
             mode_since: 0.0,
@@ -311,6 +332,44 @@ impl Controller {
     /// of the support polygon.
     pub fn set_com_target(&mut self, target: Option<Vector2<f64>>) {
         self.com_target = target.filter(|t| t.iter().all(|x| x.is_finite()));
+    }
+
+    /// Sets (or clears, with `None`) the orientation target of effector `index`: the rotation
+    /// world_from_body of the body the effector is fixed on. With a position target too the
+    /// effector's task controls all six axes; alone, the three angular ones. A rotation with a
+    /// non-finite entry clears the target.
+    pub fn set_effector_orientation(&mut self, index: usize, rotation: Option<nalgebra::Matrix3<f64>>) {
+        if let Some(slot) = self.orientations.get_mut(index) {
+            *slot = rotation.filter(|r| r.iter().all(|x| x.is_finite()));
+        }
+    }
+
+    /// Locks effector `index` where the last measured posture puts it (position and the
+    /// rotation of its body), or unlocks it. A locked effector is held at a level of its own,
+    /// above the reach and the centre of mass (below the held feet), so the others move
+    /// without disturbing it; its reach target is ignored while it is locked. Returns `false`
+    /// for an unknown effector.
+    pub fn lock_effector(&mut self, index: usize, locked: bool) -> bool {
+        let Some(e) = self.spec.effectors.get(index) else { return false };
+        let pose = (self.data.point_in_world(e.body, &e.point), self.data.body_rotation[e.body]);
+        self.locks[index] = locked.then_some(pose);
+        true
+    }
+
+    /// Where effector `index` is locked (world frame: position in m, rotation world_from_body),
+    /// if it is.
+    pub fn effector_lock(&self, index: usize) -> Option<(Vector3<f64>, nalgebra::Matrix3<f64>)> {
+        self.locks.get(index).copied().flatten()
+    }
+
+    /// The position target of effector `index` (world frame, m), if it has one.
+    pub fn effector_target(&self, index: usize) -> Option<Vector3<f64>> {
+        self.targets.get(index).copied().flatten()
+    }
+
+    /// The orientation target of effector `index` (world_from_body), if it has one.
+    pub fn effector_orientation(&self, index: usize) -> Option<nalgebra::Matrix3<f64>> {
+        self.orientations.get(index).copied().flatten()
     }
 
     /// Sets the reference posture of the null-space attraction (nq). Entries outside the joint
@@ -631,8 +690,10 @@ impl Controller {
                     report = solvers.com_first.solve(&self.model, &mut self.data, &mut self.q_ik);
                 }
             }
-            self.record
-                .set_solve(&report, solver_levels_reach(self.spec.balance, self.guard_active, solvers.held_level));
+            self.record.set_solve(
+                &report,
+                solver_levels_reach(self.spec.balance, self.guard_active, solvers.held_level, solvers.lock_level),
+            );
             solved = report.status != Status::Infeasible || report.iterations > 0;
             if self.q_ik.iter().any(|x| !x.is_finite()) {
                 self.record.push_event(Event::NonFinite);
@@ -740,21 +801,48 @@ impl Controller {
             Vector2::new(self.data.com.x, self.data.com.y)
         };
         let com = self.com_target.unwrap_or(centre);
-        let held = self.solvers[self.stance].held_level.is_some() as usize;
+        let lock_level = self.solvers[self.stance].lock_level;
+        let held = self.solvers[self.stance].held_level.is_some() as usize + lock_level.is_some() as usize;
         let balance_on = self.spec.balance;
         let targets = &self.targets;
+        let orientations = &self.orientations;
+        let locks = &self.locks;
         let solvers = &mut self.solvers[self.stance];
         for (solver, com_first) in [(&mut solvers.reach_first, false), (&mut solvers.com_first, true)] {
+            if let Some(level) = lock_level {
+                for (k, lock) in locks.iter().enumerate() {
+                    let task = solver.task_mut(level, k);
+                    task.weight = if lock.is_some() { 1.0 } else { 0.0 };
+                    if let (aplomb_ik::TaskKind::Frame { target_position, target_rotation, .. }, Some((p, r))) =
+                        (&mut task.kind, lock)
+                    {
+                        *target_position = *p;
+                        *target_rotation = *r;
+                    }
+                }
+            }
             let (reach_level, com_level) = match (balance_on, com_first) {
                 (true, true) => (held + 1, held),
                 (true, false) => (held, held + 1),
                 (false, _) => (held, usize::MAX),
             };
-            for (k, target) in targets.iter().enumerate() {
+            for (k, (target, orientation)) in targets.iter().zip(orientations).enumerate() {
                 let task = solver.task_mut(reach_level, k);
-                task.weight = if target.is_some() { 1.0 } else { 0.0 };
-                if let (aplomb_ik::TaskKind::Frame { target_position, .. }, Some(t)) = (&mut task.kind, target) {
-                    *target_position = *t;
+                let free = locks[k].is_none();
+                task.weight = if free && (target.is_some() || orientation.is_some()) { 1.0 } else { 0.0 };
+                if let aplomb_ik::TaskKind::Frame { target_position, target_rotation, axes, .. } = &mut task.kind {
+                    // a position-only effector keeps its three rows, as before orientations
+                    *axes = match (target.is_some(), orientation.is_some()) {
+                        (false, true) => Axes::ANGULAR,
+                        (true, true) => Axes::ALL,
+                        _ => Axes::LINEAR,
+                    };
+                    if let Some(t) = target {
+                        *target_position = *t;
+                    }
+                    if let Some(r) = orientation {
+                        *target_rotation = *r;
+                    }
                 }
             }
             if balance_on {
@@ -768,8 +856,8 @@ impl Controller {
 }
 
 /// Index of the reach level in the active solver's residuals.
-fn solver_levels_reach(balance: bool, com_first: bool, held: Option<usize>) -> usize {
-    let base = held.is_some() as usize;
+fn solver_levels_reach(balance: bool, com_first: bool, held: Option<usize>, lock: Option<usize>) -> usize {
+    let base = held.is_some() as usize + lock.is_some() as usize;
     if balance && com_first {
         base + 1
     } else {
