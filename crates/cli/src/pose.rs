@@ -1,10 +1,217 @@
 //! `aplomb pose`: the pose server for teleoperated posing, and its terminal client.
 
+use std::collections::BTreeMap;
+use std::io::BufRead as _;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use anyhow::{bail, Context, Result};
+use aplomb_control::{Bus, ControlParams, Controller};
+use aplomb_description::load_robot;
+use aplomb_runtime::realtime::{run_realtime, stop_on_signals, LoopOptions};
+use aplomb_teleop::client::Client;
+use aplomb_teleop::server::{PoseServer, ServerOptions};
+use serde_json::{json, Value};
+
+use crate::jobs::Backend;
+
 /// Arguments of `aplomb pose`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// The robot file (server mode).
+    #[arg(required_unless_present = "connect")]
+    robot: Option<PathBuf>,
+    /// Client mode: connect to a running pose server (`ws://HOST:PORT` or `tcp://HOST:PORT`)
+    /// and send each line of standard input (JSON, or a short form such as `nudge l_hand 0 0 0.01`).
+    #[arg(long, conflicts_with = "robot")]
+    connect: Option<String>,
+    /// Which servos to drive.
+    #[arg(long, value_enum, default_value = "sim")]
+    backend: Backend,
+    /// Address to listen on (WebSocket and JSON lines over TCP on the same port).
+    #[arg(long, default_value = "127.0.0.1:8765")]
+    bind: SocketAddr,
+    /// Token the clients must send first (required when --bind is not a loopback address;
+    /// also read from APLOMB_POSE_TOKEN).
+    #[arg(long)]
+    token: Option<String>,
+    /// The pose library file.
+    #[arg(long, default_value = "poses.yaml")]
+    library: PathBuf,
+    /// Seconds of client silence after which the robot holds its pose (0: off).
+    #[arg(long, default_value_t = 0.5)]
+    watchdog: f64,
+    /// Serial port of a bus, `BUS=PATH` (repeat per bus; a bare PATH for a robot with one bus).
+    #[arg(long = "port")]
+    ports: Vec<String>,
+    /// Baud rate of the Dynamixel buses.
+    #[arg(long, default_value_t = 1_000_000)]
+    baud: u32,
+    /// Bitrate of the CAN buses, bit/s.
+    #[arg(long, default_value_t = 1_000_000)]
+    can_bitrate: u32,
+    /// Control rate, Hz.
+    #[arg(long, default_value_t = 200.0)]
+    rate: f64,
+    /// Stop safely after this many seconds (default: Ctrl-C / SIGTERM).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Folder for the telemetry and the summary.
+    #[arg(long, default_value = "reports/pose")]
+    report: PathBuf,
+}
 
 /// Runs the command.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("aplomb pose is not available in this build")
+pub fn run(mut args: Args) -> Result<()> {
+    if args.token.is_none() {
+        args.token = std::env::var("APLOMB_POSE_TOKEN").ok().filter(|t| !t.is_empty());
+    }
+    match &args.connect {
+        Some(url) => client(url, args.token.as_deref(), args.watchdog),
+        None => server(&args),
+    }
+}
+
+fn server(args: &Args) -> Result<()> {
+    use aplomb_runtime::hardware::{can_configs, dynamixel_configs, open_can, open_dynamixel};
+    let Some(path) = &args.robot else { bail!("give a robot file, or --connect URL") };
+    if !(args.rate.is_finite() && args.rate > 0.0) {
+        bail!("--rate {}: expected a positive rate in Hz", args.rate);
+    }
+    let robot = load_robot(path).map_err(anyhow::Error::new)?;
+    let model = robot.compile().map_err(anyhow::Error::new)?;
+    let (spec, plans) = aplomb_runtime::assemble(&robot, &model, ControlParams::default())?;
+    let mut ports = BTreeMap::new();
+    for entry in &args.ports {
+        match entry.split_once('=') {
+            Some((bus, path)) => ports.insert(bus.to_string(), path.to_string()),
+            None if plans.len() == 1 => ports.insert(plans[0].name.clone(), entry.clone()),
+            None => bail!("--port {entry}: this robot has {} buses; give BUS=PATH", plans.len()),
+        };
+    }
+    let mut controller = Controller::new(model.clone(), spec.clone())?;
+    let options = ServerOptions {
+        bind: args.bind,
+        token: args.token.clone(),
+        library: args.library.clone(),
+        watchdog: args.watchdog,
+        ..ServerOptions::default()
+    };
+    let (server, mut hook) = PoseServer::start(&model, &spec, options)?;
+    let loop_options = LoopOptions { rate: args.rate, duration: args.duration, ..LoopOptions::default() };
+    let (mut sim, mut dxl, mut can) = (Vec::new(), Vec::new(), Vec::new());
+    match args.backend {
+        Backend::Sim => {
+            sim = aplomb_teleop::sim::sim_buses(&robot, &model, &spec, &plans, args.rate).map_err(anyhow::Error::msg)?
+        }
+        Backend::Dynamixel => {
+            dxl = open_dynamixel(&plans, dynamixel_configs(&robot, &model, &plans, &ports, args.baud)?)?
+        }
+        Backend::Can => {
+            can = open_can(&plans, can_configs(&robot, &model, &plans, &ports, args.can_bitrate, args.rate)?)?
+        }
+    }
+    let mut buses: Vec<&mut dyn Bus> = sim
+        .iter_mut()
+        .map(|b| b as &mut dyn Bus)
+        .chain(dxl.iter_mut().map(|b| b as &mut dyn Bus))
+        .chain(can.iter_mut().map(|b| b as &mut dyn Bus))
+        .collect();
+    let stop = Arc::new(AtomicBool::new(false));
+    stop_on_signals(stop.clone())?;
+    std::fs::create_dir_all(&args.report).with_context(|| format!("creating {}", args.report.display()))?;
+    let telemetry = args.report.join("telemetry.jsonl");
+    eprintln!(
+        "pose server on ws://{0} and tcp://{0}, {1} at {2} Hz, library {3}; Ctrl-C or SIGTERM stops safely",
+        server.local_addr(),
+        robot.spec.name,
+        args.rate,
+        args.library.display()
+    );
+    let stats = run_realtime(&mut controller, &mut buses, None, &stop, &loop_options, &telemetry, &mut hook)?;
+    let [p50, p99, max] = aplomb_teleop::server::percentiles(&server.latencies());
+    let latency = json!({"commands": server.latencies().len(), "p50": p50, "p99": p99, "max": max});
+    let summary = json!({"loop": stats, "received_to_servo_write": latency});
+    std::fs::write(args.report.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
+    println!("{stats}");
+    println!(
+        "commands      {} applied; received → servo write p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs",
+        server.latencies().len(),
+        p50 * 1e6,
+        p99 * 1e6,
+        max * 1e6
+    );
+    Ok(())
+}
+
+/// A short form (`lock l_hand`, `nudge l_hand 0 0 0.01`, `set l_hand 0.1 0.2 0.3`, `posture
+/// l_el 0.1`, `save NAME`, `play SEQ`, `guard on`…) as a request; a line starting with `{` is
+/// sent as it is.
+fn request_of(line: &str) -> Result<String> {
+    let line = line.trim();
+    if line.starts_with('{') {
+        return Ok(line.to_string());
+    }
+    let words: Vec<&str> = line.split_whitespace().collect();
+    let numbers = |from: usize| -> Result<Vec<f64>> {
+        words[from..].iter().map(|w| w.parse::<f64>().with_context(|| format!("`{w}` is not a number"))).collect()
+    };
+    let request = match words.as_slice() {
+        [op @ ("ping" | "status" | "reload" | "stop")] => json!({"op": op}),
+        [op @ ("lock" | "unlock" | "release"), effector] => json!({"op": op, "effector": effector}),
+        ["set", effector, _, _, _] => json!({"op": "set", "effector": effector, "position": numbers(2)?}),
+        ["nudge", effector, _, _, _] => json!({"op": "nudge", "effector": effector, "translate": numbers(2)?}),
+        ["turn", effector, _, _, _] => json!({"op": "nudge", "effector": effector, "rotate": numbers(2)?}),
+        ["posture", joint, _] => json!({"op": "posture", "joints": {(joint.to_string()): numbers(2)?[0]}}),
+        ["towards", pose] => json!({"op": "posture", "pose": pose}),
+        ["towards", pose, _] => json!({"op": "posture", "pose": pose, "fraction": numbers(2)?[0]}),
+        ["guard", mode] => json!({"op": "guard", "mode": mode}),
+        ["save", name] => json!({"op": "save", "name": name}),
+        ["play", sequence] => json!({"op": "play", "sequence": sequence}),
+        _ => bail!(
+            "`{line}`: expected JSON or one of: status, ping, lock|unlock|release E, set|nudge|turn E X Y Z, \
+             posture J DELTA, towards POSE [FRACTION], guard on|off|auto, save NAME, play SEQ, stop, reload"
+        ),
+    };
+    Ok(request.to_string())
+}
+
+fn client(url: &str, token: Option<&str>, watchdog: f64) -> Result<()> {
+    let client = Arc::new(Mutex::new(Client::connect(url)?));
+    if let Some(token) = token {
+        let reply = client.lock().unwrap().request(&json!({"op": "auth", "token": token}))?;
+        if reply["ok"] != json!(true) {
+            bail!("{url}: {}", reply["message"]);
+        }
+    }
+    // keep the watchdog fed while this terminal is open
+    if watchdog > 0.0 {
+        let pinger = client.clone();
+        let every = Duration::from_secs_f64((watchdog / 3.0).max(0.02));
+        std::thread::spawn(move || loop {
+            std::thread::sleep(every);
+            let Ok(mut c) = pinger.lock() else { return };
+            if c.send_text(r#"{"op":"ping"}"#).is_err() {
+                return;
+            }
+        });
+    }
+    for line in std::io::stdin().lock().lines() {
+        let line = line?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        match request_of(&line) {
+            Ok(text) => {
+                let reply = client.lock().unwrap().send_text(&text)?;
+                let pretty = serde_json::from_str::<Value>(&reply).map(|v| v.to_string()).unwrap_or(reply);
+                println!("{pretty}");
+            }
+            Err(e) => eprintln!("{e}"),
+        }
+    }
+    Ok(())
 }

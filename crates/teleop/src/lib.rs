@@ -1,9 +1,14 @@
-//! Teleoperated posing of servo robots: the pose library, and (in progress) the pose server
-//! and its JSON-lines protocol.
+//! Teleoperated posing of servo robots: the pose server on the control loop, its JSON-lines
+//! protocol over WebSocket and plain TCP, and the pose library.
 //!
 //! What it is: [`library`] — named joint-space poses and timed sequences in a YAML file,
-//! validated against a robot's [`Model`](aplomb_model::Model). What it is not: a motion
-//! planner, a calibration tool or a recorder (those live in `aplomb-rig`).
+//! validated against a robot's [`Model`](aplomb_model::Model); [`protocol`] — the requests
+//! and replies; [`server`] — the network side (validation, library) and [`server::PoseHook`],
+//! the `LoopHook` that applies commands inside `run_realtime`'s tick without blocking or
+//! allocating, with the watchdog hold; [`sim`] — the simulated backend in real time;
+//! [`client`] — a small blocking client. What it is not: a motion planner, a calibration tool
+//! or a recorder (those live in `aplomb-rig`), and not a scheduler (`aplomb-runtime` runs the
+//! loop).
 //!
 //! # Example
 //! ```
@@ -23,4 +28,8 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod client;
 pub mod library;
+pub mod protocol;
+pub mod server;
+pub mod sim;
