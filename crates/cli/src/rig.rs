@@ -1,28 +1,432 @@
 //! `aplomb calibrate`, `aplomb record`, `aplomb follow`: servo rigs moved by hand.
 
+use std::collections::BTreeMap;
+use std::io::BufRead as _;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context as _, Result};
+use aplomb_description::{load_robot, Robot};
+use aplomb_model::Model;
+use aplomb_rig::calibrate::{capture_range, capture_reference, results, CalibrateOptions};
+use aplomb_rig::follow::{follow_sim, ready_posture, FollowOptions, LeaderHook, Retarget, SimFollower};
+use aplomb_rig::record::{capture, save_to_library, Captured};
+use aplomb_rig::rig::{open_dynamixel, open_sim};
+use aplomb_rig::{write_calibration, Angles, AnyBus, CalibrationPlan, Rig};
+
+/// Where a rig's servos are.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum RigBackend {
+    /// Simulated servos (nobody moves them by hand: for trying the workflow).
+    Sim,
+    /// Dynamixel Protocol 2.0 servos on serial ports.
+    Dynamixel,
+}
+
+/// The buses of a rig on the command line.
+#[derive(clap::Args, Clone, Debug)]
+pub struct RigPorts {
+    /// Where the servos are.
+    #[arg(long, value_enum, default_value = "dynamixel")]
+    backend: RigBackend,
+    /// Serial port of a bus, `BUS=PATH` (repeat per bus; a bare PATH for a robot with one bus).
+    #[arg(long = "port")]
+    ports: Vec<String>,
+    /// Baud rate of the Dynamixel buses.
+    #[arg(long, default_value_t = 1_000_000)]
+    baud: u32,
+}
+
+fn port_map(robot: &Robot, entries: &[String], flag: &str) -> Result<BTreeMap<String, String>> {
+    let buses: std::collections::BTreeSet<&str> = robot.servos.values().map(|s| s.bus.as_str()).collect();
+    let mut ports = BTreeMap::new();
+    for entry in entries {
+        match entry.split_once('=') {
+            Some((bus, path)) => ports.insert(bus.to_string(), path.to_string()),
+            None if buses.len() == 1 => ports.insert(buses.iter().next().unwrap().to_string(), entry.clone()),
+            None => bail!("{flag} {entry}: this robot has {} buses; give BUS=PATH", buses.len()),
+        };
+    }
+    Ok(ports)
+}
+
+fn open_rig(robot: &Robot, model: &Model, ports: &RigPorts, flag: &str, angles: Angles) -> Result<Rig<AnyBus>> {
+    Ok(match ports.backend {
+        RigBackend::Sim => open_sim(robot, model, &vec![0.0; model.nq])?,
+        RigBackend::Dynamixel => {
+            open_dynamixel(robot, model, &port_map(robot, &ports.ports, flag)?, ports.baud, angles)?
+        }
+    })
+}
+
+/// Waits `wait` s, or for Enter on stdin when `wait` is `None`; returns the line typed.
+fn wait_for(prompt: &str, wait: Option<f64>) -> Result<String> {
+    match wait {
+        Some(s) => {
+            eprintln!("{prompt} (in {s} s)");
+            std::thread::sleep(Duration::from_secs_f64(s.max(0.0)));
+            Ok(String::new())
+        }
+        None => {
+            eprintln!("{prompt} (press Enter)");
+            let mut line = String::new();
+            std::io::stdin().lock().read_line(&mut line)?;
+            Ok(line.trim().to_string())
+        }
+    }
+}
+
+fn parse_reference(model: &Model, entries: &[String]) -> Result<Vec<f64>> {
+    let mut q = vec![0.0; model.nq];
+    for entry in entries {
+        let Some((joint, value)) = entry.split_once('=') else {
+            bail!("--reference {entry}: expected JOINT=RAD");
+        };
+        let j = model.joint(joint).with_context(|| format!("--reference {entry}: no joint `{joint}`"))?;
+        q[j] = value.parse().with_context(|| format!("--reference {entry}: `{value}` is not a number"))?;
+    }
+    Ok(q)
+}
+
 /// Arguments of `aplomb calibrate`.
 #[derive(clap::Args)]
-pub struct CalibrateArgs {}
+pub struct CalibrateArgs {
+    /// The YAML robot file to calibrate (rewritten in place; a copy goes to ROBOT.yaml.bak).
+    robot: PathBuf,
+    #[command(flatten)]
+    rig: RigPorts,
+    /// The reference posture, `JOINT=RAD` per joint that is not at 0 in it (repeat).
+    #[arg(long = "reference")]
+    reference: Vec<String>,
+    /// Read the reference posture after this many seconds instead of on Enter.
+    #[arg(long)]
+    wait: Option<f64>,
+    /// Seconds for moving every joint through its range by hand (0: offsets only, limits kept).
+    #[arg(long, default_value_t = 20.0)]
+    range: f64,
+    /// Margin inside the observed range, rad (the limits keep clear of where the hand stopped).
+    #[arg(long, default_value_t = 0.05)]
+    margin: f64,
+    /// A joint moved through less than this, rad, keeps its limits.
+    #[arg(long, default_value_t = 0.2)]
+    min_travel: f64,
+    /// Write the file without asking.
+    #[arg(long)]
+    yes: bool,
+    /// Print the result, do not write the file.
+    #[arg(long)]
+    dry_run: bool,
+}
+
+/// Runs `aplomb calibrate`.
+pub fn calibrate(args: CalibrateArgs) -> Result<()> {
+    let robot = Robot::from_yaml_file(&args.robot)?;
+    let model = robot.compile()?;
+    let reference = parse_reference(&model, &args.reference)?;
+    let plan = CalibrationPlan::new(&robot, &model, &reference)?;
+    let mut rig = open_rig(&robot, &model, &args.rig, "--port", Angles::Servo)?;
+    eprintln!("torque is OFF on every servo of {} and stays off: move the rig by hand", model.name);
+    wait_for("hold the rig in its reference posture", args.wait)?;
+    let servo = capture_reference(&mut rig, model.nq, 9, Duration::from_millis(10))?;
+    let zero = plan.zero_offsets(&servo);
+    let options = CalibrateOptions {
+        range_duration: args.range,
+        margin: args.margin,
+        min_travel: args.min_travel,
+        ..CalibrateOptions::default()
+    };
+    let range = if args.range > 0.0 {
+        eprintln!("now move every joint through its whole range, for {} s", args.range);
+        let mut last_print = 0.0;
+        let range = capture_range(&mut rig, &plan, &zero, args.range, options.range_rate, |capture, t| {
+            if t - last_print >= 1.0 {
+                last_print = t;
+                let spans: Vec<String> = (0..model.nq)
+                    .map(|j| format!("{} {:.2}", model.joint_name[j], capture.upper[j] - capture.lower[j]))
+                    .collect();
+                eprintln!("{:>4.0} s  travel (rad): {}", t, spans.join("  "));
+            }
+        })?;
+        Some(range)
+    } else {
+        None
+    };
+    let calibration = results(&plan, &zero, range.as_ref(), &options);
+    println!("{:<16} {:>12} {:>22} {:>22}", "joint", "zero (rad)", "observed (rad)", "limits (rad)");
+    for (j, c) in calibration.iter().enumerate() {
+        let observed = c.observed.map_or("-".to_string(), |[lo, hi]| format!("[{:.4}, {:.4}]", lo + 0.0, hi + 0.0));
+        let limits = c.limits.map_or_else(
+            || {
+                let [lo, hi] = model.joint_limits[j];
+                format!("kept [{lo:.4}, {hi:.4}]")
+            },
+            |[lo, hi]| format!("[{lo:.4}, {hi:.4}]"),
+        );
+        println!("{:<16} {:>12.6} {:>22} {:>22}", c.name, c.zero_offset, observed, limits);
+    }
+    if args.dry_run {
+        println!("dry run: {} not written", args.robot.display());
+        return Ok(());
+    }
+    if !args.yes {
+        let answer = wait_for(&format!("write these into {}? [y/N]", args.robot.display()), None)?;
+        if !answer.eq_ignore_ascii_case("y") {
+            println!("not written");
+            return Ok(());
+        }
+    }
+    let written = write_calibration(&args.robot, &calibration)?;
+    println!(
+        "wrote {} ({} lines changed; the previous file is {})",
+        written.path.display(),
+        written.lines_changed,
+        written.backup.display()
+    );
+    Ok(())
+}
 
 /// Arguments of `aplomb record`.
 #[derive(clap::Args)]
-pub struct RecordArgs {}
-
-/// Arguments of `aplomb follow`.
-#[derive(clap::Args)]
-pub struct FollowArgs {}
-
-/// Runs `aplomb calibrate`.
-pub fn calibrate(_args: CalibrateArgs) -> anyhow::Result<()> {
-    anyhow::bail!("aplomb calibrate is not available in this build")
+pub struct RecordArgs {
+    /// The robot file of the rig.
+    robot: PathBuf,
+    /// The pose library to add the poses to (created when missing).
+    #[arg(long)]
+    library: PathBuf,
+    #[command(flatten)]
+    rig: RigPorts,
+    /// Names of the poses: PREFIX_0, PREFIX_1, … (interactively, a typed name replaces it).
+    #[arg(long, default_value = "pose")]
+    name: String,
+    /// Capture a pose every this many seconds instead of on Enter.
+    #[arg(long)]
+    every: Option<f64>,
+    /// Number of poses to capture (default with --every: 5; interactively: until `q`).
+    #[arg(long)]
+    count: Option<usize>,
+    /// Also save the poses as a sequence of this name, timed as they were captured.
+    #[arg(long)]
+    sequence: Option<String>,
+    /// Reads per pose (the median is kept).
+    #[arg(long, default_value_t = 5)]
+    samples: usize,
 }
 
 /// Runs `aplomb record`.
-pub fn record(_args: RecordArgs) -> anyhow::Result<()> {
-    anyhow::bail!("aplomb record is not available in this build")
+pub fn record(args: RecordArgs) -> Result<()> {
+    let robot = load_robot(&args.robot)?;
+    let model = robot.compile()?;
+    let mut rig = open_rig(&robot, &model, &args.rig, "--port", Angles::Joint)?;
+    eprintln!("torque is OFF on every servo of {} and stays off: move the rig by hand", model.name);
+    let start = Instant::now();
+    let mut captured: Vec<Captured> = Vec::new();
+    let count = args.count.unwrap_or(if args.every.is_some() { 5 } else { usize::MAX });
+    while captured.len() < count {
+        let k = captured.len();
+        let mut name = format!("{}_{k}", args.name);
+        match args.every {
+            Some(every) => {
+                let due = Duration::from_secs_f64(every * (k + 1) as f64);
+                if let Some(wait) = due.checked_sub(start.elapsed()) {
+                    std::thread::sleep(wait);
+                }
+            }
+            None => {
+                let typed =
+                    wait_for(&format!("pose the rig, then Enter to record `{name}` (or type a name; `q` ends)"), None)?;
+                if typed == "q" {
+                    break;
+                }
+                if !typed.is_empty() {
+                    name = typed;
+                }
+            }
+        }
+        let c = capture(&mut rig, &model, &name, start.elapsed().as_secs_f64(), args.samples)?;
+        for (joint, read) in &c.clamped {
+            eprintln!("  {joint}: {read:.4} rad is outside its limits; recorded on the limit");
+        }
+        println!("recorded {name} at {:.2} s", c.at);
+        captured.push(c);
+    }
+    if captured.is_empty() {
+        println!("no pose recorded");
+        return Ok(());
+    }
+    let library = save_to_library(&args.library, &model, &captured, args.sequence.as_deref(), 1.0)?;
+    println!(
+        "{} poses saved to {} ({} poses, {} sequences in the library)",
+        captured.len(),
+        args.library.display(),
+        library.poses.len(),
+        library.sequences.len()
+    );
+    Ok(())
+}
+
+/// Arguments of `aplomb follow`.
+#[derive(clap::Args)]
+pub struct FollowArgs {
+    /// The leader's robot file (read with torque off).
+    leader: PathBuf,
+    /// The follower's robot file (driven by its controller).
+    follower: PathBuf,
+    /// Where the leader's servos are; `sim` moves the leader through built-in held postures.
+    #[arg(long, value_enum, default_value = "dynamixel")]
+    leader_backend: RigBackend,
+    /// Serial port of a leader bus, `BUS=PATH` (repeat; a bare PATH for one bus).
+    #[arg(long = "leader-port")]
+    leader_ports: Vec<String>,
+    /// Where the follower's servos are.
+    #[arg(long, value_enum, default_value = "sim")]
+    backend: RigBackend,
+    /// Serial port of a follower bus, `BUS=PATH` (repeat; a bare PATH for one bus).
+    #[arg(long = "port")]
+    ports: Vec<String>,
+    /// Baud rate of the Dynamixel buses (leader and follower).
+    #[arg(long, default_value_t = 1_000_000)]
+    baud: u32,
+    /// The leader's effector.
+    #[arg(long, default_value = "tool")]
+    leader_effector: String,
+    /// The follower's effector.
+    #[arg(long, default_value = "tool")]
+    effector: String,
+    /// Follower length per leader length (default: the ratio of the arms' chain lengths).
+    #[arg(long)]
+    scale: Option<f64>,
+    /// Loop rate, Hz.
+    #[arg(long, default_value_t = 200.0)]
+    rate: f64,
+    /// Seconds to run (simulated follower: default 12; hardware: until Ctrl-C).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Folder for summary.json (and the follower's telemetry on hardware).
+    #[arg(long, default_value = "reports/follow")]
+    report: PathBuf,
+}
+
+/// Held postures a simulated leader is moved through: the middle of its ranges, then three
+/// postures a quarter of each half-range away from it, each reached in 0.5 s and held 3.5 s.
+fn demo_hand(model: &Model) -> impl FnMut(f64, &mut Rig<AnyBus>) -> bool {
+    let mid = ready_posture(model);
+    let half: Vec<f64> =
+        model.joint_limits.iter().map(|&[lo, hi]| if (hi - lo).is_finite() { 0.5 * (hi - lo) } else { 1.0 }).collect();
+    let pattern = [[0.0; 3], [0.25, -0.2, 0.15], [-0.25, 0.1, -0.2], [0.1, 0.25, 0.1]];
+    let holds: Vec<Vec<f64>> =
+        pattern.iter().map(|p| (0..model.nq).map(|j| mid[j] + p[j % 3] * half[j]).collect()).collect();
+    let mut q = vec![0.0; model.nq];
+    move |t, rig| {
+        let k = ((t / 4.0) as usize).min(holds.len() - 1);
+        let s = ((t - 4.0 * k as f64) / 0.5).min(1.0);
+        let from = &holds[k.saturating_sub(1)];
+        for j in 0..q.len() {
+            q[j] = from[j] + s * (holds[k][j] - from[j]);
+        }
+        rig.place(&q);
+        s >= 1.0
+    }
 }
 
 /// Runs `aplomb follow`.
-pub fn follow(_args: FollowArgs) -> anyhow::Result<()> {
-    anyhow::bail!("aplomb follow is not available in this build")
+pub fn follow(args: FollowArgs) -> Result<()> {
+    let leader_robot = load_robot(&args.leader)?;
+    let leader_model = leader_robot.compile()?;
+    let follower_robot = load_robot(&args.follower)?;
+    let follower_model = follower_robot.compile()?;
+    let mut retarget = Retarget::new(
+        (&leader_robot, &leader_model),
+        &args.leader_effector,
+        (&follower_robot, &follower_model),
+        &args.effector,
+        args.scale,
+    )?;
+    let leader_ports = RigPorts { backend: args.leader_backend, ports: args.leader_ports.clone(), baud: args.baud };
+    let mut leader = open_rig(&leader_robot, &leader_model, &leader_ports, "--leader-port", Angles::Joint)?;
+    eprintln!(
+        "leader {} torque OFF (move it by hand); follower {} on {:?}; scale {:.4} (arm lengths {:.4} m → {:.4} m)",
+        leader_model.name, follower_model.name, args.backend, retarget.scale, retarget.lengths[0], retarget.lengths[1]
+    );
+    std::fs::create_dir_all(&args.report).with_context(|| format!("creating {}", args.report.display()))?;
+    let summary = match args.backend {
+        RigBackend::Sim => {
+            let mut follower = SimFollower::new(&follower_robot, &args.effector)?;
+            let options = FollowOptions { rate: args.rate, duration: args.duration.unwrap_or(16.0) };
+            match args.leader_backend {
+                RigBackend::Sim => {
+                    follow_sim(&mut leader, &mut retarget, &mut follower, &options, demo_hand(&leader_model))?
+                }
+                // a real leader: paced by the wall clock, never reported as held
+                RigBackend::Dynamixel => {
+                    let start = Instant::now();
+                    let period = 1.0 / args.rate;
+                    let mut k = 0u64;
+                    follow_sim(&mut leader, &mut retarget, &mut follower, &options, |_, _| {
+                        k += 1;
+                        let due = Duration::from_secs_f64(k as f64 * period);
+                        if let Some(wait) = due.checked_sub(start.elapsed()) {
+                            std::thread::sleep(wait);
+                        }
+                        false
+                    })?
+                }
+            }
+        }
+        RigBackend::Dynamixel => follow_hardware(&args, &follower_robot, &follower_model, &mut leader, retarget)?,
+    };
+    std::fs::write(args.report.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
+    print!("{}", summary.table());
+    Ok(())
+}
+
+fn follow_hardware(
+    args: &FollowArgs,
+    robot: &Robot,
+    model: &Model,
+    leader: &mut Rig<AnyBus>,
+    retarget: Retarget,
+) -> Result<aplomb_rig::follow::FollowSummary> {
+    use aplomb_control::{Bus, Controller};
+    use aplomb_runtime::hardware::{dynamixel_configs, open_dynamixel};
+    use aplomb_runtime::realtime::{run_realtime, stop_on_signals, LoopOptions};
+    use std::sync::atomic::AtomicBool;
+    use std::sync::Arc;
+
+    let (spec, plans) = aplomb_runtime::assemble(robot, model, Default::default())?;
+    let effector = spec
+        .effectors
+        .iter()
+        .position(|e| e.name == args.effector)
+        .with_context(|| format!("{}: no effector `{}`", model.name, args.effector))?;
+    let ports = port_map(robot, &args.ports, "--port")?;
+    let mut controller = Controller::new(model.clone(), spec)?;
+    controller.set_posture(&ready_posture(model));
+    let mut dxl = open_dynamixel(&plans, dynamixel_configs(robot, model, &plans, &ports, args.baud)?)?;
+    let mut buses: Vec<&mut dyn Bus> = dxl.iter_mut().map(|b| b as &mut dyn Bus).collect();
+    let stop = Arc::new(AtomicBool::new(false));
+    stop_on_signals(stop.clone())?;
+    let options = LoopOptions { rate: args.rate, duration: args.duration, ..LoopOptions::default() };
+    let ticks = (args.duration.unwrap_or(3600.0) * args.rate) as usize + 1;
+    let mut hook = LeaderHook::new(leader, retarget, effector, ticks);
+    eprintln!("following at {} Hz; Ctrl-C or SIGTERM stops safely", args.rate);
+    let started = Instant::now();
+    let stats = run_realtime(
+        &mut controller,
+        &mut buses,
+        None,
+        &stop,
+        &options,
+        &args.report.join("telemetry.jsonl"),
+        &mut hook,
+    )?;
+    println!("{stats}");
+    if hook.failed_reads > 0 {
+        eprintln!(
+            "{} leader reads failed; the last: {:?}",
+            hook.failed_reads,
+            hook.last_error.as_ref().map(|e| e.to_string())
+        );
+    }
+    let duration = stats.ticks as f64 / stats.rate.max(1e-9);
+    Ok(hook.figures.summary(duration, started.elapsed().as_secs_f64(), &hook.retarget, f64::NAN))
 }

@@ -121,8 +121,11 @@ impl Retarget {
 pub struct FollowSummary {
     /// Ticks run.
     pub ticks: u64,
-    /// Ticks per second of the loop (simulated time for a simulated follower), Hz.
+    /// Ticks per second of loop time (simulated time for a simulated follower), Hz.
     pub rate: f64,
+    /// Ticks per second of wall-clock time, Hz: for a simulated leader and follower, how fast
+    /// the loop can run; for a real leader, the rate actually kept.
+    pub wall_rate: f64,
     /// Leader read → follower write, median / 99th percentile / maximum, s.
     pub latency: [f64; 3],
     /// Follower effector to the scaled leader target, median / 99th percentile / maximum, m.
@@ -141,11 +144,12 @@ impl FollowSummary {
     pub fn table(&self) -> String {
         let ms = |s: f64| s * 1e3;
         format!(
-            "ticks            {}\nrate             {:.1} Hz\nlatency          p50 {:.3} ms  p99 {:.3} ms  max {:.3} ms  (leader read → follower write)\n\
+            "ticks            {}\nrate             {:.1} Hz (wall clock {:.1} Hz)\nlatency          p50 {:.3} ms  p99 {:.3} ms  max {:.3} ms  (leader read → follower write)\n\
              tracking error   p50 {:.2} mm  p99 {:.2} mm  max {:.2} mm\nsteady state     {:.2} mm\n\
              scale            {:.4} (arm lengths {:.4} m → {:.4} m)\n",
             self.ticks,
             self.rate,
+            self.wall_rate,
             ms(self.latency[0]),
             ms(self.latency[1]),
             ms(self.latency[2]),
@@ -187,10 +191,12 @@ impl FollowFigures {
     }
 
     /// The summary over `duration` s of loop time.
-    pub fn summary(&self, duration: f64, retarget: &Retarget, steady_error: f64) -> FollowSummary {
+    /// `duration` and `wall` are the loop time and the wall-clock time of the run, s.
+    pub fn summary(&self, duration: f64, wall: f64, retarget: &Retarget, steady_error: f64) -> FollowSummary {
         FollowSummary {
             ticks: self.latency.len() as u64,
             rate: self.latency.len() as f64 / duration.max(1e-9),
+            wall_rate: self.latency.len() as f64 / wall.max(1e-9),
             latency: percentiles(&self.latency),
             tracking_error: percentiles(&self.error),
             steady_error,
@@ -294,6 +300,7 @@ pub fn follow_sim<B: Bus>(
     let mut steady = f64::NAN;
     let mut was_holding = false;
     let mut last_error = f64::NAN;
+    let wall = Instant::now();
     for k in 0..nticks {
         let now = k as f64 * dt;
         let holding = hand(now, leader);
@@ -317,7 +324,7 @@ pub fn follow_sim<B: Bus>(
     if was_holding {
         steady = if steady.is_nan() { last_error } else { steady.max(last_error) };
     }
-    Ok(figures.summary(nticks as f64 * dt, retarget, steady))
+    Ok(figures.summary(nticks as f64 * dt, wall.elapsed().as_secs_f64(), retarget, steady))
 }
 
 /// A [`LoopHook`] for [`aplomb_runtime::realtime::run_realtime`]: reads the leader before each

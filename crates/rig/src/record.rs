@@ -46,7 +46,8 @@ pub fn pose_of(model: &Model, q: &[f64]) -> (Pose, Vec<(String, f64)>) {
     let mut clamped = Vec::new();
     for (j, name) in model.joint_name.iter().enumerate() {
         let [lo, hi] = model.joint_limits[j];
-        let x = q[j].clamp(lo, hi);
+        // + 0.0 turns a -0 into 0
+        let x = q[j].clamp(lo, hi) + 0.0;
         if x != q[j] {
             clamped.push((name.clone(), q[j]));
         }
@@ -87,7 +88,8 @@ pub fn save_to_library(
         let mut steps = Vec::with_capacity(captured.len());
         let mut previous = None;
         for c in captured {
-            let duration = previous.map_or(first_step, |p: f64| (c.at - p).max(1e-3));
+            // to the millisecond: the hand's timing is not finer than that
+            let duration = previous.map_or(first_step, |p: f64| ((c.at - p) * 1e3).round().max(1.0) * 1e-3);
             steps.push(SequenceStep { pose: c.name.clone(), duration });
             previous = Some(c.at);
         }
