@@ -27,6 +27,14 @@ pub enum RunError {
     /// The simulated servos cannot be built.
     #[error("simulated servos: {0}")]
     Sim(String),
+    /// The scenario's reference track does not fit the robot.
+    #[error("scenario `{scenario}`, reference: {message}")]
+    Reference {
+        /// Scenario name.
+        scenario: String,
+        /// What is wrong.
+        message: String,
+    },
     /// The scenario names something the robot does not have.
     #[error("scenario `{scenario}`, events[{event}]: {message}")]
     Scenario {
@@ -95,6 +103,15 @@ pub struct Player {
     from: Vec<Vec<f64>>,
     targets: Vec<Option<Vector3<f64>>>,
     posture: Vec<f64>,
+    track: Option<Track>,
+}
+
+/// The reference track's state: motion column → model joint, the sample, the blend start.
+#[derive(Debug)]
+struct Track {
+    map: Vec<(usize, usize)>,
+    sample: Vec<f64>,
+    from: Vec<f64>,
 }
 
 impl Player {
@@ -105,6 +122,7 @@ impl Player {
             from: vec![Vec::new(); scenario.events.len()],
             targets: vec![None; spec.effectors.len()],
             posture: spec.rest.clone(),
+            track: None,
         }
     }
 
@@ -196,6 +214,22 @@ fn stance_soles(spec: &ControllerSpec, k: usize) -> Vec<(usize, Vec<Vector3<f64>
 fn check_names(scenario: &Scenario, spec: &ControllerSpec, model: &aplomb_model::Model) -> Result<(), RunError> {
     let fail =
         |event: usize, message: String| Err(RunError::Scenario { scenario: scenario.name.clone(), event, message });
+    if let Some(r) = &scenario.reference {
+        let fail = |message: String| Err(RunError::Reference { scenario: scenario.name.clone(), message });
+        let Some(motion) = &r.motion else {
+            return fail(format!("the motion of `{}` was not read", r.file));
+        };
+        for name in &motion.joints {
+            if model.joint(name).is_none() {
+                return fail(format!("the motion names joint `{name}`, which the robot does not have"));
+            }
+        }
+        for name in r.joints.iter().flatten() {
+            if motion.joint_index(name).is_none() {
+                return fail(format!("joints: `{name}` is not a column of the motion"));
+            }
+        }
+    }
     for (k, e) in scenario.events.iter().enumerate() {
         if let Some(name) = &e.effector {
             if !spec.effectors.iter().any(|x| &x.name == name) {
@@ -238,7 +272,25 @@ fn play(
     spec: &ControllerSpec,
     now: f64,
 ) {
-    let Player { started, from: starts, targets, posture } = player;
+    let Player { started, from: starts, targets, posture, track } = player;
+    if let Some(r) = &scenario.reference {
+        if let (Some(motion), true) = (&r.motion, now + 1e-12 >= r.at) {
+            let t = track.get_or_insert_with(|| {
+                let model = controller.model();
+                let map = (0..motion.joints.len())
+                    .filter(|&c| r.joints.as_ref().is_none_or(|js| js.contains(&motion.joints[c])))
+                    .filter_map(|c| model.joint(&motion.joints[c]).map(|j| (c, j)))
+                    .collect();
+                Track { map, sample: vec![0.0; motion.joints.len()], from: posture.clone() }
+            });
+            motion.sample_into(now - r.at + motion.time[0], &mut t.sample);
+            let s = if r.over > 0.0 { smoothstep((now - r.at) / r.over) } else { 1.0 };
+            for &(c, j) in &t.map {
+                posture[j] = t.from[j] + s * (t.sample[c] - t.from[j]);
+            }
+            controller.set_posture(posture);
+        }
+    }
     for (k, e) in scenario.events.iter().enumerate() {
         if now + 1e-12 < e.at {
             continue;
@@ -392,5 +444,78 @@ fn summarise(
         overruns,
         tick_time: [pick(0.5), pick(0.99), pick(1.0)],
         failures,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn op3() -> Robot {
+        aplomb_description::load_robot(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/op3.yaml")).unwrap()
+    }
+
+    /// A shoulder swing: l_sho_pitch 0 → 0.6 → 0 rad over 2 s, as a CSV in a scenario folder.
+    fn swing_csv() -> String {
+        let mut s = String::from("time,l_sho_pitch,l_el\n");
+        for k in 0..=200 {
+            let t = k as f64 * 0.01;
+            let a = 0.3 * (1.0 - (std::f64::consts::PI * t).cos());
+            s.push_str(&format!("{t},{a},-0.4\n"));
+        }
+        s
+    }
+
+    #[test]
+    fn a_reference_track_drives_the_posture_of_a_run() {
+        let dir = std::env::temp_dir().join(format!("aplomb-track-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("motions")).unwrap();
+        std::fs::write(dir.join("motions/swing.csv"), swing_csv()).unwrap();
+        let file = dir.join("swing.yaml");
+        let text = "name: swing\nduration: 3.5\nrate: 100\nreference: {file: motions/swing.csv, at: 1.0, over: 0.2}\n";
+        std::fs::write(&file, text).unwrap();
+        let scenario = Scenario::from_yaml_str(text, &file.display().to_string()).unwrap();
+        let run = run_sim(&op3(), &scenario, |_| {}).unwrap();
+        let j = run.joints.iter().position(|n| n == "l_sho_pitch").unwrap();
+        let other = run.joints.iter().position(|n| n == "r_sho_pitch").unwrap();
+        let motion = scenario.reference.as_ref().unwrap().motion.as_ref().unwrap();
+        let mut worst: f64 = 0.0;
+        let mut sample = [0.0; 2];
+        for r in run.records.iter().filter(|r| r.time >= 1.3 && r.time <= 3.0) {
+            motion.sample_into(r.time - 1.0, &mut sample);
+            worst = worst.max((r.q_desired[j] - sample[0]).abs());
+        }
+        // the posture reference is a null-space attraction with a gain: the solution follows it
+        // with a lag, peaking near the motion's peak (t = 2 s); the other shoulder stays at rest
+        let (peak_time, peak) = run
+            .records
+            .iter()
+            .map(|r| (r.time, r.q_measured[j]))
+            .fold((0.0, f64::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a });
+        let still = run
+            .records
+            .iter()
+            .map(|r| (r.q_measured[other] - run.records[0].q_measured[other]).abs())
+            .fold(0.0, f64::max);
+        println!(
+            "reference track: largest |desired − motion| {worst:.4} rad, peak {peak:.3} rad at {peak_time:.2} s, \
+             other shoulder {still:.4} rad"
+        );
+        assert!(worst < 0.2, "{worst}");
+        assert!(peak > 0.5 && (peak_time - 2.0).abs() < 0.3, "{peak} at {peak_time}");
+        assert!(still < 0.02, "{still}");
+        assert!(run.summary.faults.is_empty(), "{:?}", run.summary.faults);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn a_reference_track_must_fit_the_robot() {
+        let motion = aplomb_motion::Motion::from_csv_str("time,tail\n0,0\n1,1\n", "tail.csv").unwrap();
+        let scenario =
+            Scenario::from_yaml_str("name: wag\nduration: 1\n", "wag").unwrap().with_reference(motion, 0.0, 0.1);
+        let e = run_sim(&op3(), &scenario, |_| {}).unwrap_err().to_string();
+        assert_eq!(e, "scenario `wag`, reference: the motion names joint `tail`, which the robot does not have");
+        let missing = Scenario::from_yaml_str("name: x\nduration: 1\nreference: {file: nowhere.csv}\n", "/tmp/x.yaml");
+        assert!(missing.unwrap_err().to_string().contains("reference.file: cannot read /tmp/nowhere.csv"));
     }
 }

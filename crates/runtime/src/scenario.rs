@@ -18,6 +18,19 @@
 //!   max_overruns: 0
 //! ```
 //!
+//! A scenario may also play a reference joint motion (a CSV of `aplomb_motion::Motion`, e.g. one
+//! written by `aplomb correct`) as its posture reference, tick by tick (sec. 3.2.5: tracking a
+//! reference motion is posture attraction to a moving target, in the null space of the tasks):
+//!
+//! ```yaml
+//! reference:
+//!   file: motions/op3_walk_corrected.csv   # relative to the scenario file
+//!   at: 1.0                                # s, when the motion's first frame plays
+//!   over: 0.5                              # s, blend from the current posture (smoothstep)
+//!   joints: [l_sho_pitch, r_sho_pitch]     # optional: only these joints (default: all it names)
+//! ```
+//! Posture keyframe events still apply on top of it for the joints they name.
+//!
 //! Effector targets are given as an `offset` from where the effector is when the event starts
 //! (m, world frame) or as an absolute `target`; `over` is the duration of a smooth
 //! (smoothstep) move. `com` takes `{sole: NAME}` (the centre of that sole), `{offset: [x, y]}`
@@ -57,6 +70,33 @@ pub struct Scenario {
     /// What a regression run checks.
     #[serde(default, rename = "assert")]
     pub assertions: Assertions,
+    /// A reference joint motion played as the posture reference.
+    #[serde(default)]
+    pub reference: Option<ReferenceTrack>,
+}
+
+/// A reference joint motion played as the posture reference (see the module docs).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ReferenceTrack {
+    /// The motion CSV, relative to the scenario file (or absolute).
+    pub file: String,
+    /// When the motion's first frame plays, s.
+    #[serde(default)]
+    pub at: f64,
+    /// Blend time from the current posture into the motion, s.
+    #[serde(default = "half_second")]
+    pub over: f64,
+    /// Only these joints follow the motion (default: every joint it names).
+    #[serde(default)]
+    pub joints: Option<Vec<String>>,
+    /// The motion, read by [`Scenario::from_yaml_str`] (or set with [`Scenario::with_reference`]).
+    #[serde(skip)]
+    pub motion: Option<aplomb_motion::Motion>,
+}
+
+fn half_second() -> f64 {
+    0.5
 }
 
 fn default_rate() -> f64 {
@@ -182,7 +222,36 @@ impl Scenario {
                 return fail(format!("events[{k}]: expected finite numbers"));
             }
         }
+        let mut scenario = scenario;
+        if let Some(track) = &mut scenario.reference {
+            if !(track.at.is_finite() && track.at >= 0.0 && track.over.is_finite() && track.over >= 0.0) {
+                return fail(format!(
+                    "reference: expected at ≥ 0 and over ≥ 0, found at {} over {}",
+                    track.at, track.over
+                ));
+            }
+            let path = std::path::Path::new(file).parent().unwrap_or(std::path::Path::new(".")).join(&track.file);
+            let text = std::fs::read_to_string(&path).map_err(|e| ScenarioError {
+                file: file.to_owned(),
+                location: String::new(),
+                message: format!("reference.file: cannot read {}: {e}", path.display()),
+            })?;
+            let motion =
+                aplomb_motion::Motion::from_csv_str(&text, &path.display().to_string()).map_err(|e| ScenarioError {
+                    file: file.to_owned(),
+                    location: String::new(),
+                    message: format!("reference.file: {e}"),
+                })?;
+            track.motion = Some(motion);
+        }
         Ok(scenario)
+    }
+
+    /// The same scenario playing `motion` as its reference track from `at` (s), blended in over
+    /// `over` (s), on every joint the motion names.
+    pub fn with_reference(mut self, motion: aplomb_motion::Motion, at: f64, over: f64) -> Self {
+        self.reference = Some(ReferenceTrack { file: String::new(), at, over, joints: None, motion: Some(motion) });
+        self
     }
 }
 
