@@ -5,6 +5,11 @@
 //! `zero_offset` + `direction` · `gear_ratio` · joint angle, the servo angle in rad from the
 //! servo's centre (Dynamixel pulse 2048). With the rig held at reference posture `q_ref`,
 //! `zero_offset = s_ref − direction · gear_ratio · q_ref`.
+//!
+//! A Dynamixel's Present Position already includes its Homing Offset register; calibration
+//! reads Present Position and writes no register at all (torque stays off, nothing goes to
+//! EEPROM), so the robot file alone carries the calibration. Zero offsets of Dynamixel servos
+//! are rounded to whole encoder pulses (2π/4096 rad), the resolution the backend applies.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};

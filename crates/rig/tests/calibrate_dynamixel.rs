@@ -12,10 +12,10 @@ use std::time::Duration;
 
 use aplomb_description::Robot;
 use aplomb_hal_dynamixel::emulator::{Emulator, EmulatorConfig, PtyServer, PtyServerConfig};
-use aplomb_hal_dynamixel::table::{Model, RAD_PER_PULSE};
+use aplomb_hal_dynamixel::table::{addr, Model, RAD_PER_PULSE};
 use aplomb_rig::calibrate::{capture_range, capture_reference, results, CalibrateOptions};
 use aplomb_rig::rig::open_dynamixel;
-use aplomb_rig::{write_calibration, Angles, CalibrationPlan};
+use aplomb_rig::{write_calibration, Angles, AnyBus, CalibrationPlan};
 use aplomb_runtime::{assemble, hardware};
 
 /// Horn angles at the reference posture, pulses from the centre (2048), ids 1–6.
@@ -23,6 +23,9 @@ const HORN: [i32; 6] = [311, -517, 1203, -64, 777, -1500];
 /// Ranges moved through by hand, joint rad, ids 1–6 (the gripper, id 6, is reversed); each
 /// holds the reference posture, 0, where the capture starts.
 const RANGE: [[f64; 2]; 6] = [[-1.9, 2.1], [-1.5, 1.2], [-0.1, 2.2], [-1.0, 1.4], [-2.5, 2.0], [0.0, 1.1]];
+/// Homing Offset registers already set in two servos, pulses: Present Position includes them,
+/// so the zero offsets do too (the calibration never writes the register).
+const HOMING: [i32; 6] = [0, 100, 0, 0, -37, 0];
 const DIRECTION: [f64; 6] = [1.0, 1.0, 1.0, 1.0, 1.0, -1.0];
 
 fn place(server: &PtyServer, q: &[f64; 6]) {
@@ -58,7 +61,14 @@ fn offsets_to_one_count_limits_with_margin_comments_kept() {
         assert_eq!(torque, 0, "servo {id}: torque must stay off");
     }
 
-    // reference posture: the servo angles are the horn angles
+    for (k, &offset) in HOMING.iter().enumerate() {
+        if offset != 0 {
+            let AnyBus::Dynamixel(bus) = &mut rig.buses_mut()[0] else { unreachable!() };
+            bus.link_mut().write(k as u8 + 1, addr::HOMING_OFFSET, &offset.to_le_bytes()).unwrap();
+        }
+    }
+
+    // reference posture: the servo angles are the horn angles (plus the homing offsets)
     let plan = CalibrationPlan::new(&robot, &model, &[0.0; 6]).unwrap();
     let servo = capture_reference(&mut rig, 6, 5, Duration::from_millis(5)).unwrap();
     let zero = plan.zero_offsets(&servo);
@@ -106,7 +116,7 @@ fn offsets_to_one_count_limits_with_margin_comments_kept() {
         let k = servo.id as usize - 1;
         let zero_pulse = servo.calibration.zero;
         assert!(
-            (zero_pulse - (2048 + HORN[k])).abs() <= 1,
+            (zero_pulse - (2048 + HORN[k] + HOMING[k])).abs() <= 1,
             "id {}: zero pulse {zero_pulse}, horn at {}",
             servo.id,
             2048 + HORN[k]
