@@ -368,3 +368,19 @@ fn data_reduction_keeps_every_sample_within_tolerance() {
     let low = lowest(&sole_lowest(&c, &smooth.angles, 0));
     println!("after reduction, lowest left sole corner {:.3} mm", low * 1e3);
 }
+
+#[test]
+fn the_committed_corrected_walk_is_the_correction() {
+    let c = case("op3_long_shank.yaml");
+    let (_, out) = correct(&c, "walk_both_feet.yaml");
+    let text = std::fs::read_to_string(format!("{ROOT}/configs/motions/op3_long_shank_walk_corrected.csv")).unwrap();
+    let committed = Motion::from_csv_str(&text, "op3_long_shank_walk_corrected.csv").unwrap();
+    let frames = committed.to_model_order(&c.model.joint_name, &c.model.zero_configuration()).unwrap();
+    let worst = frames
+        .iter()
+        .zip(&out.trainee)
+        .flat_map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs()))
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-9, "configs/motions/op3_long_shank_walk_corrected.csv is off by {worst} rad");
+    assert_eq!(committed.base, c.motion.base);
+}
