@@ -364,9 +364,11 @@ fn data_reduction_keeps_every_sample_within_tolerance() {
         }
     }
     assert!(keys < samples / 5, "{keys} keys of {samples}");
-    // the smooth resampled motion still keeps the feet out of the floor within tolerance effects
-    let low = lowest(&sole_lowest(&c, &smooth.angles, 0));
-    println!("after reduction, lowest left sole corner {:.3} mm", low * 1e3);
+    // the re-sampled motion moves each joint by at most the tolerance: the sole may sink by
+    // that much times the leg's lever arm, still within the 0.5 mm of the correction
+    let low = lowest(&sole_lowest(&c, &smooth.angles, 0)).min(lowest(&sole_lowest(&c, &smooth.angles, 1)));
+    println!("after reduction, lowest sole corner {:.3} mm", low * 1e3);
+    assert!(low >= -0.0005, "{low}");
 }
 
 #[test]
