@@ -101,6 +101,10 @@ pub enum ControlError {
     },
 }
 
+/// Where a locked effector is held: position (world frame, m) and, when locked too, the
+/// rotation world_from_body of its body.
+type Lock = (Vector3<f64>, Option<nalgebra::Matrix3<f64>>);
+
 /// Per stance: the two orderings of the same levels.
 #[derive(Clone, Debug)]
 struct StanceSolvers {
@@ -134,7 +138,7 @@ pub struct Controller {
     tau: Vec<f64>,
     targets: Vec<Option<Vector3<f64>>>,
     orientations: Vec<Option<nalgebra::Matrix3<f64>>>,
-    locks: Vec<Option<(Vector3<f64>, nalgebra::Matrix3<f64>)>>,
+    locks: Vec<Option<Lock>>,
     com_target: Option<Vector2<f64>>,
     mode: Mode,
     mode_since: f64,
@@ -344,21 +348,22 @@ impl Controller {
         }
     }
 
-    /// Locks effector `index` where the last measured posture puts it (position and the
-    /// rotation of its body), or unlocks it. A locked effector is held at a level of its own,
-    /// above the reach and the centre of mass (below the held feet), so the others move
-    /// without disturbing it; its reach target is ignored while it is locked. Returns `false`
-    /// for an unknown effector.
-    pub fn lock_effector(&mut self, index: usize, locked: bool) -> bool {
+    /// Locks effector `index` where the last measured posture puts it (its position, and the
+    /// rotation of its body when `orientation` is set), or unlocks it (`locked` false). A
+    /// locked effector is held at a level of its own, above the reach and the centre of mass
+    /// (below the held feet), so the others move without disturbing it; its reach target is
+    /// ignored while it is locked. Lock the orientation only where the chain has the joints
+    /// for it (a 3-joint arm cannot hold 6 rows). Returns `false` for an unknown effector.
+    pub fn lock_effector(&mut self, index: usize, locked: bool, orientation: bool) -> bool {
         let Some(e) = self.spec.effectors.get(index) else { return false };
-        let pose = (self.data.point_in_world(e.body, &e.point), self.data.body_rotation[e.body]);
+        let pose = (self.data.point_in_world(e.body, &e.point), orientation.then_some(self.data.body_rotation[e.body]));
         self.locks[index] = locked.then_some(pose);
         true
     }
 
-    /// Where effector `index` is locked (world frame: position in m, rotation world_from_body),
-    /// if it is.
-    pub fn effector_lock(&self, index: usize) -> Option<(Vector3<f64>, nalgebra::Matrix3<f64>)> {
+    /// Where effector `index` is locked (world frame: position in m, and the rotation
+    /// world_from_body when the orientation is locked too), if it is.
+    pub fn effector_lock(&self, index: usize) -> Option<(Vector3<f64>, Option<nalgebra::Matrix3<f64>>)> {
         self.locks.get(index).copied().flatten()
     }
 
@@ -813,11 +818,15 @@ impl Controller {
                 for (k, lock) in locks.iter().enumerate() {
                     let task = solver.task_mut(level, k);
                     task.weight = if lock.is_some() { 1.0 } else { 0.0 };
-                    if let (aplomb_ik::TaskKind::Frame { target_position, target_rotation, .. }, Some((p, r))) =
+                    if let (aplomb_ik::TaskKind::Frame { target_position, target_rotation, axes, .. }, Some((p, r))) =
                         (&mut task.kind, lock)
                     {
                         *target_position = *p;
-                        *target_rotation = *r;
+                        *axes = Axes::LINEAR;
+                        if let Some(r) = r {
+                            *target_rotation = *r;
+                            *axes = Axes::ALL;
+                        }
                     }
                 }
             }
