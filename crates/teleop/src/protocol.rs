@@ -13,7 +13,7 @@
 //! | `{"op":"set","effector":E,"position":[x,y,z],"orientation":[w,x,y,z]}` | target of E (either or both); the orientation is a unit quaternion world_from_body of E's body |
 //! | `{"op":"nudge","effector":E,"translate":[dx,dy,dz],"rotate":[rx,ry,rz]}` | moves E's target (or its measured pose) by a translation and a rotation vector, world frame |
 //! | `{"op":"release","effector":E}` | E has no target any more |
-//! | `{"op":"lock","effector":E}` / `{"op":"unlock","effector":E}` | E keeps its pose (position and orientation) at top reach priority while the others move / is free again |
+//! | `{"op":"lock","effector":E,"orientation":false}` / `{"op":"unlock","effector":E}` | E keeps its position (and, with `"orientation":true`, its orientation) at a priority level above the reach and the centre of mass while the others move / is free again |
 //! | `{"op":"posture","joints":{J:delta,…}}` | moves the null-space posture reference of joints J by delta rad |
 //! | `{"op":"posture","pose":P,"fraction":f}` | moves the posture reference a fraction f ∈ (0, 1] (default 1) of the way to library pose P |
 //! | `{"op":"guard","mode":"auto"\|"on"\|"off"}` | the balance guard decides by the margin / is forced on / off |
@@ -146,10 +146,14 @@ pub enum Request {
         /// Effector name.
         effector: String,
     },
-    /// Lock an effector at its measured pose.
+    /// Lock an effector at its measured position (and orientation, when asked).
     Lock {
         /// Effector name.
         effector: String,
+        /// Lock the orientation of its body too (false by default: a 3-joint arm cannot hold
+        /// both).
+        #[serde(default)]
+        orientation: Option<bool>,
     },
     /// Unlock an effector (and clear its targets).
     Unlock {

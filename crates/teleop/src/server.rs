@@ -119,7 +119,7 @@ enum Command {
     Set { effector: usize, position: Option<Vector3<f64>>, rotation: Option<Matrix3<f64>> },
     Nudge { effector: usize, translate: Vector3<f64>, rotate: Vector3<f64> },
     Release { effector: usize },
-    Lock { effector: usize },
+    Lock { effector: usize, orientation: bool },
     Unlock { effector: usize },
     PostureNudge { joint: usize, delta: f64 },
     Guard(Option<bool>),
@@ -349,15 +349,15 @@ impl PoseHook {
                 controller.set_effector_target(effector, None);
                 controller.set_effector_orientation(effector, None);
             }
-            Command::Lock { effector } => {
-                controller.lock_effector(effector, true);
+            Command::Lock { effector, orientation } => {
+                controller.lock_effector(effector, true, orientation);
                 controller.set_effector_target(effector, None);
                 controller.set_effector_orientation(effector, None);
                 self.locked[effector] = true;
             }
             Command::Unlock { effector } => {
                 self.locked[effector] = false;
-                controller.lock_effector(effector, false);
+                controller.lock_effector(effector, false, false);
                 controller.set_effector_target(effector, None);
                 controller.set_effector_orientation(effector, None);
             }
@@ -404,7 +404,10 @@ impl PoseHook {
             // a locked effector's target is where it is locked
             let lock = controller.effector_lock(e);
             s.target[e] = lock.map(|l| l.0).or(controller.effector_target(e));
-            s.orientation[e] = lock.map(|l| l.1).or(controller.effector_orientation(e));
+            s.orientation[e] = match lock {
+                Some((_, r)) => r,
+                None => controller.effector_orientation(e),
+            };
             s.locked[e] = self.locked[e];
         }
         s.playing = self.plan.as_ref().map(|p| (self.step, p.steps.len()));
@@ -946,9 +949,10 @@ impl Hub {
                 }
                 Ok(Outcome::Forward(vec![Command::Release { effector: e }]))
             }
-            Request::Lock { effector } => {
-                Ok(Outcome::Forward(vec![Command::Lock { effector: self.effector(&effector)? }]))
-            }
+            Request::Lock { effector, orientation } => Ok(Outcome::Forward(vec![Command::Lock {
+                effector: self.effector(&effector)?,
+                orientation: orientation.unwrap_or(false),
+            }])),
             Request::Unlock { effector } => {
                 Ok(Outcome::Forward(vec![Command::Unlock { effector: self.effector(&effector)? }]))
             }

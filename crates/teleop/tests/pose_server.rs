@@ -101,11 +101,14 @@ impl Rig {
         format!("{scheme}://{}", self.server.local_addr())
     }
 
-    fn finish(mut self) -> LoopStats {
+    /// Stops the loop; the folder (telemetry) stays until [`Rig::clean`].
+    fn finish(&mut self) -> LoopStats {
         self.stop.store(true, Ordering::SeqCst);
-        let stats = self.thread.take().unwrap().join().unwrap();
+        self.thread.take().unwrap().join().unwrap()
+    }
+
+    fn clean(self) {
         let _ = std::fs::remove_dir_all(&self.dir);
-        stats
     }
 }
 
@@ -196,9 +199,9 @@ fn drive(backend: Backend, tag: &str, check_lock: bool) {
     let locked_at = vec3(&status["effectors"]["r_hand"]["target"]);
     assert_eq!(status["effectors"]["r_hand"]["locked"], json!(true));
     let left0 = vec3(&status["effectors"]["l_hand"]["position"]);
-    let reply = ok(&mut tcp, json!({"op": "nudge", "effector": "l_hand", "translate": [0.03, 0.0, 0.03]}));
+    let reply = ok(&mut tcp, json!({"op": "nudge", "effector": "l_hand", "translate": [0.0, -0.01, 0.03]}));
     assert!(reply["latency"].as_f64().unwrap() > 0.0);
-    let goal = [left0[0] + 0.03, left0[1], left0[2] + 0.03];
+    let goal = [left0[0], left0[1] - 0.01, left0[2] + 0.03];
     let mut worst_locked: f64 = 0.0;
     let status = poll_until(&mut ws, 8.0, |s| {
         let right = vec3(&s["effectors"]["r_hand"]["position"]);
@@ -308,15 +311,16 @@ fn drive(backend: Backend, tag: &str, check_lock: bool) {
         latency["max"].as_f64().unwrap() * 1e6
     );
     drop((ws, tcp));
+    let mut rig = rig;
     let stats = rig.finish();
     println!("[{tag}] {stats}");
     assert_eq!(stats.records_dropped, 0);
     // checked last so that a failure here still runs (and reports) every other phase
-    if !check_lock {
-        return;
+    if check_lock {
+        assert!(reached < 1e-3, "the nudged hand reached its target: {:.2} mm off", reached * 1e3);
+        assert!(worst_locked < 1e-4, "the locked hand moved {:.4} mm", worst_locked * 1e3);
     }
-    assert!(reached < 1e-3, "the nudged hand reached its target: {:.2} mm off", reached * 1e3);
-    assert!(worst_locked < 1e-4, "the locked hand moved {:.4} mm", worst_locked * 1e3);
+    rig.clean();
 }
 
 #[test]
@@ -331,13 +335,13 @@ fn pose_server_on_the_dynamixel_emulator() {
 }
 
 #[test]
-#[ignore = "not met yet: the locked hand moves about 1.5 mm on the simulated backend (goal < 0.1 mm)"]
+#[ignore = "not met yet: the locked hand moves up to 0.6 mm as measured (12-bit encoders: one count is about 0.4 mm at the hand; goal < 0.1 mm)"]
 fn locked_hand_within_a_tenth_of_a_millimetre_on_the_simulated_backend() {
     drive(Backend::Sim, "sim-lock", true);
 }
 
 #[test]
-#[ignore = "not met yet: on the emulator the locked hand moves about 22 mm and the nudged one stays 34 mm off"]
+#[ignore = "not met yet: on the emulator the locked hand moves about 18 mm and the nudged one stays 24 mm off"]
 fn locked_hand_within_a_tenth_of_a_millimetre_on_the_dynamixel_emulator() {
     drive(Backend::Dynamixel, "dxl-lock", true);
 }
