@@ -196,6 +196,7 @@ fn drive(backend: Backend, tag: &str, check_lock: bool) {
     // lock the right hand, nudge the left one
     ok(&mut ws, json!({"op": "lock", "effector": "r_hand", "id": 1}));
     let status = ok(&mut ws, json!({"op": "status"}));
+    let lock_time = status["time"].as_f64().unwrap();
     let locked_at = vec3(&status["effectors"]["r_hand"]["target"]);
     assert_eq!(status["effectors"]["r_hand"]["locked"], json!(true));
     let left0 = vec3(&status["effectors"]["l_hand"]["position"]);
@@ -209,6 +210,7 @@ fn drive(backend: Backend, tag: &str, check_lock: bool) {
         dist(vec3(&s["effectors"]["l_hand"]["position"]), goal) < 1e-3
     });
     let reached = dist(vec3(&status["effectors"]["l_hand"]["position"]), goal);
+    let reach_time = status["time"].as_f64().unwrap();
     println!(
         "[{tag}] left hand {:.3} mm from its target; locked right hand moved at most {:.4} mm",
         reached * 1e3,
@@ -315,12 +317,59 @@ fn drive(backend: Backend, tag: &str, check_lock: bool) {
     let stats = rig.finish();
     println!("[{tag}] {stats}");
     assert_eq!(stats.records_dropped, 0);
+    // the locked hand, from the telemetry, relative to the right foot (the stance root, fixed
+    // in the world), in the posture the solver holds; the command adds the sag compensation
+    // (gravity at the measured posture over the servo stiffness), the measured posture the
+    // 12-bit encoder steps (about 0.4 mm at the hand per count)
+    let [solved, commanded, measured] = hand_motion(&rig.dir.join("telemetry.jsonl"), lock_time, reach_time);
+    println!(
+        "[{tag}] locked hand from {lock_time:.2} s to {reach_time:.2} s moved at most: solved posture {:.4} mm, \
+         commanded {:.4} mm, measured {:.4} mm",
+        solved * 1e3,
+        commanded * 1e3,
+        measured * 1e3
+    );
     // checked last so that a failure here still runs (and reports) every other phase
+    assert!(solved < 1e-4, "the solver moved the locked hand {:.4} mm", solved * 1e3);
     if check_lock {
         assert!(reached < 1e-3, "the nudged hand reached its target: {:.2} mm off", reached * 1e3);
         assert!(worst_locked < 1e-4, "the locked hand moved {:.4} mm", worst_locked * 1e3);
     }
     rig.clean();
+}
+
+/// Largest motion of the right hand, relative to the right foot, over the telemetry records
+/// from `from` s to `to` s: in the solved, the commanded and the measured posture, m.
+fn hand_motion(telemetry: &std::path::Path, from: f64, to: f64) -> [f64; 3] {
+    use aplomb_model::{forward_kinematics, Data};
+    let (robot, _) = op3();
+    let model = robot.compile().unwrap();
+    let mut data = Data::new(&model);
+    let (hand, foot) = (model.body("r_el_link").unwrap(), model.body("r_ank_roll_link").unwrap());
+    let point = nalgebra::Vector3::new(-0.019, -0.12, 0.0);
+    let mut in_foot = |q: &serde_json::Map<String, Value>| {
+        let q: Vec<f64> = model.joint_name.iter().map(|n| q[n].as_f64().unwrap()).collect();
+        forward_kinematics(&model, &mut data, &q);
+        let p = data.point_in_world(hand, &point);
+        data.body_rotation[foot].transpose() * (p - data.body_position[foot])
+    };
+    let text = std::fs::read_to_string(telemetry).unwrap();
+    let (mut first, mut worst) = (None, [0.0f64; 3]);
+    for line in text.lines() {
+        let record: Value = serde_json::from_str(line).unwrap();
+        let t = record["time"].as_f64().unwrap();
+        // the lock takes effect in the tick after the status that reported it
+        if t < from + 0.05 || t > to {
+            continue;
+        }
+        let now = ["q_solution", "q_command", "q_measured"].map(|key| in_foot(record[key].as_object().unwrap()));
+        let start = *first.get_or_insert(now);
+        for k in 0..3 {
+            worst[k] = worst[k].max((now[k] - start[k]).norm());
+        }
+    }
+    assert!(first.is_some(), "no telemetry between {from} s and {to} s");
+    worst
 }
 
 #[test]
@@ -335,7 +384,7 @@ fn pose_server_on_the_dynamixel_emulator() {
 }
 
 #[test]
-#[ignore = "not met yet: the locked hand moves up to 0.6 mm as measured (12-bit encoders: one count is about 0.4 mm at the hand; goal < 0.1 mm)"]
+#[ignore = "not met as measured: the solved posture holds the locked hand within 0.001 mm, but the measured hand moves 0.5-0.9 mm (sag compensation from quantised readings, 12-bit encoder steps of about 0.4 mm at the hand)"]
 fn locked_hand_within_a_tenth_of_a_millimetre_on_the_simulated_backend() {
     drive(Backend::Sim, "sim-lock", true);
 }
