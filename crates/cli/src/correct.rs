@@ -164,3 +164,56 @@ pub fn run(args: Args) -> Result<()> {
     println!("wrote {} and {}", args.output.display(), report.display());
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn correct_writes_the_motion_and_the_report() {
+        let root = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../.."));
+        let dir = std::env::temp_dir().join(format!("aplomb-correct-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let output = dir.join("walk.csv");
+        run(Args {
+            robot: root.join("configs/op3_long_shank.yaml"),
+            motion: root.join("configs/motions/op3_walk.csv"),
+            constraints: root.join("configs/motions/walk_floor_left.yaml"),
+            output: output.clone(),
+            report: None,
+            mapping: None,
+            tolerance: 1e-3,
+        })
+        .unwrap();
+        let corrected = Motion::from_csv_str(&std::fs::read_to_string(&output).unwrap(), "walk.csv").unwrap();
+        assert_eq!(corrected.nframe(), 201);
+        let report = dir.join("walk-report");
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
+        let floor = &summary["constraints"][0];
+        assert_eq!(floor["name"], "floor_left");
+        assert!(floor["coach_min_distance_m"].as_f64().unwrap() < -0.01, "{floor}");
+        assert!(floor["trainee_min_distance_m"].as_f64().unwrap() > -0.0005, "{floor}");
+        let keys = summary["reduction"]["keys"].as_u64().unwrap();
+        assert!(keys > 20 && keys < summary["reduction"]["samples"].as_u64().unwrap());
+        for file in ["constraint_floor_left.svg", "joint_l_knee.svg", "reduced.csv"] {
+            let text = std::fs::read_to_string(report.join(file)).unwrap();
+            assert!(text.len() > 200, "{file}");
+        }
+        // a BVH without its mapping is refused with the reason
+        let bvh = dir.join("m.bvh");
+        std::fs::write(&bvh, "HIERARCHY").unwrap();
+        let e = run(Args {
+            robot: root.join("configs/op3.yaml"),
+            motion: bvh,
+            constraints: root.join("configs/motions/walk_floor_left.yaml"),
+            output: dir.join("x.csv"),
+            report: None,
+            mapping: None,
+            tolerance: 1e-3,
+        })
+        .unwrap_err();
+        assert!(e.to_string().ends_with("a BVH motion needs --mapping FILE"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}

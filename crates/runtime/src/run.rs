@@ -519,3 +519,29 @@ mod tests {
         assert!(missing.unwrap_err().to_string().contains("reference.file: cannot read /tmp/nowhere.csv"));
     }
 }
+
+#[cfg(test)]
+mod corrected_walk {
+    use super::*;
+
+    #[test]
+    fn the_corrected_walk_plays_as_a_reference_track() {
+        let configs = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs");
+        let file = format!("{configs}/motions/play_corrected_walk.yaml");
+        let scenario = Scenario::from_yaml_str(&std::fs::read_to_string(&file).unwrap(), &file).unwrap();
+        let robot = aplomb_description::load_robot(format!("{configs}/op3_long_shank.yaml")).unwrap();
+        let run = run_sim(&robot, &scenario, |_| {}).unwrap();
+        assert!(run.summary.passed(), "{:?}", run.summary.failures);
+        // the knees' posture reference follows the track: it moves by the motion's range
+        let j = run.joints.iter().position(|n| n == "l_knee").unwrap();
+        let motion = scenario.reference.as_ref().unwrap().motion.as_ref().unwrap();
+        let c = motion.joint_index("l_knee").unwrap();
+        let range = |v: &mut dyn Iterator<Item = f64>| {
+            v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)))
+        };
+        let (lo, hi) = range(&mut motion.angles.iter().map(|f| f[c]));
+        let desired = range(&mut run.records.iter().filter(|r| r.time > 1.0).map(|r| r.q_desired[j]));
+        println!("l_knee: motion {lo:.3}..{hi:.3} rad, desired {:.3}..{:.3} rad", desired.0, desired.1);
+        assert!(desired.1 - desired.0 > 0.3 * (hi - lo), "{desired:?} vs {lo}..{hi}");
+    }
+}
