@@ -409,7 +409,6 @@ fn follow_hardware(
     let ticks = (args.duration.unwrap_or(3600.0) * args.rate) as usize + 1;
     let mut hook = LeaderHook::new(leader, retarget, effector, ticks);
     eprintln!("following at {} Hz; Ctrl-C or SIGTERM stops safely", args.rate);
-    let started = Instant::now();
     let stats = run_realtime(
         &mut controller,
         &mut buses,
@@ -427,6 +426,5 @@ fn follow_hardware(
             hook.last_error.as_ref().map(|e| e.to_string())
         );
     }
-    let duration = stats.ticks as f64 / stats.rate.max(1e-9);
-    Ok(hook.figures.summary(duration, started.elapsed().as_secs_f64(), &hook.retarget, f64::NAN))
+    Ok(hook.summary())
 }

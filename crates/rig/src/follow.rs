@@ -164,12 +164,13 @@ impl FollowSummary {
     }
 }
 
-/// Median, 99th percentile and maximum of `samples` (NaN when empty).
+/// Median, 99th percentile and maximum of the finite `samples` (NaN when there is none; a
+/// tick without a target has a NaN error).
 pub fn percentiles(samples: &[f64]) -> [f64; 3] {
-    if samples.is_empty() {
+    let mut s: Vec<f64> = samples.iter().copied().filter(|x| x.is_finite()).collect();
+    if s.is_empty() {
         return [f64::NAN; 3];
     }
-    let mut s = samples.to_vec();
     s.sort_by(f64::total_cmp);
     let at = |p: f64| s[((p * (s.len() - 1) as f64).round() as usize).min(s.len() - 1)];
     [at(0.5), at(0.99), s[s.len() - 1]]
@@ -347,6 +348,8 @@ pub struct LeaderHook<'a, B: Bus> {
     pub failed_reads: u64,
     q_leader: Vec<f64>,
     started: Option<Instant>,
+    first: Option<Instant>,
+    last: Option<Instant>,
 }
 
 impl<'a, B: Bus> LeaderHook<'a, B> {
@@ -362,13 +365,33 @@ impl<'a, B: Bus> LeaderHook<'a, B> {
             failed_reads: 0,
             q_leader: vec![0.0; nq],
             started: None,
+            first: None,
+            last: None,
         }
+    }
+
+    /// Wall-clock time from the first to the last tick the hook saw, s.
+    pub fn span(&self) -> f64 {
+        match (self.first, self.last) {
+            (Some(first), Some(last)) => (last - first).as_secs_f64(),
+            _ => 0.0,
+        }
+    }
+
+    /// The figures of the ticks seen: the rate is over the hook's ticks, by the wall clock.
+    pub fn summary(&self) -> FollowSummary {
+        let n = self.figures.latency.len();
+        let span = self.span() * n as f64 / (n.max(2) - 1) as f64;
+        self.figures.summary(span, span, &self.retarget, f64::NAN)
     }
 }
 
 impl<B: Bus> LoopHook for LeaderHook<'_, B> {
     fn before_tick(&mut self, controller: &mut Controller, _now: f64, _stop: &AtomicBool) {
-        self.started = Some(Instant::now());
+        let now = Instant::now();
+        self.started = Some(now);
+        self.first.get_or_insert(now);
+        self.last = Some(now);
         match self.leader.read(&mut self.q_leader) {
             Ok(()) => {
                 let target = self.retarget.target(&self.q_leader);
