@@ -386,3 +386,67 @@ fn the_committed_corrected_walk_is_the_correction() {
     assert!(worst < 1e-9, "configs/motions/op3_long_shank_walk_corrected.csv is off by {worst} rad");
     assert_eq!(committed.base, c.motion.base);
 }
+
+/// The walk written as a BVH of the common skeleton (Y up, Z forward, cm, degrees) through the
+/// inverse of `mapping`, joints the mapping does not name at 0.
+fn walk_as_bvh(c: &Case, mapping: &aplomb_motion::BvhMapping) -> String {
+    let segments = [
+        ("Hips", None),
+        ("LeftUpLeg", Some(0)),
+        ("LeftLeg", Some(1)),
+        ("LeftFoot", Some(2)),
+        ("RightUpLeg", Some(0)),
+        ("RightLeg", Some(4)),
+        ("RightFoot", Some(5)),
+    ];
+    let mut text = String::from("HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n");
+    // a chain per leg: open each joint, close them after the foot's End Site
+    for leg in [[1, 2, 3], [4, 5, 6]] {
+        for &s in &leg {
+            text.push_str(&format!(
+                "JOINT {}\n{{\n OFFSET 0 -10 0\n CHANNELS 3 Zrotation Xrotation Yrotation\n",
+                segments[s].0
+            ));
+        }
+        text.push_str("End Site\n{\n OFFSET 0 -3 0\n}\n}\n}\n}\n");
+    }
+    text.push_str("}\n");
+    text.push_str(&format!("MOTION\nFrames: {}\nFrame Time: 0.01\n", c.motion.nframe()));
+    let base = c.motion.base.as_ref().unwrap();
+    let deg = 180.0 / std::f64::consts::PI;
+    for k in 0..c.motion.nframe() {
+        let mut row = vec![base[k].y * 100.0, base[k].z * 100.0, base[k].x * 100.0, 0.0, 0.0, 0.0];
+        for &(name, _) in &segments[1..] {
+            for ch in ["Zrotation", "Xrotation", "Yrotation"] {
+                let m = mapping.channels.iter().find(|m| m.bvh_joint == name && format!("{:?}", m.channel) == ch);
+                row.push(m.map_or(0.0, |m| {
+                    let j = c.motion.joint_index(&m.joint).unwrap();
+                    (c.motion.angles[k][j] - m.offset) / m.scale * deg
+                }));
+            }
+        }
+        let line: Vec<String> = row.iter().map(|v| v.to_string()).collect();
+        text.push_str(&line.join(" "));
+        text.push('\n');
+    }
+    text
+}
+
+#[test]
+fn the_walk_comes_back_through_bvh_and_the_op3_mapping() {
+    // a round trip of the format and the mapping mechanics (units, channel order, signs,
+    // root axes); the mapping's signs themselves are read off op3.yaml's joint axes
+    let c = case("op3.yaml");
+    let text = std::fs::read_to_string(format!("{ROOT}/configs/motions/op3_bvh_mapping.yaml")).unwrap();
+    let mapping: aplomb_motion::BvhMapping = serde_yaml::from_str(&text).unwrap();
+    let bvh = aplomb_motion::Bvh::from_str(&walk_as_bvh(&c, &mapping), "walk.bvh").unwrap();
+    assert_eq!(bvh.joints.len(), 7);
+    let back = bvh.to_motion(&mapping).unwrap();
+    let frames = back.to_model_order(&c.model.joint_name, &c.model.zero_configuration()).unwrap();
+    let worst =
+        frames.iter().zip(&c.coach).flat_map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs())).fold(0.0, f64::max);
+    assert!(worst < 1e-12, "{worst} rad");
+    let base = c.motion.base.as_ref().unwrap();
+    let path = back.base.as_ref().unwrap();
+    assert!(path.iter().zip(base).all(|(a, b)| (a - b).norm() < 1e-12));
+}
