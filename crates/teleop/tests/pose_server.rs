@@ -49,7 +49,10 @@ impl Rig {
     fn start(backend: Backend, tag: &str) -> Rig {
         let (robot, _) = op3();
         let model = robot.compile().unwrap();
-        let (spec, plans) = aplomb_runtime::assemble(&robot, &model, ControlParams::default()).unwrap();
+        // the emulator's servos carry no gravity load: compensating a sag they do not have would
+        // put every command off by gravity / stiffness
+        let params = ControlParams { sag_compensation: backend == Backend::Sim, ..ControlParams::default() };
+        let (spec, plans) = aplomb_runtime::assemble(&robot, &model, params).unwrap();
         let dir = std::env::temp_dir().join(format!("aplomb-teleop-{tag}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
@@ -378,7 +381,6 @@ fn pose_server_on_the_simulated_backend() {
 }
 
 #[test]
-#[ignore = "not met yet: on the emulator the hands track their targets tens of mm off (to investigate)"]
 fn pose_server_on_the_dynamixel_emulator() {
     drive(Backend::Dynamixel, "dxl", false);
 }
@@ -390,7 +392,7 @@ fn locked_hand_within_a_tenth_of_a_millimetre_on_the_simulated_backend() {
 }
 
 #[test]
-#[ignore = "not met yet: on the emulator the locked hand moves about 18 mm and the nudged one stays 24 mm off"]
+#[ignore = "not met as measured: the solved and commanded postures hold the locked hand within 0.001 mm, but the measured hand moves about 0.9 mm (12-bit encoder steps of about 0.4 mm at the hand)"]
 fn locked_hand_within_a_tenth_of_a_millimetre_on_the_dynamixel_emulator() {
     drive(Backend::Dynamixel, "dxl-lock", true);
 }
