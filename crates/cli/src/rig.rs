@@ -420,11 +420,8 @@ fn follow_hardware(
     )?;
     println!("{stats}");
     if hook.failed_reads > 0 {
-        eprintln!(
-            "{} leader reads failed; the last: {:?}",
-            hook.failed_reads,
-            hook.last_error.as_ref().map(|e| e.to_string())
-        );
+        let last = hook.last_fault.map(|f| hook.leader.describe(f).to_string()).unwrap_or_default();
+        eprintln!("{} leader reads failed; the last: {last}", hook.failed_reads);
     }
     Ok(hook.summary())
 }

@@ -23,7 +23,7 @@ use aplomb_runtime::realtime::LoopHook;
 use aplomb_runtime::{assemble, SimRobot};
 use nalgebra::{Matrix3, Vector3};
 
-use crate::rig::Rig;
+use crate::rig::{ReadFault, Rig};
 use crate::RigError;
 
 /// The length of the chain from the root to `point` on `body`: the sum of the body offsets
@@ -342,8 +342,9 @@ pub struct LeaderHook<'a, B: Bus> {
     pub effector: usize,
     /// Figures so far.
     pub figures: FollowFigures,
-    /// The last leader read error, if any (the target is then left as it was).
-    pub last_error: Option<RigError>,
+    /// The last failed leader read, if any (the target is then left as it was); name it with
+    /// [`Rig::describe`].
+    pub last_fault: Option<ReadFault>,
     /// Leader reads that failed.
     pub failed_reads: u64,
     q_leader: Vec<f64>,
@@ -361,7 +362,7 @@ impl<'a, B: Bus> LeaderHook<'a, B> {
             retarget,
             effector,
             figures: FollowFigures::with_capacity(ticks),
-            last_error: None,
+            last_fault: None,
             failed_reads: 0,
             q_leader: vec![0.0; nq],
             started: None,
@@ -392,14 +393,14 @@ impl<B: Bus> LoopHook for LeaderHook<'_, B> {
         self.started = Some(now);
         self.first.get_or_insert(now);
         self.last = Some(now);
-        match self.leader.read(&mut self.q_leader) {
+        match self.leader.try_read(&mut self.q_leader) {
             Ok(()) => {
                 let target = self.retarget.target(&self.q_leader);
                 controller.set_effector_target(self.effector, Some(target));
             }
-            Err(e) => {
+            Err(fault) => {
                 self.failed_reads += 1;
-                self.last_error = Some(e);
+                self.last_fault = Some(fault);
             }
         }
     }

@@ -75,7 +75,7 @@ use std::path::PathBuf;
 use aplomb_hal::{ErrorKind, ServoId};
 
 pub use calibrate::{write_calibration, CalibrationPlan, JointCalibration, RangeCapture};
-pub use rig::{Angles, AnyBus, Rig};
+pub use rig::{Angles, AnyBus, ReadFault, Rig};
 
 /// What went wrong with a rig, naming the bus, servo, joint or file.
 #[derive(Debug, thiserror::Error)]

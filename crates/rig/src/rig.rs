@@ -111,8 +111,12 @@ impl<B: Bus> Rig<B> {
     }
 
     fn read_all(&mut self) -> Result<(), RigError> {
-        for (b, (plan, bus)) in self.plans.iter().zip(&mut self.buses).enumerate() {
-            bus.read_states(&mut self.readings[b]).map_err(|kind| RigError::Bus { bus: plan.name.clone(), kind })?;
+        self.read_buses().map_err(|fault| self.describe(fault))
+    }
+
+    fn read_buses(&mut self) -> Result<(), ReadFault> {
+        for (b, bus) in self.buses.iter_mut().enumerate() {
+            bus.read_states(&mut self.readings[b]).map_err(|kind| ReadFault { bus: b, slot: None, kind })?;
         }
         Ok(())
     }
@@ -120,25 +124,48 @@ impl<B: Bus> Rig<B> {
     /// One group read per bus; `q[j]` is joint `j`'s position (nq). A servo that did not
     /// answer fails the read, naming its joint, bus and id. Does not allocate on success.
     pub fn read(&mut self, q: &mut [f64]) -> Result<(), RigError> {
-        self.read_all()?;
+        self.try_read(q).map_err(|fault| self.describe(fault))
+    }
+
+    /// [`read`](Self::read) for a loop: the failure is a plain [`ReadFault`] (no string is
+    /// built; [`describe`](Self::describe) names it outside the loop). Never allocates.
+    pub fn try_read(&mut self, q: &mut [f64]) -> Result<(), ReadFault> {
+        self.read_buses()?;
         for (b, plan) in self.plans.iter().enumerate() {
             for (slot, reading) in self.readings[b].iter().enumerate() {
-                let j = plan.joints[slot];
                 match reading {
-                    Ok(state) => q[j] = state.position,
-                    Err(kind) => {
-                        return Err(RigError::Servo {
-                            joint: self.joint_names[j].clone(),
-                            bus: plan.name.clone(),
-                            id: plan.ids[slot],
-                            kind: *kind,
-                        })
-                    }
+                    Ok(state) => q[plan.joints[slot]] = state.position,
+                    Err(kind) => return Err(ReadFault { bus: b, slot: Some(slot), kind: *kind }),
                 }
             }
         }
         Ok(())
     }
+
+    /// The error of `fault`, naming the bus, and the joint and servo id when it is one servo's.
+    pub fn describe(&self, fault: ReadFault) -> RigError {
+        let plan = &self.plans[fault.bus];
+        match fault.slot {
+            None => RigError::Bus { bus: plan.name.clone(), kind: fault.kind },
+            Some(slot) => RigError::Servo {
+                joint: self.joint_names[plan.joints[slot]].clone(),
+                bus: plan.name.clone(),
+                id: plan.ids[slot],
+                kind: fault.kind,
+            },
+        }
+    }
+}
+
+/// A failed rig read, as a value: which bus, which slot (`None`: the whole bus), what.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ReadFault {
+    /// Bus index, in plan order.
+    pub bus: usize,
+    /// Slot on the bus; `None` when the whole transaction failed.
+    pub slot: Option<usize>,
+    /// What failed.
+    pub kind: ErrorKind,
 }
 
 /// `robot` with every servo's calibration neutral (zero offset 0, direction +1, gear ratio 1):

@@ -1,12 +1,14 @@
 //! Reading a rig, retargeting and the leader hook's work in a tick allocate nothing once
-//! built.
+//! built, also when a leader servo stops answering.
 
 use std::sync::atomic::AtomicBool;
 
 use aplomb_control::{Bus, Controller};
 use aplomb_description::Robot;
+use aplomb_hal_sim::CommFault;
 use aplomb_rig::follow::{LeaderHook, Retarget, SimFollower};
 use aplomb_rig::rig::open_sim;
+use aplomb_rig::AnyBus;
 use aplomb_runtime::realtime::LoopHook;
 
 #[path = "../../../tests/support/counting_allocator.rs"]
@@ -55,4 +57,21 @@ fn read_retarget_and_the_leader_hook_allocate_nothing() {
     assert_eq!(fewest, 0, "{fewest} allocations in 200 ticks");
     assert_eq!(hook.failed_reads, 0);
     assert_eq!(hook.figures.latency.len(), 601);
+
+    // a leader servo that stops answering is counted, not formatted
+    let AnyBus::Sim(bus) = &mut hook.leader.buses_mut()[0] else { unreachable!() };
+    bus.inject_comm_fault(3, Some(CommFault::NoResponse)).unwrap();
+    let mut fewest = usize::MAX;
+    for _ in 0..3 {
+        let before = counting_allocator::allocations();
+        for k in 0..50 {
+            hook.before_tick(controller, 1.0 + k as f64 * 0.005, &stop);
+            hook.after_tick(controller.record());
+        }
+        fewest = fewest.min(counting_allocator::allocations() - before);
+    }
+    assert_eq!(fewest, 0, "{fewest} allocations in 50 ticks with a silent leader servo");
+    assert_eq!(hook.failed_reads, 150);
+    let fault = hook.last_fault.unwrap();
+    assert_eq!(hook.leader.describe(fault).to_string(), "joint `elbow_flex` (bus `leader`, id 3): no response");
 }
