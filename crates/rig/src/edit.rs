@@ -11,6 +11,9 @@
 //! - A flow mapping must open and close on one line; anchors, aliases and multi-document
 //!   files are not edited (the edit fails with the line and the reason).
 //! - Keys are compared after removing plain quotes; escapes inside quoted keys are not read.
+//! - Only joints declared under the file's own `links:` get limits: a YAML file that takes its
+//!   tree from a URDF or MJCF file has its servo fields edited, and the edit of a limit fails
+//!   naming the joint.
 
 use std::collections::BTreeMap;
 
