@@ -95,27 +95,28 @@ soles:
   - {name: left, body: l_ank_roll_link, z: -0.0305, polygon: [[0.0875, -0.015], [0.0875, 0.041], [0.081, 0.0515], [-0.033, 0.0515], [-0.0395, 0.041], [-0.0395, -0.015], [-0.033, -0.0265], [0.081, -0.0265]]}
   - {name: right, body: r_ank_roll_link, z: -0.0305, polygon: [[0.081, 0.0265], [-0.033, 0.0265], [-0.0395, 0.015], [-0.0395, -0.041], [-0.033, -0.0515], [0.081, -0.0515], [0.0875, -0.041], [0.0875, 0.015]]}
 servos:
-  # XM430-W350 at 12 V: stall torque 4.1 N·m (5 N·m peak used as the limit), kp of the position loop 21.1 N·m/rad
-  r_sho_pitch: {backend: dynamixel, bus: upper, id: 1, model: XM430-W350, kp: 21.1, kv: 1.084, torque_limit: 5.0}
-  l_sho_pitch: {backend: dynamixel, bus: upper, id: 2, model: XM430-W350, kp: 21.1, kv: 1.084, torque_limit: 5.0}
-  r_sho_roll: {backend: dynamixel, bus: upper, id: 3, model: XM430-W350, kp: 21.1, kv: 1.084, torque_limit: 5.0}
-  l_sho_roll: {backend: dynamixel, bus: upper, id: 4, model: XM430-W350, kp: 21.1, kv: 1.084, torque_limit: 5.0}
-  r_el: {backend: dynamixel, bus: upper, id: 5, model: XM430-W350, kp: 21.1, kv: 1.084, torque_limit: 5.0}
-  l_el: {backend: dynamixel, bus: upper, id: 6, model: XM430-W350, kp: 21.1, kv: 1.084, torque_limit: 5.0}
-  r_hip_yaw: {backend: dynamixel, bus: legs, id: 7, model: XM430-W350, kp: 21.1, kv: 1.084, torque_limit: 5.0}
-  l_hip_yaw: {backend: dynamixel, bus: legs, id: 8, model: XM430-W350, kp: 21.1, kv: 1.084, torque_limit: 5.0}
-  r_hip_roll: {backend: dynamixel, bus: legs, id: 9, model: XM430-W350, kp: 21.1, kv: 1.084, torque_limit: 5.0}
-  l_hip_roll: {backend: dynamixel, bus: legs, id: 10, model: XM430-W350, kp: 21.1, kv: 1.084, torque_limit: 5.0}
-  r_hip_pitch: {backend: dynamixel, bus: legs, id: 11, model: XM430-W350, kp: 21.1, kv: 1.084, torque_limit: 5.0}
-  l_hip_pitch: {backend: dynamixel, bus: legs, id: 12, model: XM430-W350, kp: 21.1, kv: 1.084, torque_limit: 5.0}
-  r_knee: {backend: dynamixel, bus: legs, id: 13, model: XM430-W350, kp: 21.1, kv: 1.084, torque_limit: 5.0}
-  l_knee: {backend: dynamixel, bus: legs, id: 14, model: XM430-W350, kp: 21.1, kv: 1.084, torque_limit: 5.0}
-  r_ank_pitch: {backend: dynamixel, bus: legs, id: 15, model: XM430-W350, kp: 21.1, kv: 1.084, torque_limit: 5.0}
-  l_ank_pitch: {backend: dynamixel, bus: legs, id: 16, model: XM430-W350, kp: 21.1, kv: 1.084, torque_limit: 5.0}
-  r_ank_roll: {backend: dynamixel, bus: legs, id: 17, model: XM430-W350, kp: 21.1, kv: 1.084, torque_limit: 5.0}
-  l_ank_roll: {backend: dynamixel, bus: legs, id: 18, model: XM430-W350, kp: 21.1, kv: 1.084, torque_limit: 5.0}
-  head_pan: {backend: dynamixel, bus: upper, id: 19, model: XM430-W350, kp: 21.1, kv: 1.084, torque_limit: 5.0}
-  head_tilt: {backend: dynamixel, bus: upper, id: 20, model: XM430-W350, kp: 21.1, kv: 1.084, torque_limit: 5.0}
+  # XM430-W350 at 12 V: stall torque 4.1 N·m (5 N·m peak used as the limit), kp of the position loop 21.1 N·m/rad;
+  # its velocity damping (back-EMF, 1.084 N·m·s/rad) is the joints' `damping`, so no servo `kv` here
+  r_sho_pitch: {backend: dynamixel, bus: upper, id: 1, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  l_sho_pitch: {backend: dynamixel, bus: upper, id: 2, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  r_sho_roll: {backend: dynamixel, bus: upper, id: 3, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  l_sho_roll: {backend: dynamixel, bus: upper, id: 4, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  r_el: {backend: dynamixel, bus: upper, id: 5, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  l_el: {backend: dynamixel, bus: upper, id: 6, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  r_hip_yaw: {backend: dynamixel, bus: legs, id: 7, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  l_hip_yaw: {backend: dynamixel, bus: legs, id: 8, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  r_hip_roll: {backend: dynamixel, bus: legs, id: 9, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  l_hip_roll: {backend: dynamixel, bus: legs, id: 10, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  r_hip_pitch: {backend: dynamixel, bus: legs, id: 11, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  l_hip_pitch: {backend: dynamixel, bus: legs, id: 12, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  r_knee: {backend: dynamixel, bus: legs, id: 13, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  l_knee: {backend: dynamixel, bus: legs, id: 14, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  r_ank_pitch: {backend: dynamixel, bus: legs, id: 15, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  l_ank_pitch: {backend: dynamixel, bus: legs, id: 16, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  r_ank_roll: {backend: dynamixel, bus: legs, id: 17, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  l_ank_roll: {backend: dynamixel, bus: legs, id: 18, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  head_pan: {backend: dynamixel, bus: upper, id: 19, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  head_tilt: {backend: dynamixel, bus: upper, id: 20, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
 effectors:
   l_hand: {body: l_el_link, position: [-0.019, 0.12, 0]}
   r_hand: {body: r_el_link, position: [-0.019, -0.12, 0]}

@@ -70,11 +70,6 @@ def test_same_joints_and_actuators(models):
         assert np.allclose(ours.actuator_forcerange[ai], theirs.actuator_forcerange[aj]), name
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="configs/op3.yaml gives every joint damping 1.084 and every servo kv 1.084, and the "
-    "export adds the servo's kv to the joint damping: 2.168 N·m·s/rad against Menagerie's 1.084",
-)
 def test_same_joint_damping(models):
     ours, theirs = models
     for k in range(ours.njnt):

@@ -494,25 +494,12 @@ impl Controller {
         matches!(self.mode, Mode::TorqueOff(_))
     }
 
-    /// The share of the weight on the held foot `held` of the stance: from the measured normal
-    /// forces when a foot-sensor board gives them per sole, otherwise from where the CoM lies
-    /// between the centres of the root and held soles (all on the root foot when it is beyond
-    /// that foot, all on the held foot beyond the held one). Needs the estimate's kinematics.
-    fn held_share(&self, held: BodyId, contacts: Option<&ContactSet>) -> f64 {
-        if let Some(contacts) = contacts {
-            let (mut on_held, mut total, mut attributed) = (0.0, 0.0, true);
-            for c in contacts.as_slice() {
-                total += c.normal_force;
-                match c.sole.and_then(|s| self.spec.soles.get(s as usize)) {
-                    Some(sole) if sole.body == held => on_held += c.normal_force,
-                    Some(_) => {}
-                    None => attributed &= c.normal_force == 0.0,
-                }
-            }
-            if total > 0.0 && attributed {
-                return on_held / total;
-            }
-        }
+    /// How much of the weight the held foot `held` of the stance carries, and where (its
+    /// sole's centre, world frame): from the measured normal forces when the contacts carry
+    /// them (a contact in a sole's frame belongs to that sole's foot, one in the world frame to
+    /// the nearer of the two soles), otherwise by the lever rule on the CoM between the
+    /// centres of the root and held soles. Needs the estimate's kinematics.
+    fn held_share(&self, held: BodyId, contacts: Option<&ContactSet>) -> (f64, Vector3<f64>) {
         let centre = |body: BodyId| {
             let (r, p) = (self.data.body_rotation[body], self.data.body_position[body]);
             match self.spec.soles.iter().find(|s| s.body == body).filter(|s| !s.vertices.is_empty()) {
@@ -520,7 +507,27 @@ impl Controller {
                 None => p,
             }
         };
-        lever_share(&self.data.com, &centre(self.spec.stances[self.stance].root), &centre(held))
+        let (at, root) = (centre(held), centre(self.spec.stances[self.stance].root));
+        if let Some(contacts) = contacts {
+            let (mut on_held, mut total) = (0.0, 0.0);
+            for c in contacts.as_slice() {
+                total += c.normal_force;
+                let on = match c.sole.and_then(|s| self.spec.soles.get(s as usize)) {
+                    Some(sole) => sole.body == held,
+                    None => {
+                        let p = Vector3::from(c.position);
+                        (p - at).xy().norm() < (p - root).xy().norm()
+                    }
+                };
+                if on {
+                    on_held += c.normal_force;
+                }
+            }
+            if total > 0.0 {
+                return (on_held / total, at);
+            }
+        }
+        (lever_share(&self.data.com, &root, &at), at)
     }
 
     /// One control tick at time `now` (s, monotonic): reads every bus, estimates from the
@@ -620,8 +627,8 @@ impl Controller {
         gravity_torques(&self.model, &self.data, &GRAVITY, &mut self.tau);
         // a held foot carries its share of the weight (the tree puts it all on the root foot)
         if let Some(&held) = self.spec.stances[self.stance].held.first() {
-            let share = self.held_share(held, contacts);
-            share_gravity_torques(&self.model, &self.data, &GRAVITY, held, share, &mut self.tau);
+            let (share, at) = self.held_share(held, contacts);
+            share_gravity_torques(&self.model, &self.data, &GRAVITY, held, &at, share, &mut self.tau);
         }
         self.polygon.clear();
         // measured contacts, when there is a sensor: none measured is no support (a lifted or

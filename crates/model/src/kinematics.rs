@@ -339,21 +339,25 @@ pub fn gravity_torques(model: &Model, data: &Data, gravity: &Vector3<f64>, out: 
     }
 }
 
-/// Removes from the holding torques `out` (from [`gravity_torques`]) the part of the weight
-/// that rests on a second support, body `held`: `share` ∈ [0, 1] of the robot's weight.
+/// Adds to the holding torques `out` (from [`gravity_torques`]) a second support: body
+/// `held` pushes up with `share` ∈ [0, 1] of the robot's weight at the world point `at` (its
+/// centre of pressure), and the root support carries the rest.
 ///
 /// With the tree rooted at one foot and the other held (double support), [`gravity_torques`]
 /// puts the whole weight on the root foot: the root leg's joints carry the robot, the held
-/// leg's none. Statics with two supports are indeterminate; a convex combination of the two
-/// single-support equilibria is one of them: `τ = (1 − s) τ_root + s τ_held`. Rooting at the
-/// held foot flips the side each joint between the feet moves, so for those joints `τ_held =
-/// τ_root − τ_all`, `τ_all` being the torque of the whole weight at the CoM about the joint;
-/// the other joints carry the same load either way. Needs [`center_of_mass`].
+/// leg's none. Statics with two supports are indeterminate; vertical support forces at the
+/// soles' centres, shared by the lever rule ([`lever_share`]), are the solution without
+/// internal moments between the feet. The support force `F = −share · M g` at `at` changes
+/// the holding torques by `−Jᵀ F` for the joints that move `held` (the joints between the
+/// supports); the others carry the same load either way. With `at` on the vertical through
+/// the CoM and `share` = 1 this equals re-rooting the tree at `held`. Needs
+/// [`center_of_mass`].
 pub fn share_gravity_torques(
     model: &Model,
     data: &Data,
     gravity: &Vector3<f64>,
     held: BodyId,
+    at: &Vector3<f64>,
     share: f64,
     out: &mut [f64],
 ) {
@@ -362,14 +366,15 @@ pub fn share_gravity_torques(
     if share == 0.0 {
         return;
     }
+    let force = -share * model.mass * gravity;
     for (j, tau) in out.iter_mut().enumerate() {
         let step = &model.joint_step[j];
         if !moves(step, data.joint_sign[j], held) {
             continue;
         }
-        let a = data.joint_axis[j] * (data.joint_sign[j] * model.mass);
-        let lever = if step.prismatic { a } else { a.cross(&(data.com - data.joint_origin[j])) };
-        *tau -= share * -gravity.dot(&lever);
+        let a = data.joint_axis[j] * data.joint_sign[j];
+        let column = if step.prismatic { a } else { a.cross(&(at - data.joint_origin[j])) };
+        *tau -= column.dot(&force);
     }
 }
 

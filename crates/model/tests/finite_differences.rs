@@ -149,12 +149,12 @@ fn augmented_bodies_partition_the_mass_about_each_joint() {
 }
 
 /// Double support: the tree rooted at one support with a share of the weight on a second.
-/// The whole share on the second support equals re-rooting there, for every joint (a second
-/// computation through the other root); a half share is the mean of both; the share
-/// balances: the torques change only on the joints between the two supports.
+/// The whole weight on the second support, acting on the CoM's vertical, equals re-rooting
+/// there (a second computation through the other root); any share at any point equals the
+/// holding torques plus `−Jᵀ F` of the support force with the point Jacobian (a third).
 #[test]
-fn sharing_the_weight_with_a_second_support_equals_re_rooting_there() {
-    let mut worst = 0.0f64;
+fn a_second_support_equals_re_rooting_and_the_jacobian_transpose_of_its_force() {
+    let (mut rerooted, mut transposed) = (0.0f64, 0.0f64);
     for seed in 300..340 {
         let mut rng = Rng(seed);
         let model = random_tree(&mut rng, 14).compile().unwrap();
@@ -172,15 +172,26 @@ fn sharing_the_weight_with_a_second_support_equals_re_rooting_there() {
         };
         let (data_a, tau_a) = holding(a);
         let (_, tau_b) = holding(b);
-        for share in [1.0, 0.5, 0.0] {
-            let mut tau = tau_a.clone();
-            share_gravity_torques(&model, &data_a, &GRAVITY, b, share, &mut tau);
-            for j in 0..model.nq {
-                let expected = (1.0 - share) * tau_a[j] + share * tau_b[j];
-                worst = worst.max((tau[j] - expected).abs());
-            }
+        // the whole weight on b, on the CoM's vertical (any height): re-rooting at b
+        let mut tau = tau_a.clone();
+        let below_com = data_a.com - Vector3::new(0.0, 0.0, 0.3);
+        share_gravity_torques(&model, &data_a, &GRAVITY, b, &below_com, 1.0, &mut tau);
+        for j in 0..model.nq {
+            rerooted = rerooted.max((tau[j] - tau_b[j]).abs());
+        }
+        // a share at a point of b: τ_a − Jᵀ F
+        let at = data_a.body_position[b] + Vector3::new(0.02, -0.01, -0.05);
+        let share = 0.37;
+        let mut tau = tau_a.clone();
+        share_gravity_torques(&model, &data_a, &GRAVITY, b, &at, share, &mut tau);
+        let mut jac = Matrix3xX::zeros(model.nq);
+        point_jacobian_linear(&model, &data_a, b, &at, &mut jac);
+        let force = -share * model.mass * GRAVITY;
+        let expected = nalgebra::DVector::from_column_slice(&tau_a) - jac.transpose() * force;
+        for j in 0..model.nq {
+            transposed = transposed.max((tau[j] - expected[j]).abs());
         }
     }
-    println!("largest disagreement of the shared holding torques with re-rooting: {worst:.2e} N·m");
-    assert!(worst < 1e-9, "{worst}");
+    println!("second support: {rerooted:.2e} N·m from re-rooting, {transposed:.2e} N·m from Jᵀ F");
+    assert!(rerooted < 1e-9 && transposed < 1e-9, "{rerooted} {transposed}");
 }

@@ -3,10 +3,7 @@
 
 use aplomb_hal::{Contact, ContactSet};
 use aplomb_hal_sim::{ServoParams, SimBus, SimError, SimParams};
-use aplomb_model::{
-    center_of_mass, fix_support_here, forward_kinematics, gravity_torques, lever_share, share_gravity_torques, Data,
-    Model, GRAVITY,
-};
+use aplomb_model::{center_of_mass, fix_support_here, forward_kinematics, gravity_torques, Data, Model, GRAVITY};
 use nalgebra::Vector3;
 
 use crate::assemble::BusPlan;
@@ -15,9 +12,11 @@ use crate::assemble::BusPlan;
 ///
 /// The plant is quasi-static in its coupling: each servo is its own 1-dof system (inertia,
 /// damping, friction, torque limit), loaded by the gravity torque of its augmented body at
-/// the simulated posture. A second foot in support carries its share of the weight by the
-/// lever rule (the CoM's position between the soles' centres), as the controller estimates it
-/// without force sensors. It cannot fall; hil-sim with MuJoCo is where robots fall.
+/// the simulated posture, the tree rooted at the support foot. A second foot in support is at
+/// the end of an open chain: it carries no weight (the contacts report their normal forces,
+/// all on the support foot, so that the controller shares the load as the simulation does)
+/// and nothing holds it in place but the controller. It cannot fall; hil-sim with MuJoCo is
+/// where robots fall and both feet carry the robot.
 #[derive(Debug)]
 pub struct SimRobot {
     model: Model,
@@ -58,7 +57,7 @@ impl SimRobot {
         forward_kinematics(&model, &mut data, q0);
         fix_support_here(&model, &mut data, support);
         let load = plans.iter().map(|p| vec![0.0; p.ids.len()]).collect();
-        Ok(Self {
+        let mut robot = Self {
             q: q0.to_vec(),
             tau: vec![0.0; model.nq],
             data,
@@ -68,7 +67,9 @@ impl SimRobot {
             load,
             soles,
             contacts: ContactSet::default(),
-        })
+        };
+        robot.refresh();
+        Ok(robot)
     }
 
     /// The simulated (true) joint positions, rad (nq).
@@ -105,20 +106,17 @@ impl SimRobot {
         forward_kinematics(&self.model, &mut self.data, &self.q);
         center_of_mass(&self.model, &mut self.data);
         gravity_torques(&self.model, &self.data, &GRAVITY, &mut self.tau);
+        // the weight rests on the support foot: a second sole in contact carries nothing (its
+        // leg is an open chain here), and the contacts say so with their forces
         let support = self.data.support_body();
-        let centre = |data: &Data, body: usize, vertices: &[Vector3<f64>]| {
-            data.point_in_world(body, &(vertices.iter().sum::<Vector3<f64>>() / vertices.len().max(1) as f64))
-        };
-        let root = self.soles.iter().find(|(b, _)| Some(*b) == support).map(|(b, v)| centre(&self.data, *b, v));
-        if let (Some(root), Some((held, v))) = (root, self.soles.iter().find(|(b, _)| Some(*b) != support)) {
-            let share = lever_share(&self.data.com, &root, &centre(&self.data, *held, v));
-            share_gravity_torques(&self.model, &self.data, &GRAVITY, *held, share, &mut self.tau);
-        }
+        let on_support: usize = self.soles.iter().filter(|(b, _)| Some(*b) == support).map(|(_, v)| v.len()).sum();
+        let weight = -self.model.mass * GRAVITY.z;
         self.contacts.clear();
         for (body, vertices) in &self.soles {
+            let force = if Some(*body) == support { weight / on_support as f64 } else { 0.0 };
             for v in vertices {
                 let p = self.data.point_in_world(*body, v);
-                self.contacts.push(Contact { position: [p.x, p.y, p.z], normal_force: 0.0, sole: None });
+                self.contacts.push(Contact { position: [p.x, p.y, p.z], normal_force: force, sole: None });
             }
         }
     }

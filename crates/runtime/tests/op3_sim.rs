@@ -53,9 +53,10 @@ fn reach(sag_compensation: bool, target_offset: Vector3<f64>, seconds: f64) -> R
     for k in 0..steps {
         let now = k as f64 * DT;
         let record = {
+            let contacts = sim.contacts().clone();
             let mut buses: Vec<&mut dyn aplomb_control::Bus> =
                 sim.buses.iter_mut().map(|b| b as &mut dyn aplomb_control::Bus).collect();
-            controller.tick(&mut buses, None, now).clone()
+            controller.tick(&mut buses, Some(&contacts), now).clone()
         };
         if record.mode != Mode::WaitingForStates {
             if let Some(prev) = &last_cmd {
