@@ -10,6 +10,24 @@
 //! or a recorder (those live in `aplomb-rig`), and not a scheduler (`aplomb-runtime` runs the
 //! loop).
 //!
+//! # Posing from a terminal
+//! ```text
+//! aplomb pose configs/op3.yaml --backend sim --library poses.yaml     # or --backend dynamixel --port …
+//! aplomb pose --connect ws://127.0.0.1:8765                           # then type, one per line:
+//!   lock r_hand                      # the right hand keeps its position
+//!   nudge l_hand 0 -0.01 0.02        # the left hand moves 1 cm in, 2 cm up (m, world frame)
+//!   posture head_pan 0.2             # the null-space posture reference moves
+//!   save wave_up                     # the measured posture becomes a library pose
+//!   play wave                        # a sequence of the library (edit poses.yaml, then `reload`)
+//! ```
+//! Every line can also be a JSON request (see [`protocol`]); the client pings to keep the
+//! watchdog fed. Binding beyond loopback needs `--token` (or `APLOMB_POSE_TOKEN`).
+//!
+//! # Figures
+//! Message received → servo command written, `cargo run -p aplomb-teleop --example latency`:
+//! about half a control period at p50 (the command waits for the next tick), see the example
+//! for the table on the simulated backend and the Dynamixel emulator.
+//!
 //! # Example
 //! ```
 //! use aplomb_teleop::library::{PoseLibrary, SequenceStep};
