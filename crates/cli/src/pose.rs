@@ -100,7 +100,7 @@ fn server(args: &Args) -> Result<()> {
         watchdog: args.watchdog,
         ..ServerOptions::default()
     };
-    let (server, mut hook) = PoseServer::start(&model, &spec, options)?;
+    let (server, hook) = PoseServer::start(&model, &spec, options)?;
     let loop_options = LoopOptions { rate: args.rate, duration: args.duration, ..LoopOptions::default() };
     let (mut sim, mut dxl, mut can) = (Vec::new(), Vec::new(), Vec::new());
     match args.backend {
@@ -114,6 +114,8 @@ fn server(args: &Args) -> Result<()> {
             can = open_can(&plans, can_configs(&robot, &model, &plans, &ports, args.can_bitrate, args.rate)?)?
         }
     }
+    // the simulated backend measures its contacts (and their forces), as `aplomb run` gives them
+    let mut hook = aplomb_teleop::sim::WithSimContacts::new(hook, &sim);
     let mut buses: Vec<&mut dyn Bus> = sim
         .iter_mut()
         .map(|b| b as &mut dyn Bus)

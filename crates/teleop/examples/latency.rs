@@ -71,6 +71,7 @@ fn run(backend: &'static str, n: usize) {
         let options = LoopOptions { rate: RATE, stop_grace: 3.0, ..LoopOptions::default() };
         if backend == "sim" {
             let mut plants = aplomb_teleop::sim::sim_buses(&robot, &model, &spec, &plans, RATE).unwrap();
+            let mut hook = aplomb_teleop::sim::WithSimContacts::new(hook, &plants);
             let mut buses: Vec<&mut dyn Bus> = plants.iter_mut().map(|b| b as &mut dyn Bus).collect();
             run_realtime(&mut controller, &mut buses, None, &loop_stop, &options, &telemetry, &mut hook).unwrap()
         } else {

@@ -90,3 +90,48 @@ impl Bus for SimPlant {
         aplomb_hal::ServoBus::set_torque(&mut self.robot.borrow_mut().buses[self.bus], enable).map_err(|e| e.kind())
     }
 }
+
+/// A [`LoopHook`](aplomb_runtime::realtime::LoopHook) around `hook` that reports the simulated
+/// robot's ground contacts (sole vertices and normal forces, as `aplomb run --backend sim`
+/// gives them to the controller), so that the controller shares the weight between the feet
+/// as the simulation does.
+pub struct WithSimContacts<H> {
+    /// The wrapped hook.
+    pub hook: H,
+    robot: Option<Rc<RefCell<SimRobot>>>,
+}
+
+impl<H> std::fmt::Debug for WithSimContacts<H> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("WithSimContacts").finish_non_exhaustive()
+    }
+}
+
+impl<H> WithSimContacts<H> {
+    /// `hook` with the contacts of the robot behind `plants` (any of its buses); with no
+    /// plants (a hardware backend), `hook` alone.
+    pub fn new(hook: H, plants: &[SimPlant]) -> Self {
+        Self { hook, robot: plants.first().map(|p| p.robot.clone()) }
+    }
+}
+
+impl<H: aplomb_runtime::realtime::LoopHook> aplomb_runtime::realtime::LoopHook for WithSimContacts<H> {
+    fn before_tick(
+        &mut self,
+        controller: &mut aplomb_control::Controller,
+        now: f64,
+        stop: &std::sync::atomic::AtomicBool,
+    ) {
+        self.hook.before_tick(controller, now, stop);
+    }
+    fn contacts(&mut self, out: &mut aplomb_hal::ContactSet, now: f64) -> bool {
+        let Some(robot) = &self.robot else { return self.hook.contacts(out, now) };
+        for c in robot.borrow().contacts().as_slice() {
+            out.push(*c);
+        }
+        true
+    }
+    fn after_tick(&mut self, record: &aplomb_control::TickRecord) {
+        self.hook.after_tick(record);
+    }
+}

@@ -24,7 +24,7 @@ use serde_json::{json, Value};
 
 const UPPER: [u8; 8] = [1, 2, 3, 4, 5, 6, 19, 20];
 const LEGS: [u8; 12] = [7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18];
-const RATE: f64 = 100.0;
+const RATE: f64 = 200.0;
 
 #[derive(Clone, Copy, PartialEq)]
 enum Backend {
@@ -83,6 +83,7 @@ impl Rig {
             match backend {
                 Backend::Sim => {
                     let mut plants = sim_buses(&robot, &model, &spec, &plans, RATE).unwrap();
+                    let mut hook = aplomb_teleop::sim::WithSimContacts::new(hook, &plants);
                     let mut buses: Vec<&mut dyn Bus> = plants.iter_mut().map(|b| b as &mut dyn Bus).collect();
                     run_realtime(&mut controller, &mut buses, None, &loop_stop, &options, &telemetry, &mut hook)
                         .unwrap()
@@ -285,13 +286,13 @@ fn drive(backend: Backend, tag: &str, check_lock: bool) {
     let holds = status["holds"].as_u64().unwrap();
     let status = ok(&mut ws, json!({"op": "status"}));
     let left0 = vec3(&status["effectors"]["l_hand"]["position"]);
-    ok(&mut ws, json!({"op": "nudge", "effector": "l_hand", "translate": [0.0, 0.0, 0.05]}));
+    ok(&mut ws, json!({"op": "nudge", "effector": "l_hand", "translate": [0.0, -0.01, 0.02]}));
     std::thread::sleep(Duration::from_millis(900));
     let held = ok(&mut ws, json!({"op": "status"}));
     assert_eq!(held["holds"].as_u64().unwrap(), holds + 1, "{held}");
     let target = vec3(&held["effectors"]["l_hand"]["target"]);
     assert!(
-        dist(target, [left0[0], left0[1], left0[2] + 0.05]) > 1e-4,
+        dist(target, [left0[0], left0[1] - 0.01, left0[2] + 0.02]) > 1e-4,
         "the target was replaced by where the hand was"
     );
     std::thread::sleep(Duration::from_millis(300));
