@@ -102,6 +102,9 @@ pub struct RunArgs {
     /// Compute-time budget of one tick in ms, for the overrun count (default: the period).
     #[arg(long)]
     budget_ms: Option<f64>,
+    /// Silence in ms after which a Dynamixel servo counts as not answering (default: the backend's).
+    #[arg(long)]
+    reply_timeout_ms: Option<f64>,
 }
 
 /// Runs a robot file with a scenario.
@@ -160,7 +163,14 @@ fn run_hardware(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs, back
     let mut boards = aplomb_runtime::hardware::ContactBoards::none();
     match backend {
         Backend::Dynamixel => {
-            dxl = open_dynamixel(&plans, dynamixel_configs(robot, &model, &plans, &ports, args.baud)?)?;
+            let mut configs = dynamixel_configs(robot, &model, &plans, &ports, args.baud)?;
+            if let Some(ms) = args.reply_timeout_ms {
+                if !(ms.is_finite() && ms > 0.0) {
+                    bail!("--reply-timeout-ms {ms}: expected a positive number of milliseconds");
+                }
+                configs.iter_mut().for_each(|c| c.reply_timeout = std::time::Duration::from_secs_f64(ms * 1e-3));
+            }
+            dxl = open_dynamixel(&plans, configs)?;
             boards = aplomb_runtime::hardware::attach_contact_boards(robot, &plans, &mut dxl)?;
         }
         Backend::Can => {
