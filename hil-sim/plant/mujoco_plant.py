@@ -127,7 +127,7 @@ class MujocoPlant:
 
     # -- set-up ---------------------------------------------------------------------------
 
-    def settle(self, seconds: float = 1.0, rest: np.ndarray | None = None, rounds: int = 6) -> float:
+    def settle(self, seconds: float = 1.0, rest: np.ndarray | None = None, rounds: int = 12) -> float:
         """Brings the robot to rest on its feet with every joint at `rest` (default 0) before
         the controller takes over: the servo goals are raised by each joint's sag, found by
         fixed-point iteration (goal += rest − actual, `rounds` times), then held for `seconds`

@@ -1,7 +1,6 @@
 # Standing 10 s on both feet at the rest posture: the controller holds the pose, MuJoCo's
-# contacts give the truth of the support polygon. Sag compensation is off: in double support
-# it loads the whole robot on the root leg (see hil-sim/README.md); the test also runs this
-# file with it on, as a known failure.
+# contacts give the truth of the support polygon. Sag compensation is off here; the test also
+# runs this file with it on.
 name: stand on both feet
 duration: 10.0
 rate: 100

@@ -109,8 +109,10 @@ def run_scenario(binaries, reports_dir, tag: str, scenario: pathlib.Path, checkp
 
 
 def assert_aligned(report):
-    # the pairing of ticks with MuJoCo states is right: measured joints = MuJoCo's ± 1 pulse
-    assert report["alignment_pulses"] <= 1.0, report["alignment_pulses"]
+    # the pairing of ticks with MuJoCo states is right: measured joints = MuJoCo's to within the
+    # rounding to a pulse plus a pulse of motion (a falling robot's joints move fast); a tick
+    # paired with the wrong MuJoCo step is off by many pulses
+    assert report["alignment_pulses"] <= 2.0, report["alignment_pulses"]
 
 
 # -- standing ----------------------------------------------------------------------------
@@ -130,13 +132,6 @@ def test_standing_10_s_on_both_feet(stand):
     assert stand["margins"]["max_difference"] <= MARGIN_TOLERANCE, stand["margins"]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="double-support sag compensation takes the whole robot's gravity torques on the root "
-    "(right) leg (the tree is rooted there), so it over-drives that leg: the feet rock in "
-    "MuJoCo (contacts 4 → 1–2 per foot), the measured-contact margin jumps, and MuJoCo's margin "
-    "goes negative (≈ −20 mm) while aplomb's differs from it by up to ≈ 46–58 mm",
-)
 def test_standing_with_sag_compensation(binaries, reports_dir):
     scenario = scenario_copy(reports_dir / "scenarios", "stand.yaml", {"sag_compensation: false": "sag_compensation: true"})
     report = run_scenario(binaries, reports_dir, "stand-sag", scenario)
@@ -181,12 +176,6 @@ def test_reaching_without_sag_compensation(reach, reach_without_sag):
             assert h["error_world"] <= HAND_TOLERANCE, h
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="with sag compensation on, the double-support phase falls in MuJoCo (≈ 2.3 s: the "
-    "over-driven root leg rocks the feet, the measured-contact margin jumps, the balance guard "
-    "chatters), so no one-foot checkpoint is reached upright",
-)
 def test_reaching_with_sag_compensation_does_not_fall_and_ends_within_5_mm(reach, reach_without_sag):
     hand_table(reach, reach_without_sag)
     assert_aligned(reach)
@@ -243,11 +232,12 @@ def test_reach_above_com_without_the_guard_falls(over_com):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="with the guard on (eq. 17) the CoM stays within ≈ 10 mm of the middle of the feet "
-    "while the reach bends the trunk sideways in the CoM's null space (tilt 30° at ≈ 3.5 s, 50° "
-    "at ≈ 4 s); the feet then roll (contacts 4 → 2), aplomb's estimate cannot see the roll "
-    "(≈ 20 mm margin when MuJoCo's is −3 mm) and the guard engages only when the robot is "
-    "already falling",
+    reason="with the guard on (eq. 17) the CoM stays over the feet while the unreachable reach "
+    "bends the trunk sideways in the CoM's null space (67° at 5.0 s); the right (root) foot then "
+    "lifts (MuJoCo margin 28 mm, aplomb 46 mm: the estimate assumes the root foot flat on the "
+    "floor and cannot see it lift), MuJoCo's margin is negative from 5.65 s and the guard "
+    "engages at 6.0 s, when the robot is already falling. Tried and not enough: a trunk-upright "
+    "task at the CoM's priority (the root foot then lifts at 3.5 s with the trunk within 2°)",
 )
 def test_reach_above_com_with_the_guard_stands(over_com):
     _, on = over_com
