@@ -243,17 +243,7 @@ impl SimFollower {
         let (body, point) = (spec.effectors[index].body, spec.effectors[index].point);
         let q0 = ready_posture(&model);
         let root = spec.stances[0].root;
-        let params_of = |j: usize| {
-            let servo = robot.servo(&model.joint_name[j]);
-            let mut p = aplomb_hal_sim::ServoParams::default();
-            if let Some(kp) = servo.and_then(|s| s.kp) {
-                p.kp = kp;
-            }
-            if let Some(limit) = servo.and_then(|s| s.torque_limit) {
-                p.torque_max = limit;
-            }
-            p
-        };
+        let params_of = |j: usize| aplomb_runtime::sim::servo_params(robot, &model, j);
         let sim = SimRobot::new(model.clone(), plans, Default::default(), params_of, &q0, root, Vec::new())
             .map_err(|e| RigError::Sim(e.to_string()))?;
         let mut controller = Controller::new(model, spec).map_err(|e| RigError::Follow(e.to_string()))?;

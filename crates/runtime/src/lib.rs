@@ -2,7 +2,8 @@
 //!
 //! - [`assemble()`] — the controller spec and the bus layout from a robot file: joint ↔ servo
 //!   map, stances from the soles, effectors.
-//! - [`SimRobot`] — the simulated backend: simulated servos loaded by the robot's gravity.
+//! - [`SimRobot`] — the simulated backend: simulated servos loaded by the robot's gravity
+//!   ([`sim::servo_params`]: a robot file's servo as a simulated one).
 //! - [`Scenario`] — timed goals, stance changes, posture keyframes and assertions
 //!   (YAML); [`run_sim`] plays one on the simulated backend and judges it;
 //!   [`write_report`] writes its summary, lossless telemetry and plots.
@@ -45,7 +46,7 @@ pub mod regress;
 mod report;
 pub mod run;
 pub mod scenario;
-mod sim;
+pub mod sim;
 
 pub use assemble::{assemble, AssembleError, BusPlan};
 pub use report::{line_chart, summary_table, telemetry_csv, write_report};

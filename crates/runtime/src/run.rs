@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 
 use aplomb_control::{Bus, ControlParams, Controller, ControllerSpec, Event, Mode, TickRecord};
 use aplomb_description::Robot;
-use aplomb_hal_sim::{ServoParams, SimParams};
+use aplomb_hal_sim::SimParams;
 use nalgebra::{Vector2, Vector3};
 
 use crate::assemble::{assemble, AssembleError};
@@ -153,17 +153,7 @@ pub fn run_sim(robot: &Robot, scenario: &Scenario, mut progress: impl FnMut(f64)
 
     let stance = &spec.stances[0];
     let q0: Vec<f64> = spec.rest.clone();
-    let servo_params = |j: usize| {
-        let servo = robot.servo(&model.joint_name[j]);
-        let mut p = ServoParams::default();
-        if let Some(kp) = servo.and_then(|s| s.kp) {
-            p.kp = kp;
-        }
-        if let Some(limit) = servo.and_then(|s| s.torque_limit) {
-            p.torque_max = limit;
-        }
-        p
-    };
+    let servo_params = |j: usize| crate::sim::servo_params(robot, &model, j);
     let sim_params = SimParams { seed: scenario.seed, ..SimParams::default() };
     let mut sim =
         SimRobot::new(model.clone(), plans, sim_params, servo_params, &q0, stance.root, stance_soles(&spec, 0))

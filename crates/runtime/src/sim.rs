@@ -8,6 +8,20 @@ use nalgebra::Vector3;
 
 use crate::assemble::BusPlan;
 
+/// The simulated servo of joint `j` of `robot`: the default OP3-class servo with the robot
+/// file's `kp` and `torque_limit` where it gives them.
+pub fn servo_params(robot: &aplomb_description::Robot, model: &Model, j: usize) -> ServoParams {
+    let servo = robot.servo(&model.joint_name[j]);
+    let mut p = ServoParams::default();
+    if let Some(kp) = servo.and_then(|s| s.kp) {
+        p.kp = kp;
+    }
+    if let Some(limit) = servo.and_then(|s| s.torque_limit) {
+        p.torque_max = limit;
+    }
+    p
+}
+
 /// Simulated servos coupled through the robot's gravity load, with the support foot fixed.
 ///
 /// The plant is quasi-static in its coupling: each servo is its own 1-dof system (inertia,

@@ -15,6 +15,23 @@ fn op3() -> (aplomb_description::Robot, aplomb_model::Model) {
     (robot, model)
 }
 
+/// The controller spec and the simulated robot in the first stance (double support), every
+/// joint at 0.
+fn simulated(
+    robot: &aplomb_description::Robot,
+    model: &aplomb_model::Model,
+    params: ControlParams,
+) -> (aplomb_control::ControllerSpec, SimRobot) {
+    let (spec, plans) = assemble(robot, model, params).unwrap();
+    let stance = &spec.stances[0];
+    let soles = stance.soles.iter().map(|&s| (spec.soles[s].body, spec.soles[s].vertices.clone())).collect();
+    let q0 = vec![0.0; model.nq];
+    let sim =
+        SimRobot::new(model.clone(), plans, SimParams::default(), |_| ServoParams::default(), &q0, stance.root, soles)
+            .unwrap();
+    (spec, sim)
+}
+
 struct Run {
     final_error: f64,
     min_margin: f64,
@@ -25,20 +42,7 @@ struct Run {
 fn reach(sag_compensation: bool, target_offset: Vector3<f64>, seconds: f64) -> Run {
     let (robot, model) = op3();
     let params = ControlParams { sag_compensation, ..ControlParams::default() };
-    let (spec, plans) = assemble(&robot, &model, params.clone()).unwrap();
-    let stance = &spec.stances[0];
-    let sim_soles = stance.soles.iter().map(|&s| (spec.soles[s].body, spec.soles[s].vertices.clone())).collect();
-    let q0 = vec![0.0; model.nq];
-    let mut sim = SimRobot::new(
-        model.clone(),
-        plans,
-        SimParams::default(),
-        |_| ServoParams::default(),
-        &q0,
-        stance.root,
-        sim_soles,
-    )
-    .unwrap();
+    let (spec, mut sim) = simulated(&robot, &model, params.clone());
     let hand = spec.effectors.iter().position(|e| e.name == "l_hand").unwrap();
     let hand_body = spec.effectors[hand].body;
     let hand_point = spec.effectors[hand].point;
@@ -106,20 +110,7 @@ fn op3_reaches_in_double_support_with_sag_compensation() {
 fn contacts_in_a_foot_frame_are_placed_at_the_measured_pose_of_that_foot() {
     use aplomb_hal::{Contact, ContactSet};
     let (robot, model) = op3();
-    let (spec, plans) = assemble(&robot, &model, ControlParams::default()).unwrap();
-    let stance = &spec.stances[0];
-    let sim_soles = stance.soles.iter().map(|&s| (spec.soles[s].body, spec.soles[s].vertices.clone())).collect();
-    let q0 = vec![0.0; model.nq];
-    let mut sim = SimRobot::new(
-        model.clone(),
-        plans,
-        SimParams::default(),
-        |_| ServoParams::default(),
-        &q0,
-        stance.root,
-        sim_soles,
-    )
-    .unwrap();
+    let (spec, mut sim) = simulated(&robot, &model, ControlParams::default());
     let left = robot.soles.iter().position(|s| s.name == "left").unwrap();
     let mut board = ContactSet::default();
     for v in &spec.soles[left].vertices {

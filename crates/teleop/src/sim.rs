@@ -11,7 +11,7 @@ use std::rc::Rc;
 use aplomb_control::{Bus, ControllerSpec};
 use aplomb_description::Robot;
 use aplomb_hal::{Error as _, ErrorKind, ServoCommand, ServoId, ServoReading};
-use aplomb_hal_sim::{ServoParams, SimParams};
+use aplomb_hal_sim::SimParams;
 use aplomb_model::Model;
 use aplomb_runtime::{BusPlan, SimRobot};
 
@@ -36,17 +36,7 @@ pub fn sim_buses(
 ) -> Result<Vec<SimPlant>, String> {
     let stance = &spec.stances[0];
     let soles = stance.soles.iter().map(|&s| (spec.soles[s].body, spec.soles[s].vertices.clone())).collect();
-    let servo_params = |j: usize| {
-        let servo = robot.servo(&model.joint_name[j]);
-        let mut p = ServoParams::default();
-        if let Some(kp) = servo.and_then(|s| s.kp) {
-            p.kp = kp;
-        }
-        if let Some(limit) = servo.and_then(|s| s.torque_limit) {
-            p.torque_max = limit;
-        }
-        p
-    };
+    let servo_params = |j: usize| aplomb_runtime::sim::servo_params(robot, model, j);
     let sim = SimRobot::new(
         model.clone(),
         plans.to_vec(),
