@@ -1,6 +1,7 @@
 # Reaching on one foot from the start: the CoM moves over the right sole during the soft
-# start (double support is short), the robot stands on the right foot, lifts the left one and reaches with a hand to targets
-# front, left and right, each held 2 s (checkpoints in tests/test_mujoco_hil.py).
+# start (double support is short), the robot stands on the right foot, lifts the left one
+# and reaches with a hand to targets front, left and right, each held 2 s (checkpoints in
+# tests/test_mujoco_hil.py).
 name: reach front, left, right on the right foot
 duration: 12.0
 rate: 100
