@@ -147,6 +147,13 @@ pub fn calibrate(args: CalibrateArgs) -> Result<()> {
                 eprintln!("{:>4.0} s  travel (rad): {}", t, spans.join("  "));
             }
         })?;
+        if range.missed > 0 {
+            eprintln!(
+                "{} of {} reads missed a servo's reply and were left out",
+                range.missed,
+                range.samples + range.missed
+            );
+        }
         Some(range)
     } else {
         None

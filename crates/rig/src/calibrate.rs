@@ -100,12 +100,14 @@ pub struct RangeCapture {
     pub upper: Vec<f64>,
     /// Samples taken.
     pub samples: u64,
+    /// Reads that failed (a servo did not answer) and were left out.
+    pub missed: u64,
 }
 
 impl RangeCapture {
     /// An empty capture of `nq` joints.
     pub fn new(nq: usize) -> Self {
-        Self { lower: vec![f64::INFINITY; nq], upper: vec![f64::NEG_INFINITY; nq], samples: 0 }
+        Self { lower: vec![f64::INFINITY; nq], upper: vec![f64::NEG_INFINITY; nq], samples: 0, missed: 0 }
     }
 
     /// Widens the ranges to include `q` (nq, rad).
@@ -154,7 +156,30 @@ pub struct JointCalibration {
     pub limits: Option<[f64; 2]>,
 }
 
-/// The median of each joint's servo angle over `samples` reads, `period` apart (nq, rad).
+/// Consecutive failed reads after which a capture gives up (a servo that misses a reply now
+/// and then is left out of that sample; one that is gone fails the calibration, named).
+pub const MAX_MISSED_IN_A_ROW: usize = 10;
+
+/// One read for a capture: `Ok(false)` when it failed but fewer than
+/// [`MAX_MISSED_IN_A_ROW`] reads in a row have.
+fn read_or_miss<B: Bus>(rig: &mut Rig<B>, s: &mut [f64], in_a_row: &mut usize) -> Result<bool, RigError> {
+    match rig.try_read(s) {
+        Ok(()) => {
+            *in_a_row = 0;
+            Ok(true)
+        }
+        Err(fault) => {
+            *in_a_row += 1;
+            if *in_a_row >= MAX_MISSED_IN_A_ROW {
+                return Err(rig.describe(fault));
+            }
+            Ok(false)
+        }
+    }
+}
+
+/// The median of each joint's servo angle over `samples` reads, `period` apart (nq, rad); a
+/// failed read is repeated (up to [`MAX_MISSED_IN_A_ROW`] in a row).
 pub fn capture_reference<B: Bus>(
     rig: &mut Rig<B>,
     nq: usize,
@@ -164,14 +189,18 @@ pub fn capture_reference<B: Bus>(
     let samples = samples.max(1);
     let mut reads = vec![Vec::with_capacity(samples); nq];
     let mut s = vec![0.0; nq];
-    for k in 0..samples {
-        if k > 0 {
+    let (mut taken, mut in_a_row) = (0, 0);
+    while taken < samples {
+        if taken > 0 || in_a_row > 0 {
             std::thread::sleep(period);
         }
-        rig.read(&mut s)?;
+        if !read_or_miss(rig, &mut s, &mut in_a_row)? {
+            continue;
+        }
         for (j, x) in s.iter().enumerate() {
             reads[j].push(*x);
         }
+        taken += 1;
     }
     Ok(reads
         .into_iter()
@@ -183,7 +212,8 @@ pub fn capture_reference<B: Bus>(
 }
 
 /// Samples the rig at `rate` Hz for `duration` s as joint angles under `zero`, widening the
-/// ranges; `progress(&capture, elapsed)` is called after every sample.
+/// ranges; `progress(&capture, elapsed)` is called after every sample. A failed read is
+/// counted in [`RangeCapture::missed`] and left out (up to [`MAX_MISSED_IN_A_ROW`] in a row).
 pub fn capture_range<B: Bus>(
     rig: &mut Rig<B>,
     plan: &CalibrationPlan,
@@ -198,10 +228,14 @@ pub fn capture_range<B: Bus>(
     let period = Duration::from_secs_f64(1.0 / rate.max(1e-3));
     let start = Instant::now();
     let mut next = start;
+    let mut in_a_row = 0;
     loop {
-        rig.read(&mut s)?;
-        plan.joint_angles(zero, &s, &mut q);
-        capture.observe(&q);
+        if read_or_miss(rig, &mut s, &mut in_a_row)? {
+            plan.joint_angles(zero, &s, &mut q);
+            capture.observe(&q);
+        } else {
+            capture.missed += 1;
+        }
         let elapsed = start.elapsed().as_secs_f64();
         progress(&capture, elapsed);
         if elapsed >= duration {

@@ -11,7 +11,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use aplomb_description::Robot;
-use aplomb_hal_dynamixel::emulator::{Emulator, EmulatorConfig, PtyServer, PtyServerConfig};
+use aplomb_hal_dynamixel::emulator::{Emulator, EmulatorConfig, Faults, PtyServer, PtyServerConfig};
 use aplomb_hal_dynamixel::table::{addr, Model, RAD_PER_PULSE};
 use aplomb_rig::calibrate::{capture_range, capture_reference, results, CalibrateOptions};
 use aplomb_rig::rig::open_dynamixel;
@@ -96,10 +96,14 @@ fn offsets_to_one_count_limits_with_margin_comments_kept() {
         })
     };
     let options = CalibrateOptions { margin: 0.05, ..Default::default() };
+    // servo 3 misses three replies during the capture: those samples are left out, counted
+    let faults = Faults { drop_next: 3, ..Faults::default() };
+    server.emulator().lock().unwrap().set_faults(3, faults);
     let range = capture_range(&mut rig, &plan, &zero, 1.5, 50.0, |_, _| {}).unwrap();
     stop.store(true, Ordering::Relaxed);
     mover.join().unwrap();
     assert!(range.samples > 20, "{} samples in 1.5 s at 50 Hz", range.samples);
+    assert!(range.missed >= 3, "{} reads left out", range.missed);
     for id in 1..=6u8 {
         let torque = server.emulator().lock().unwrap().peek(id, 64, 1).unwrap()[0];
         assert_eq!(torque, 0, "servo {id}: torque must stay off through the capture");
