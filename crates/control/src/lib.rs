@@ -5,7 +5,9 @@
 //!   error, never a stale value taken for fresh;
 //! - **estimate**: forward kinematics and centre of mass from the *measured* joints (never
 //!   from the last command), the support polygon from measured contacts when the backend has
-//!   them, otherwise from the soles of the stance at their measured pose, and the margin;
+//!   them (a foot-sensor board's contacts are in their foot's frame and placed at its
+//!   measured pose), otherwise from the soles of the stance at their measured pose, and the
+//!   margin;
 //! - **solve**: the priority cascade (held feet > reach > centre of mass, or held feet >
 //!   centre of mass > reach while the balance guard is engaged — the paper's eq. 16 and 17
 //!   orderings) from the measured posture, a few iterations per tick, posture attraction in
@@ -13,7 +15,8 @@
 //! - **start**: nothing is commanded until every servo has answered; then the measured pose
 //!   is commanded, torque goes on, and the soft start ramps from there;
 //! - **act**: servo sag compensation (gravity torque at the measured posture divided by the
-//!   servo stiffness), soft start, the fault policy, then the limits every command passes —
+//!   servo stiffness; in double support the held foot carries its share of the weight, from
+//!   the measured foot forces or by the lever rule on the CoM), soft start, the fault policy, then the limits every command passes —
 //!   joint range with a margin, a velocity limit, a maximum step per tick, no NaN — and one
 //!   group write per bus.
 //!
