@@ -168,6 +168,15 @@ def test_lockstep_mode_hands_the_plant_to_the_parent_process():
     )
     try:
         port_path = json.loads(process.stdout.readline())["ports"][0]
+        rad_per_pulse = 2 * math.pi / 4096
+        # first the plant's initial state (dt = 0, nothing moves): both servos at pulse 2048;
+        # until it is answered the emulator serves nothing
+        initial = json.loads(process.stdout.readline())
+        assert initial["dt"] == 0.0 and len(initial["inputs"]) == 2
+        at_rest = {"position": 2048 * rad_per_pulse, "velocity": 0.0, "torque": 0.0, "voltage": 12.0,
+                   "temperature": 35.0}
+        process.stdin.write(json.dumps({"outputs": [at_rest, at_rest]}) + "\n")
+        process.stdin.flush()
         port = sdk.PortHandler(port_path)
         assert port.openPort() and port.setBaudRate(1_000_000)
         packet = sdk.PacketHandler(2.0)
@@ -179,7 +188,6 @@ def test_lockstep_mode_hands_the_plant_to_the_parent_process():
         ok(writer.txPacket())
         request = json.loads(process.stdout.readline())
         assert request["dt"] == 0.01
-        rad_per_pulse = 2 * math.pi / 4096
         goals = [i["goal_position"] / rad_per_pulse for i in request["inputs"]]
         assert [round(g) for g in goals] == [1024, 3072]
         assert all(i["torque_enabled"] for i in request["inputs"])
