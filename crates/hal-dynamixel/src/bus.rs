@@ -179,6 +179,10 @@ impl StateBlock {
     }
 }
 
+/// Reply timeout while a bus is set up (pings, EEPROM writes): at least this, whatever the
+/// cycle's timeout.
+pub const SET_UP_REPLY_TIMEOUT: Duration = Duration::from_millis(50);
+
 /// One Dynamixel Protocol 2.0 bus as a [`ServoBus`].
 ///
 /// Per cycle: [`read_states`](ServoBus::read_states) is one (Fast) Sync Read of the
@@ -269,9 +273,13 @@ impl<T: Transport> DynamixelBus<T> {
             state_block: config.state_block,
             position_range,
         };
+        // set-up is not the cycle: a servo (or a loaded host) slow to answer once gets longer
+        let cycle = bus.link.config();
+        bus.link.set_config(LinkConfig { reply_timeout: cycle.reply_timeout.max(SET_UP_REPLY_TIMEOUT), ..cycle });
         for k in 0..bus.servos.len() {
             bus.set_up(k, config.operating_mode, config.return_delay)?;
         }
+        bus.link.set_config(cycle);
         Ok(bus)
     }
 
@@ -329,7 +337,11 @@ impl<T: Transport> DynamixelBus<T> {
     /// returned handle holds its latest reading.
     pub fn attach_contact_board(&mut self, id: u8) -> Result<Arc<std::sync::Mutex<BoardReading>>, Error> {
         let board = ContactBoard::new(id);
-        board.check(&mut self.link)?;
+        let cycle = self.link.config();
+        self.link.set_config(LinkConfig { reply_timeout: cycle.reply_timeout.max(SET_UP_REPLY_TIMEOUT), ..cycle });
+        let checked = self.retried(|link| board.check(link));
+        self.link.set_config(cycle);
+        checked?;
         let reading = board.reading();
         self.board = Some(board);
         Ok(reading)
