@@ -40,7 +40,7 @@ pub struct Args {
     token: Option<String>,
     /// The pose library file.
     #[arg(long, default_value = "poses.yaml")]
-    library: PathBuf,
+    poses: PathBuf,
     /// Seconds of client silence after which the robot holds its pose (0: off).
     #[arg(long, default_value_t = 0.5)]
     watchdog: f64,
@@ -96,7 +96,7 @@ fn server(args: &Args) -> Result<()> {
     let options = ServerOptions {
         bind: args.bind,
         token: args.token.clone(),
-        library: args.library.clone(),
+        pose_file: args.poses.clone(),
         watchdog: args.watchdog,
         ..ServerOptions::default()
     };
@@ -127,11 +127,11 @@ fn server(args: &Args) -> Result<()> {
     std::fs::create_dir_all(&args.report).with_context(|| format!("creating {}", args.report.display()))?;
     let telemetry = args.report.join("telemetry.jsonl");
     eprintln!(
-        "pose server on ws://{0} and tcp://{0}, {1} at {2} Hz, library {3}; Ctrl-C or SIGTERM stops safely",
+        "pose server on ws://{0} and tcp://{0}, {1} at {2} Hz, poses in {3}; Ctrl-C or SIGTERM stops safely",
         server.local_addr(),
         robot.spec.name,
         args.rate,
-        args.library.display()
+        args.poses.display()
     );
     let stats = run_realtime(&mut controller, &mut buses, None, &stop, &loop_options, &telemetry, &mut hook)?;
     let [p50, p99, max] = aplomb_teleop::server::percentiles(&server.latencies());

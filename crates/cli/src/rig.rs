@@ -199,7 +199,7 @@ pub struct RecordArgs {
     robot: PathBuf,
     /// The pose library to add the poses to (created when missing).
     #[arg(long)]
-    library: PathBuf,
+    poses: PathBuf,
     #[command(flatten)]
     rig: RigPorts,
     /// Names of the poses: PREFIX_0, PREFIX_1, … (interactively, a typed name replaces it).
@@ -260,13 +260,13 @@ pub fn record(args: RecordArgs) -> Result<()> {
         println!("no pose recorded");
         return Ok(());
     }
-    let library = save_to_library(&args.library, &model, &captured, args.sequence.as_deref(), 1.0)?;
+    let saved = save_to_library(&args.poses, &model, &captured, args.sequence.as_deref(), 1.0)?;
     println!(
-        "{} poses saved to {} ({} poses, {} sequences in the library)",
+        "{} poses saved to {} ({} poses, {} sequences in the file)",
         captured.len(),
-        args.library.display(),
-        library.poses.len(),
-        library.sequences.len()
+        args.poses.display(),
+        saved.poses.len(),
+        saved.sequences.len()
     );
     Ok(())
 }

@@ -43,7 +43,7 @@ fn run(backend: &'static str, n: usize) {
     std::fs::create_dir_all(&dir).unwrap();
     let options = ServerOptions {
         bind: "127.0.0.1:0".parse().unwrap(),
-        library: dir.join("poses.yaml"),
+        pose_file: dir.join("poses.yaml"),
         watchdog: 0.0,
         ..ServerOptions::default()
     };

@@ -12,7 +12,7 @@
 //!
 //! # Posing from a terminal
 //! ```text
-//! aplomb pose configs/op3.yaml --backend sim --library poses.yaml     # or --backend dynamixel --port …
+//! aplomb pose configs/op3.yaml --backend sim --poses poses.yaml     # or --backend dynamixel --port …
 //! aplomb pose --connect ws://127.0.0.1:8765                           # then type, one per line:
 //!   lock r_hand                      # the right hand keeps its position
 //!   nudge l_hand 0 -0.01 0.02        # the left hand moves 1 cm in, 2 cm up (m, world frame)

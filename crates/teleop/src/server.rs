@@ -59,7 +59,7 @@ pub struct ServerOptions {
     /// Token a client must send (`auth`) first. Required unless `bind` is a loopback address.
     pub token: Option<String>,
     /// The pose library file (missing: an empty library, created on the first `save`).
-    pub library: PathBuf,
+    pub pose_file: PathBuf,
     /// Seconds of silence after which the robot holds its pose; 0 switches the watchdog off.
     pub watchdog: f64,
     /// Request bounds.
@@ -71,7 +71,7 @@ impl Default for ServerOptions {
         Self {
             bind: SocketAddr::from(([127, 0, 0, 1], 8765)),
             token: None,
-            library: PathBuf::from("poses.yaml"),
+            pose_file: PathBuf::from("poses.yaml"),
             watchdog: 0.5,
             limits: Limits::default(),
         }
@@ -499,7 +499,7 @@ impl PoseServer {
         if !options.bind.ip().is_loopback() && options.token.as_deref().is_none_or(str::is_empty) {
             return Err(ServerError::TokenRequired(options.bind));
         }
-        let library = PoseLibrary::load_validated(&options.library, model)?;
+        let library = PoseLibrary::load_validated(&options.pose_file, model)?;
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(1)
             .thread_name("aplomb-pose-net")
@@ -559,7 +559,7 @@ impl PoseServer {
             model: model.clone(),
             effectors: spec.effectors.iter().map(|e| e.name.clone()).collect(),
             library,
-            library_path: options.library.clone(),
+            library_path: options.pose_file.clone(),
             limits: options.limits.clone(),
             shared,
             commands: command_tx,

@@ -80,7 +80,7 @@ fn the_loop_side_allocates_nothing() {
     library.save(&library_path).unwrap();
     let options = ServerOptions {
         bind: "127.0.0.1:0".parse().unwrap(),
-        library: library_path,
+        pose_file: library_path,
         watchdog: 0.3,
         ..ServerOptions::default()
     };

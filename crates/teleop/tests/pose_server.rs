@@ -58,7 +58,7 @@ impl Rig {
         std::fs::create_dir_all(&dir).unwrap();
         let options = ServerOptions {
             bind: "127.0.0.1:0".parse().unwrap(),
-            library: dir.join("poses.yaml"),
+            pose_file: dir.join("poses.yaml"),
             watchdog: 0.5,
             ..ServerOptions::default()
         };
@@ -408,7 +408,7 @@ fn a_token_must_come_first() {
     let options = ServerOptions {
         bind: "127.0.0.1:0".parse().unwrap(),
         token: Some("s3cret".into()),
-        library: dir.join("poses.yaml"),
+        pose_file: dir.join("poses.yaml"),
         ..ServerOptions::default()
     };
     let (server, _hook) = PoseServer::start(&model, &spec, options).unwrap();
