@@ -273,14 +273,21 @@ impl<T: Transport> DynamixelBus<T> {
             state_block: config.state_block,
             position_range,
         };
-        // set-up is not the cycle: a servo (or a loaded host) slow to answer once gets longer
-        let cycle = bus.link.config();
-        bus.link.set_config(LinkConfig { reply_timeout: cycle.reply_timeout.max(SET_UP_REPLY_TIMEOUT), ..cycle });
-        for k in 0..bus.servos.len() {
-            bus.set_up(k, config.operating_mode, config.return_delay)?;
-        }
-        bus.link.set_config(cycle);
+        bus.setting_up(|bus| {
+            (0..bus.servos.len()).try_for_each(|k| bus.set_up(k, config.operating_mode, config.return_delay))
+        })?;
         Ok(bus)
+    }
+
+    /// Runs `op` with the set-up reply timeout ([`SET_UP_REPLY_TIMEOUT`] at least), then
+    /// restores the cycle's: set-up is not the cycle, and a servo (or a loaded host) slow to
+    /// answer once must not abort it.
+    fn setting_up<R>(&mut self, op: impl FnOnce(&mut Self) -> Result<R, Error>) -> Result<R, Error> {
+        let cycle = self.link.config();
+        self.link.set_config(LinkConfig { reply_timeout: cycle.reply_timeout.max(SET_UP_REPLY_TIMEOUT), ..cycle });
+        let result = op(self);
+        self.link.set_config(cycle);
+        result
     }
 
     /// Runs `op` up to three times while it fails with a missing or damaged reply.
@@ -337,11 +344,7 @@ impl<T: Transport> DynamixelBus<T> {
     /// returned handle holds its latest reading.
     pub fn attach_contact_board(&mut self, id: u8) -> Result<Arc<std::sync::Mutex<BoardReading>>, Error> {
         let board = ContactBoard::new(id);
-        let cycle = self.link.config();
-        self.link.set_config(LinkConfig { reply_timeout: cycle.reply_timeout.max(SET_UP_REPLY_TIMEOUT), ..cycle });
-        let checked = self.retried(|link| board.check(link));
-        self.link.set_config(cycle);
-        checked?;
+        self.setting_up(|bus| bus.retried(|link| board.check(link)))?;
         let reading = board.reading();
         self.board = Some(board);
         Ok(reading)
