@@ -110,7 +110,7 @@ type Lock = (Vector3<f64>, Option<nalgebra::Matrix3<f64>>);
 struct StanceSolvers {
     /// eq. 16: held > reach > centre of mass.
     reach_first: Solver,
-    /// eq. 17: held > centre of mass > reach.
+    /// eq. 17: held > centre of mass > trunk tilt > reach.
     com_first: Solver,
     held_level: Option<usize>,
     /// the level of the locked effectors (one 6-D task per effector, weight 0 unless locked)
@@ -243,8 +243,11 @@ impl Controller {
                     .collect();
                 let com =
                     vec![Task::center_of_mass(Axes::parse_linear("xy").unwrap_or(Axes::LINEAR), Vector3::zeros())];
+                // the guard also holds the trunk's tilt, below the CoM (its target is set every tick)
+                let trunk =
+                    vec![Task::orientation(TRUNK, nalgebra::Matrix3::identity()).with_axes(Axes::RX | Axes::RY)];
                 match (spec.balance, order_com_first) {
-                    (true, true) => levels.extend([com, reach]),
+                    (true, true) => levels.extend([com, trunk, reach]),
                     (true, false) => levels.extend([reach, com]),
                     (false, _) => levels.push(reach),
                 }
@@ -263,7 +266,7 @@ impl Controller {
             solvers.push(StanceSolvers { reach_first, com_first, held_level, lock_level });
         }
 
-        let nlevels = solvers.iter().map(|s| s.reach_first.nlevels()).max().unwrap_or(0);
+        let nlevels = solvers.iter().map(|s| s.reach_first.nlevels().max(s.com_first.nlevels())).max().unwrap_or(0);
         let record = TickRecord::new(nq, spec.effectors.len(), nlevels);
         Ok(Self {
             data: Data::new(&model),
@@ -494,11 +497,21 @@ impl Controller {
         matches!(self.mode, Mode::TorqueOff(_))
     }
 
-    /// How much of the weight the held foot `held` of the stance carries, and where (its
-    /// sole's centre, world frame): from the measured normal forces when the contacts carry
-    /// them (a contact in a sole's frame belongs to that sole's foot, one in the world frame to
-    /// the nearer of the two soles), otherwise by the lever rule on the CoM between the
-    /// centres of the root and held soles. Needs the estimate's kinematics.
+    /// How much of the weight the held foot `held` of the stance carries, and where (world
+    /// frame): when measured contacts load only one of the two feet, that foot carries it all
+    /// (a contact in a sole's frame belongs to that sole's foot, one in the world frame to the
+    /// foot with the nearer sole corner; with forces measured, a contact must carry some);
+    /// otherwise the lever rule on the CoM between the centres of the root and held soles,
+    /// each foot's centre of pressure moved off its sole's centre by the CoM's offset from
+    /// the line between them, so that the two supports hold the CoM without internal moments.
+    ///
+    /// The contacts say whether the held foot is loaded, not how much: in a closed chain of
+    /// compliant servos the sag compensation itself sets how the weight is shared (the posture
+    /// it commands is consistent with any split, and the floor then carries the split it was
+    /// computed for), so a split read back from the feet's forces is the last command's echo —
+    /// it stays where it is and drifts, and one far from the lever rule puts the root foot's
+    /// centre of pressure past its edge and rolls the foot (seen in hil-sim: the guarded reach
+    /// over the CoM). Needs the estimate's kinematics and CoM.
     fn held_share(&self, held: BodyId, contacts: Option<&ContactSet>) -> (f64, Vector3<f64>) {
         let centre = |body: BodyId| {
             let (r, p) = (self.data.body_rotation[body], self.data.body_position[body]);
@@ -507,27 +520,40 @@ impl Controller {
                 None => p,
             }
         };
-        let (at, root) = (centre(held), centre(self.spec.stances[self.stance].root));
+        let root_body = self.spec.stances[self.stance].root;
+        let (held_centre, root) = (centre(held), centre(root_body));
         if let Some(contacts) = contacts {
-            let (mut on_held, mut total) = (0.0, 0.0);
-            for c in contacts.as_slice() {
-                total += c.normal_force;
-                let on = match c.sole.and_then(|s| self.spec.soles.get(s as usize)) {
-                    Some(sole) => sole.body == held,
-                    None => {
-                        let p = Vector3::from(c.position);
-                        (p - at).xy().norm() < (p - root).xy().norm()
-                    }
-                };
-                if on {
-                    on_held += c.normal_force;
+            // top-view distance of a world point to a foot's sole corners (its origin without a sole)
+            let distance = |body: BodyId, p: &Vector3<f64>| {
+                let (r, t) = (self.data.body_rotation[body], self.data.body_position[body]);
+                match self.spec.soles.iter().find(|s| s.body == body).filter(|s| !s.vertices.is_empty()) {
+                    Some(s) => s.vertices.iter().map(|v| (r * v + t - p).xy().norm()).fold(f64::INFINITY, f64::min),
+                    None => (t - p).xy().norm(),
                 }
-            }
-            if total > 0.0 {
-                return (on_held / total, at);
+            };
+            let on_held = |c: &aplomb_hal::Contact| match c.sole.and_then(|s| self.spec.soles.get(s as usize)) {
+                Some(sole) => sole.body == held,
+                None => {
+                    let p = Vector3::from(c.position);
+                    distance(held, &p) < distance(root_body, &p)
+                }
+            };
+            // with forces measured, a contact that carries nothing does not load its foot
+            let forces = contacts.as_slice().iter().any(|c| c.normal_force > 0.0);
+            let loads = |c: &&aplomb_hal::Contact| c.normal_force > 0.0 || !forces;
+            let held_loaded = contacts.as_slice().iter().filter(loads).any(on_held);
+            let root_loaded = contacts.as_slice().iter().filter(loads).any(|c| !on_held(c));
+            match (held_loaded, root_loaded) {
+                (false, true) => return (0.0, held_centre),
+                (true, false) => return (1.0, Vector3::new(self.data.com.x, self.data.com.y, held_centre.z)),
+                _ => {}
             }
         }
-        (lever_share(&self.data.com, &root, &at), at)
+        let share = lever_share(&self.data.com, &root, &held_centre);
+        // the CoM's horizontal offset from the point of the line the share puts it at
+        let on_line = root + share * (held_centre - root);
+        let offset = Vector3::new(self.data.com.x - on_line.x, self.data.com.y - on_line.y, 0.0);
+        (share, held_centre + offset)
     }
 
     /// One control tick at time `now` (s, monotonic): reads every bus, estimates from the
@@ -681,12 +707,17 @@ impl Controller {
                 // release margin, so it does not chatter while the reach pulls the CoM out
                 center_of_mass(&self.model, &mut self.data);
                 let predicted = self.polygon.margin(&self.data.com).margin;
+                let tilt = tilt(&self.data.body_rotation[TRUNK]);
                 let guard = &self.spec.params.guard;
-                let threshold = if self.guard_active { guard.release_margin } else { guard.engage_margin };
+                let (threshold, tilt_threshold) = if self.guard_active {
+                    (guard.release_margin, guard.release_tilt)
+                } else {
+                    (guard.engage_margin, guard.engage_tilt)
+                };
                 let margin = balance.margin.min(predicted);
                 let want = match self.guard_forced {
                     Some(forced) => forced,
-                    None => guard.enabled && margin < threshold,
+                    None => guard.enabled && (margin < threshold || tilt > tilt_threshold),
                 };
                 if want != self.guard_active {
                     self.guard_active = want;
@@ -813,6 +844,7 @@ impl Controller {
             Vector2::new(self.data.com.x, self.data.com.y)
         };
         let com = self.com_target.unwrap_or(centre);
+        let trunk_target = capped_tilt(&self.data.body_rotation[TRUNK], self.spec.params.guard.engage_tilt);
         let lock_level = self.solvers[self.stance].lock_level;
         let held = self.solvers[self.stance].held_level.is_some() as usize + lock_level.is_some() as usize;
         let balance_on = self.spec.balance;
@@ -838,7 +870,7 @@ impl Controller {
                 }
             }
             let (reach_level, com_level) = match (balance_on, com_first) {
-                (true, true) => (held + 1, held),
+                (true, true) => (held + 2, held),
                 (true, false) => (held, held + 1),
                 (false, _) => (held, usize::MAX),
             };
@@ -866,6 +898,13 @@ impl Controller {
                     target.x = com.x;
                     target.y = com.y;
                 }
+                if com_first {
+                    if let aplomb_ik::TaskKind::Frame { target_rotation, .. } =
+                        &mut solver.task_mut(com_level + 1, 0).kind
+                    {
+                        *target_rotation = trunk_target;
+                    }
+                }
             }
         }
     }
@@ -875,9 +914,33 @@ impl Controller {
 fn solver_levels_reach(balance: bool, com_first: bool, held: Option<usize>, lock: Option<usize>) -> usize {
     let base = held.is_some() as usize + lock.is_some() as usize;
     if balance && com_first {
-        base + 1
+        base + 2
     } else {
         base
+    }
+}
+
+/// The trunk, whose tilt the balance guard watches and holds: the model's root body (the
+/// robot file's root link).
+const TRUNK: BodyId = 0;
+
+/// Angle between a body's z axis and the world's vertical, rad.
+fn tilt(rotation: &nalgebra::Matrix3<f64>) -> f64 {
+    rotation[(2, 2)].clamp(-1.0, 1.0).acos()
+}
+
+/// The rotation `rotation` would have with its tilt brought down to `cap` (turned about the
+/// horizontal axis that tilts it, yaw kept); `rotation` itself when it tilts less. As a
+/// target of an orientation task on the tilt axes it holds the attitude inside the cap and
+/// brings it back to the cap from beyond.
+fn capped_tilt(rotation: &nalgebra::Matrix3<f64>, cap: f64) -> nalgebra::Matrix3<f64> {
+    let z = rotation.column(2).into_owned();
+    let excess = tilt(rotation) - cap;
+    match z.cross(&Vector3::z()).try_normalize(1e-9) {
+        Some(axis) if excess > 0.0 => {
+            nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_unchecked(axis), excess).into_inner() * rotation
+        }
+        _ => *rotation,
     }
 }
 
@@ -929,5 +992,32 @@ impl crate::params::SafetyParams {
             max_bus_errors: self.max_bus_errors,
             rest_ramp: self.rest_ramp,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Rotation3, Unit};
+
+    #[test]
+    fn a_capped_tilt_keeps_the_lean_direction_and_the_heading() {
+        let cap = 22f64.to_radians();
+        // yawed 40°, then leaning 35° about a horizontal axis at 70° from x
+        let axis = Unit::new_normalize(Vector3::new(70f64.to_radians().cos(), 70f64.to_radians().sin(), 0.0));
+        let lean = Rotation3::from_axis_angle(&axis, 35f64.to_radians());
+        let r = (lean * Rotation3::from_axis_angle(&Vector3::z_axis(), 40f64.to_radians())).into_inner();
+        let capped = capped_tilt(&r, cap);
+        assert!((tilt(&capped) - cap).abs() < 1e-12, "tilt {}", tilt(&capped).to_degrees());
+        // the z axis leans the same way (same azimuth), only less
+        let (z0, z1) = (r.column(2), capped.column(2));
+        assert!((z0.y.atan2(z0.x) - z1.y.atan2(z1.x)).abs() < 1e-12);
+        // undoing the lean leaves the same yaw either way
+        let upright = |m: &nalgebra::Matrix3<f64>| capped_tilt(m, 0.0);
+        assert!((upright(&r) - upright(&capped)).norm() < 1e-12);
+        // inside the cap: unchanged; upright: unchanged
+        let small = Rotation3::from_axis_angle(&axis, 10f64.to_radians()).into_inner();
+        assert_eq!(capped_tilt(&small, cap), small);
+        assert_eq!(capped_tilt(&nalgebra::Matrix3::identity(), 0.0), nalgebra::Matrix3::identity());
     }
 }

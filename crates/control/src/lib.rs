@@ -9,14 +9,22 @@
 //!   measured pose), otherwise from the soles of the stance at their measured pose, and the
 //!   margin;
 //! - **solve**: the priority cascade (held feet > reach > centre of mass, or held feet >
-//!   centre of mass > reach while the balance guard is engaged — the paper's eq. 16 and 17
-//!   orderings) from the measured posture, a few iterations per tick, posture attraction in
-//!   the null space;
+//!   centre of mass > trunk tilt > reach while the balance guard is engaged — the paper's
+//!   eq. 16 and 17 orderings) from the measured posture, a few iterations per tick, posture
+//!   attraction in the null space. The guard engages when the margin — measured, or the one
+//!   the reach-first solution would have — falls low, or when that solution would tilt the
+//!   trunk (the root link) beyond a limit: with the CoM alone above it, a reach far beyond
+//!   the robot still folds the trunk over in the CoM's null space (the CoM held, the robot
+//!   on its feet, the trunk at 90°), so the guard also holds the trunk's tilt within the
+//!   limit ([`GuardParams`]);
 //! - **start**: nothing is commanded until every servo has answered; then the measured pose
 //!   is commanded, torque goes on, and the soft start ramps from there;
 //! - **act**: servo sag compensation (gravity torque at the measured posture divided by the
-//!   servo stiffness; in double support the held foot carries its share of the weight, from
-//!   the measured foot forces or by the lever rule on the CoM), soft start, the fault policy, then the limits every command passes —
+//!   servo stiffness; in double support the held foot carries its share of the weight by the
+//!   lever rule on the CoM, or none when the measured contacts leave it unloaded; not by the
+//!   measured split, since in a closed chain of servos the compensation itself sets the
+//!   split and reading it back only echoes the last command), soft start, the fault policy,
+//!   then the limits every command passes —
 //!   joint range with a margin, a velocity limit, a maximum step per tick, no NaN — and one
 //!   group write per bus.
 //!

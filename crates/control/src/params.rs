@@ -53,8 +53,9 @@ impl Default for SafetyParams {
     }
 }
 
-/// The balance guard: the centre-of-mass task rises above the reach tasks (eq. 17) while the
-/// margin is low.
+/// The balance guard: the centre-of-mass task rises above the reach tasks (eq. 17), with the
+/// trunk's tilt held between them, while the margin is low or the reach would tilt the trunk
+/// too far.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GuardParams {
@@ -64,11 +65,22 @@ pub struct GuardParams {
     pub engage_margin: f64,
     /// Release when the margin is back above this, in m (≥ `engage_margin`, for hysteresis).
     pub release_margin: f64,
+    /// Engage too when the reach would tilt the trunk (the root link) more than this from the
+    /// vertical, rad; while engaged the trunk's tilt is held, and brought back to this.
+    pub engage_tilt: f64,
+    /// Release only when the reach's tilt is back below this, rad (≤ `engage_tilt`).
+    pub release_tilt: f64,
 }
 
 impl Default for GuardParams {
     fn default() -> Self {
-        Self { enabled: true, engage_margin: 0.01, release_margin: 0.015 }
+        Self {
+            enabled: true,
+            engage_margin: 0.01,
+            release_margin: 0.015,
+            engage_tilt: 22f64.to_radians(),
+            release_tilt: 18f64.to_radians(),
+        }
     }
 }
 

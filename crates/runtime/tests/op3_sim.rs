@@ -154,3 +154,112 @@ fn contacts_in_a_foot_frame_are_placed_at_the_measured_pose_of_that_foot() {
     let record = controller.tick(&mut buses, Some(&nothing), 4.0 * DT);
     assert!(record.support.is_empty() && record.margin == f64::NEG_INFINITY, "margin {}", record.margin);
 }
+
+/// The holding torques one tick computes with the feet's measured contacts `loads` (normal
+/// force on each corner of the left sole, of the right sole), on the OP3 standing at q = 0.
+fn holding_torques(loads: [f64; 2]) -> (Vec<f64>, aplomb_control::ControllerSpec, aplomb_model::Model, Vec<f64>) {
+    use aplomb_hal::{Contact, ContactSet};
+    let (robot, model) = op3();
+    let (spec, mut sim) = simulated(&robot, &model, ControlParams::default());
+    let mut contacts = ContactSet::default();
+    for (name, force) in ["left", "right"].iter().zip(loads) {
+        let k = robot.soles.iter().position(|s| s.name == *name).unwrap();
+        for v in &spec.soles[k].vertices {
+            let p = sim.data().point_in_world(spec.soles[k].body, v);
+            contacts.push(Contact { position: [p.x, p.y, p.z], normal_force: force, sole: None });
+        }
+    }
+    let mut controller = Controller::new(model.clone(), spec.clone()).unwrap();
+    let mut record = None;
+    for k in 0..2 {
+        let mut buses: Vec<&mut dyn aplomb_control::Bus> =
+            sim.buses.iter_mut().map(|b| b as &mut dyn aplomb_control::Bus).collect();
+        record = Some(controller.tick(&mut buses, Some(&contacts), k as f64 * DT).clone());
+    }
+    let record = record.unwrap();
+    (record.gravity_torque, spec, model, record.q_measured)
+}
+
+/// The gravity torques with the whole weight on `body` (the tree rooted there).
+fn rooted_torques(model: &aplomb_model::Model, body: aplomb_model::BodyId, q: &[f64]) -> Vec<f64> {
+    use aplomb_model::{center_of_mass, forward_kinematics, gravity_torques, set_support, Data, GRAVITY};
+    let mut data = Data::new(model);
+    set_support(model, &mut data, Some((body, nalgebra::Matrix3::identity(), Vector3::zeros())));
+    forward_kinematics(model, &mut data, q);
+    center_of_mass(model, &mut data);
+    let mut tau = vec![0.0; model.nq];
+    gravity_torques(model, &data, &GRAVITY, &mut tau);
+    tau
+}
+
+/// In double support the measured contacts say which feet carry the robot, not how much each
+/// carries: the sag compensation itself sets the split in a closed chain, so any measured
+/// split gives the same holding torques (the lever rule's); a foot whose contacts carry
+/// nothing carries nothing, and the other foot everything (the tree rooted at it).
+#[test]
+fn double_support_shares_the_weight_by_the_lever_rule_whatever_the_feet_measure() {
+    let largest = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+    let (mostly_left, spec, model, q) = holding_torques([8.0, 2.0]);
+    let (mostly_right, _, _, _) = holding_torques([2.0, 8.0]);
+    let (right_only, _, _, q_right) = holding_torques([0.0, 8.0]);
+    let (left_only, _, _, q_left) = holding_torques([8.0, 0.0]);
+    let differ = largest(&mostly_left, &mostly_right);
+    println!(
+        "holding torques: 80/20 vs 20/80 measured split {differ:.1e} N·m apart; lever rule vs all on one foot {:.3} N·m",
+        largest(&mostly_left, &right_only)
+    );
+    assert!(differ < 1e-12, "the measured split changed the holding torques by {differ} N·m");
+    let (left, right) = (spec.stances[0].held[0], spec.stances[0].root);
+    let on_right = largest(&right_only, &rooted_torques(&model, right, &q_right));
+    let on_left = largest(&left_only, &rooted_torques(&model, left, &q_left));
+    assert!(on_right < 1e-9 && on_left < 1e-9, "one foot loaded: {on_right} / {on_left} N·m from re-rooting");
+    // both loaded is neither extreme: the legs share the load
+    assert!(largest(&mostly_left, &right_only) > 0.05 && largest(&mostly_left, &left_only) > 0.05);
+    assert_eq!(q, q_right);
+}
+
+/// The balance guard on a reach far beyond the robot: without it the reach folds the trunk
+/// over sideways in the CoM's null space; with it the trunk's tilt stays at the guard's limit.
+#[test]
+fn the_guard_keeps_the_trunk_from_folding_over_on_an_unreachable_reach() {
+    let fold = |guard: bool| {
+        let (robot, model) = op3();
+        let mut params = ControlParams::default();
+        params.guard.enabled = guard;
+        let limit = params.guard.engage_tilt;
+        let (spec, mut sim) = simulated(&robot, &model, params);
+        let hand = spec.effectors.iter().position(|e| e.name == "l_hand").unwrap();
+        let (hand_body, hand_point) = (spec.effectors[hand].body, spec.effectors[hand].point);
+        let mut controller = Controller::new(model.clone(), spec).unwrap();
+        let start = sim.data().point_in_world(hand_body, &hand_point);
+        let (mut tilt, mut engaged, mut min_margin) = (0.0f64, false, f64::INFINITY);
+        for k in 0..(8.0 / DT) as usize {
+            let now = k as f64 * DT;
+            // the target moves 45 cm out to the left over 4 s after the soft start
+            let s = ((now - 2.0) / 4.0).clamp(0.0, 1.0);
+            controller.set_effector_target(hand, Some(start + Vector3::new(0.0, 0.45 * s, 0.0)));
+            let contacts = sim.contacts().clone();
+            let mut buses: Vec<&mut dyn aplomb_control::Bus> =
+                sim.buses.iter_mut().map(|b| b as &mut dyn aplomb_control::Bus).collect();
+            let record = controller.tick(&mut buses, Some(&contacts), now).clone();
+            drop(buses);
+            engaged |= record.events.iter().any(|e| matches!(e, aplomb_control::Event::GuardEngaged { .. }));
+            if record.mode == Mode::Running {
+                min_margin = min_margin.min(record.margin);
+            }
+            sim.step(DT);
+            // the trunk (the root link) as simulated
+            tilt = tilt.max(sim.data().body_rotation[0][(2, 2)].clamp(-1.0, 1.0).acos());
+        }
+        (tilt.to_degrees(), engaged, min_margin, limit.to_degrees())
+    };
+    let (off, off_engaged, _, _) = fold(false);
+    let (on, on_engaged, on_margin, limit) = fold(true);
+    println!(
+        "largest trunk tilt: {off:.1}° without the guard, {on:.1}° with it (limit {limit:.0}°, min margin {:.1} mm)",
+        on_margin * 1e3
+    );
+    assert!(!off_engaged && off > 30.0, "without the guard the trunk tilts {off}°");
+    assert!(on_engaged && on < limit + 1.0, "with the guard the trunk tilts {on}°");
+    assert!(on_margin > 0.0, "with the guard the margin fell to {on_margin}");
+}
