@@ -158,13 +158,20 @@ def sag(aligned: Aligned, ticks: list[int]) -> dict:
 
 
 def negative_run(aligned: Aligned, ticks: list[int], period: float) -> float:
-    """Longest time aplomb's margin stays below 0 over consecutive `ticks`, s (ticks × period)."""
-    longest = run = 0
+    """Longest time aplomb's margin stays below 0 over consecutive `ticks`, s: from the first
+    negative tick of a run to the last, plus one period (the controller's clock, so a skipped
+    cycle inside a run counts for the time it lasted)."""
+    longest, start, last = 0.0, None, None
     for k in ticks:
         m = aligned.telemetry[k]["margin"]
-        run = run + 1 if m is not None and m < 0.0 else 0
-        longest = max(longest, run)
-    return longest * period
+        t = aligned.telemetry[k]["time"]
+        if m is not None and m < 0.0:
+            start = t if start is None else start
+            last = t
+            longest = max(longest, last - start + period)
+        else:
+            start = None
+    return longest
 
 
 def svg_margins(path: pathlib.Path, title: str, aligned: Aligned, fall_time: float | None = None) -> None:

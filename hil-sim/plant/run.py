@@ -2,7 +2,7 @@
 Dynamixel emulator in lock-step with MuJoCo.
 
     robot file ──(one bus + contact_sensors)──► variant.yaml ──aplomb export──► robot.xml
-    aplomb-dxl-emulator --bus IDS --lockstep DT [--contact-sensor ID]   (pty + JSON lines)
+    aplomb-dxl-emulator --bus IDS --lockstep DT --lockstep-clock timed [--contact-sensor ID]   (pty + JSON lines)
     aplomb run variant.yaml --backend dynamixel --port BUS=PTY --rate HZ --scenario FILE
     this process: StepRequest line → MuJoCo steps DT → StepReply line (+ contacts), truth log
 
@@ -167,7 +167,8 @@ def _run_once(config: RunConfig) -> RunResult:
     fall = FallDetector()
 
     emulator_cmd = [str(config.emulator), "--bus", ",".join(str(s.id) for s in robot.servos)]
-    emulator_cmd += ["--lockstep", str(config.lockstep)]
+    # timed: a controller cycle that came late steps the plant for the time it took
+    emulator_cmd += ["--lockstep", str(config.lockstep), "--lockstep-clock", "timed"]
     if with_sensor:
         emulator_cmd += ["--contact-sensor", str(SENSOR_ID)]
     emulator_log = open(out / "emulator.log", "w")

@@ -12,7 +12,11 @@
 //! "operating_mode"}, …]}`, motor-side rad) to stdout and waits for one `StepReply` line
 //! (`{"outputs": [{"position", "velocity", "torque", "voltage", "temperature"}, …]}`) on stdin.
 //! Right after the ports line it sends one request with `"dt": 0`, which asks the plant for its
-//! initial state without stepping it.
+//! initial state without stepping it. With `--lockstep-clock timed` each step is the
+//! wall-clock time since the previous Sync or Bulk Write in whole multiples of DT (at least
+//! one): a cycle the controller skipped then keeps the last command on the plant for the
+//! time it was missing, as on hardware; the default, `fixed`, steps DT per write whatever
+//! the time.
 //!
 //! `--contact-sensor ID` adds a foot-sensor board (`aplomb_hal_dynamixel::contact_board`) on
 //! the first bus. A lock-step plant feeds it: its reply may carry `"contacts": [{"channel": K,
@@ -34,6 +38,7 @@ struct Options {
     model: Model,
     wire_baud: Option<u32>,
     lockstep: Option<f64>,
+    lockstep_timed: bool,
     contact_sensor: Option<u8>,
     seed: u64,
     drop: f64,
@@ -43,7 +48,7 @@ struct Options {
 }
 
 const USAGE: &str = "usage: aplomb-dxl-emulator [--bus IDS]... [--model XM430-W350|XL430-W250|XL330-M288] \
-[--wire-baud BAUD] [--lockstep DT] [--contact-sensor ID] [--seed N] [--drop P] [--corrupt P] [--time-constant S] \
+[--wire-baud BAUD] [--lockstep DT] [--lockstep-clock fixed|timed] [--contact-sensor ID] [--seed N] [--drop P] [--corrupt P] [--time-constant S] \
 [--plant first-order|sim]
   IDS: 1-10 or 1,2,7 (default: one bus with ids 1-3)";
 
@@ -71,6 +76,7 @@ fn parse_options() -> Result<Options, String> {
         model: Model::XM430_W350,
         wire_baud: None,
         lockstep: None,
+        lockstep_timed: false,
         contact_sensor: None,
         seed: 1,
         drop: 0.0,
@@ -92,6 +98,13 @@ fn parse_options() -> Result<Options, String> {
             }
             "--wire-baud" => options.wire_baud = Some(number(&value)? as u32),
             "--lockstep" => options.lockstep = Some(number(&value)?),
+            "--lockstep-clock" => {
+                options.lockstep_timed = match value.as_str() {
+                    "timed" => true,
+                    "fixed" => false,
+                    _ => return Err(format!("--lockstep-clock {value}: fixed or timed")),
+                }
+            }
             "--contact-sensor" => {
                 let id = parse_ids(&value)?;
                 options.contact_sensor =
@@ -135,7 +148,11 @@ fn main() {
         config.seed = options.seed.wrapping_add(index as u64);
         let emulator = match options.lockstep {
             Some(dt) => {
-                config.step_mode = StepMode::PerGroupWrite { dt };
+                config.step_mode = if options.lockstep_timed {
+                    StepMode::PerGroupWriteTimed { dt }
+                } else {
+                    StepMode::PerGroupWrite { dt }
+                };
                 let plant = LineProcessPlant::new(std::io::BufReader::new(std::io::stdin()), std::io::stdout());
                 Emulator::with_plant(config, Box::new(plant))
             }

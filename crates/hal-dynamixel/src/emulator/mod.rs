@@ -65,6 +65,15 @@ pub enum StepMode {
         /// Step length in s.
         dt: f64,
     },
+    /// Once per Sync Write / Bulk Write, by the wall-clock time since the previous one in
+    /// whole multiples of `dt` (at least one; exactly one at the first): the plant runs in
+    /// lock-step with the controller and keeps its time — a cycle the controller skipped
+    /// leaves the last command on the servos for two steps, as on hardware, instead of
+    /// vanishing from the plant's time.
+    PerGroupWriteTimed {
+        /// Step length in s.
+        dt: f64,
+    },
 }
 
 /// Faults to inject into one servo's replies.
@@ -324,6 +333,7 @@ pub struct Emulator {
     outputs: Vec<PlantOutput>,
     step_mode: StepMode,
     last_step: Instant,
+    last_group_write: Option<Instant>,
     origin: Instant,
     rng: u64,
     rx: Vec<u8>,
@@ -360,6 +370,7 @@ impl Emulator {
             plant,
             step_mode: config.step_mode,
             last_step: now,
+            last_group_write: None,
             origin: now,
             rng: config.seed.max(1),
             rx: Vec::with_capacity(4096),
@@ -823,8 +834,17 @@ impl Emulator {
     }
 
     fn after_group_write(&mut self) {
-        if let StepMode::PerGroupWrite { dt } = self.step_mode {
-            self.step_plant(dt);
+        match self.step_mode {
+            StepMode::PerGroupWrite { dt } => self.step_plant(dt),
+            StepMode::PerGroupWriteTimed { dt } => {
+                let now = Instant::now();
+                let steps = self
+                    .last_group_write
+                    .map_or(1.0, |last| (now.duration_since(last).as_secs_f64() / dt).round().max(1.0));
+                self.last_group_write = Some(now);
+                self.step_plant(steps * dt);
+            }
+            StepMode::WallClock => {}
         }
     }
 
@@ -911,6 +931,43 @@ mod tests {
         let mut config = EmulatorConfig::new(&[1, 2, 3], Model::XM430_W350);
         config.step_mode = StepMode::PerGroupWrite { dt: 0.01 };
         Emulator::with_plant(config, Box::new(FirstOrderPlant { time_constant: 0.0, ..Default::default() }))
+    }
+
+    /// A plant that records the steps it is asked for.
+    struct Steps(std::sync::Arc<std::sync::Mutex<Vec<f64>>>);
+
+    impl Plant for Steps {
+        fn step(&mut self, dt: f64, _: &[PlantInput], _: &mut [PlantOutput]) {
+            self.0.lock().unwrap().push(dt);
+        }
+    }
+
+    #[test]
+    fn a_timed_lock_step_keeps_the_plant_on_the_controller_s_clock() {
+        let steps = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let mut config = EmulatorConfig::new(&[1, 2, 3], Model::XM430_W350);
+        config.step_mode = StepMode::PerGroupWriteTimed { dt: 0.01 };
+        let mut e = Emulator::with_plant(config, Box::new(Steps(steps.clone())));
+        let write = |e: &mut Emulator| {
+            transact(e, BROADCAST_ID, Instruction::SyncWrite, &[65, 0, 1, 0, 1, 1, 2, 1, 3, 1]);
+        };
+        // set-up time before the first cycle is not plant time: one step
+        std::thread::sleep(std::time::Duration::from_millis(40));
+        write(&mut e);
+        // a reply to a read is not a step
+        transact(&mut e, 1, Instruction::Read, &[132, 0, 4, 0]);
+        // cycles 10 ms apart, then one late by a skipped deadline (30 ms), then one right away
+        // (under half a period: still one step, never none)
+        for gap in [10, 10, 30, 2] {
+            std::thread::sleep(std::time::Duration::from_millis(gap));
+            write(&mut e);
+        }
+        let steps = steps.lock().unwrap().clone();
+        let periods: Vec<f64> = steps.iter().map(|dt| (dt / 0.01 * 1e9).round() / 1e9).collect();
+        assert_eq!(periods.len(), 5, "{steps:?}");
+        assert_eq!(periods[0], 1.0, "{steps:?}");
+        // the sleeps are lower bounds on a shared machine: the late cycle is at least 3 steps
+        assert!(periods[3] >= 3.0 && periods.iter().all(|p| p.fract() == 0.0 && *p >= 1.0), "{steps:?}");
     }
 
     #[test]
