@@ -51,10 +51,15 @@ class ServoMap:
 @dataclasses.dataclass
 class FallDetector:
     """The robot has fallen when its trunk tilts more than `max_tilt` (rad) from upright or
-    its trunk origin drops below `min_height` (m). Latches the first time and reason."""
+    its trunk origin drops below `min_height` (m). Latches the first time and reason.
+
+    `min_height` lies below every posture the OP3 can stand in: with its trunk within 30° and
+    its CoM over a flat sole, a deep squat brings the trunk origin down to 0.060 m (swept over
+    knee and hip pitch in the exported model; 0.279 m standing). Only the soles collide in
+    the exported robot, so a fallen trunk sinks through the floor, past it."""
 
     max_tilt: float = math.radians(30.0)
-    min_height: float = 0.17
+    min_height: float = 0.05
     time: float | None = None
     reason: str | None = None
 

@@ -74,10 +74,12 @@ class Aligned:
         """Ticks while the controller drives (soft start and running, before the stop ramp)."""
         return [k for k, r in enumerate(self.telemetry) if r["mode"] in ACTIVE]
 
-    def check_alignment(self) -> tuple[float, int]:
+    def check_alignment(self, until: float | None = None) -> tuple[float, int]:
         """(largest |q_measured − MuJoCo q| in encoder pulses, ticks left out) over the active
-        ticks. Left out: ticks with a failed read and the two after one (a reply that missed
-        its timeout can arrive during the next read and mix two states)."""
+        ticks, up to MuJoCo time `until` (a fall: a falling robot's joints move many pulses in
+        one step, and nothing after it is reported). Left out: ticks with a failed read and the
+        two after one (a reply that missed its timeout can arrive during the next read and mix
+        two states)."""
         worst, left_out = 0.0, 0
         recent_error = -10
         for k in range(len(self.telemetry)):
@@ -85,6 +87,8 @@ class Aligned:
                 recent_error = k
             if self.telemetry[k]["mode"] not in ACTIVE:
                 continue
+            if until is not None and self.truth[k]["time"] >= until:
+                break
             if k - recent_error <= 2:
                 left_out += 1
                 continue
@@ -243,8 +247,8 @@ def analyse(result, checkpoints=(), sole_names=("left", "right"), sole_pose0=Non
         "scenario": str(result.out.name),
         "ticks": len(result.telemetry),
         "plant_steps": len(result.truth) - 1,
-        "alignment_pulses": aligned.check_alignment()[0],
-        "alignment_ticks_left_out": aligned.check_alignment()[1],
+        "alignment_pulses": aligned.check_alignment(fall.time)[0],
+        "alignment_ticks_left_out": aligned.check_alignment(fall.time)[1],
         "alignment_offset": aligned.offset,
         "ticks_with_read_errors": sum(bool(r.get("joint_errors")) for r in aligned.telemetry),
         "measured_contacts_board": result.measured_contacts_board,

@@ -147,3 +147,17 @@ def test_lockstep_step_and_reply(plant):
     moved = max(abs(a["position"] - b["position"]) for a, b in zip(p.outputs(), after))
     print(f"\n  torque off 0.5 s: trunk tilt {math.degrees(tilt0):.2f}° → {math.degrees(tilt):.2f}°, joints moved up to {moved:.3f} rad")
     assert moved > 10 * RAD_PER_PULSE and tilt > tilt0 + math.radians(2), (moved, tilt0, tilt)
+
+
+def test_negative_margin_time_is_on_the_controller_s_clock():
+    """The time aplomb's margin stays negative counts a cycle that came late for the time it
+    lasted (the timed lock-step steps MuJoCo for it too), and the longest run wins."""
+    from plant import report as rep
+
+    ticks = [(0.00, 0.01), (0.01, -0.002), (0.02, -0.001), (0.05, -0.001), (0.06, 0.003), (0.07, -0.004)]
+    telemetry = [{"time": t, "margin": m} for t, m in ticks]
+    aligned = rep.Aligned(telemetry=telemetry, truth=[{} for _ in ticks])
+    assert rep.negative_run(aligned, list(range(len(ticks))), 0.01) == pytest.approx(0.05)
+    # a single negative tick is one period
+    assert rep.negative_run(aligned, [4, 5], 0.01) == pytest.approx(0.01)
+    assert rep.negative_run(aligned, [0, 4], 0.01) == 0.0
