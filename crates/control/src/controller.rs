@@ -202,6 +202,20 @@ impl Controller {
                 return bad(format!("rest posture of `{}` is {r}, outside [{lo}, {hi}]", model.joint_name[j]));
             }
         }
+        let guard = &spec.params.guard;
+        if !(guard.engage_margin.is_finite() && guard.release_margin >= guard.engage_margin) {
+            return bad(format!(
+                "guard: engage_margin {} and release_margin {} must be finite, release ≥ engage",
+                guard.engage_margin, guard.release_margin
+            ));
+        }
+        let half_turn = std::f64::consts::PI;
+        if !(guard.engage_tilt > 0.0 && guard.engage_tilt <= half_turn && guard.release_tilt <= guard.engage_tilt) {
+            return bad(format!(
+                "guard: engage_tilt {} rad must be in (0, π] and release_tilt {} rad at most engage_tilt",
+                guard.engage_tilt, guard.release_tilt
+            ));
+        }
 
         let mut solvers = Vec::with_capacity(spec.stances.len());
         for stance in &spec.stances {
@@ -998,7 +1012,41 @@ impl crate::params::SafetyParams {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{Rotation3, Unit};
+    use aplomb_model::{BodySpec, Inertial, JointSpec, ModelSpec};
+    use nalgebra::{Isometry3, Rotation3, Unit};
+
+    #[test]
+    fn guard_parameters_out_of_range_are_refused_before_anything_moves() {
+        let mut model = ModelSpec::default();
+        model.bodies.push(BodySpec::fixed("base", None, Isometry3::identity()));
+        let mut link = BodySpec::fixed("link", Some("base"), Isometry3::identity());
+        link.joint = JointSpec::revolute("j", Vector3::y()).with_limits(-2.0, 2.0);
+        link.inertial = Inertial::point(0.2, Vector3::new(0.1, 0.0, 0.0));
+        model.bodies.push(link);
+        let model = model.compile().unwrap();
+        let spec = |guard: crate::GuardParams| ControllerSpec {
+            joints: vec![JointServo { bus: 0, slot: 0, stiffness: None }],
+            bus_sizes: vec![1],
+            soles: vec![],
+            stances: vec![Stance { name: "base".into(), root: 0, held: vec![], soles: vec![] }],
+            effectors: vec![],
+            rest: vec![0.0],
+            balance: false,
+            params: ControlParams { guard, ..ControlParams::default() },
+        };
+        let base = crate::GuardParams::default();
+        assert!(Controller::new(model.clone(), spec(base.clone())).is_ok());
+        for (bad, what) in [
+            (crate::GuardParams { engage_tilt: f64::NAN, ..base.clone() }, "engage_tilt"),
+            (crate::GuardParams { release_tilt: base.engage_tilt + 0.1, ..base.clone() }, "release_tilt"),
+            (crate::GuardParams { engage_tilt: 0.0, release_tilt: 0.0, ..base.clone() }, "engage_tilt"),
+            (crate::GuardParams { release_margin: base.engage_margin - 0.001, ..base.clone() }, "release_margin"),
+            (crate::GuardParams { engage_margin: f64::INFINITY, ..base.clone() }, "engage_margin"),
+        ] {
+            let error = Controller::new(model.clone(), spec(bad)).unwrap_err().to_string();
+            assert!(error.contains("guard") && error.contains(what), "{error}");
+        }
+    }
 
     #[test]
     fn a_capped_tilt_keeps_the_lean_direction_and_the_heading() {
