@@ -2,10 +2,10 @@
 
 Alignment: the emulator's first lock-step request (dt = 0) gives the state before any write
 (`truth[0]`); the plant steps once per group write. The controller makes d writes at start-up
-before its first tick's read (d = 2 with this build), then one per tick, so telemetry record k
-(tick k) read `truth[k + d]`. `Aligned.of` finds d; `check_alignment` proves it from the
-data: the joint angles the controller measured equal MuJoCo's to within the encoder's
-quantisation (≤ 1 pulse).
+before its first tick's read (d = 2 with this build), then about one per tick, so telemetry
+record k (tick k) read about `truth[k + d]`. `Aligned.of` finds the pairing (a monotone path
+of least joint-angle mismatch); `check_alignment` proves it from the data: the joint angles
+the controller measured equal MuJoCo's to within the encoder's quantisation (≤ 1 pulse).
 
 The controller's world frame is the robot file's frame with the soles on z = 0 at the rest
 posture; the plant starts MuJoCo settled exactly there, so both frames coincide at the start
@@ -41,34 +41,50 @@ class Aligned:
     def of(cls, telemetry: list[dict], truth: list[dict], window: int = 6) -> "Aligned":
         """Pairs each tick with the MuJoCo state it read. The plant steps once per group write:
         d writes at start-up come before the first tick's read (d = 2 with this build), then
-        one per tick, except that a tick whose reads time out on this loaded machine may not
-        write. So tick k read `truth[j_k]` with j_k = j_(k-1) + 1 normally; each j_k is chosen
-        in [j_(k-1), j_(k-1) + window] as the state of least joint-angle mismatch (ties to
-        j_(k-1) + 1); `check_alignment` then proves the pairing from the data."""
-
-        def mismatch(k: int, j: int) -> float:
-            actual = truth[j]["q"]
-            failed = telemetry[k].get("joint_errors") or {}
-            errors = [abs(q - actual[n]) for n, q in telemetry[k]["q_measured"].items() if n not in failed]
-            return max(errors, default=0.0) / RAD_PER_PULSE
-
-        index: list[int] = []
-        for k in range(len(telemetry)):
-            lo = index[-1] if index else 0
-            hi = min(len(truth) - 1, lo + window)
-            if lo >= len(truth):
-                break
-            expected = min(hi, lo + 1 if index else 2)
-            candidates = range(lo, hi + 1)
-            # every state within one pulse of the reading matches; of those, the expected one
-            fits = [j for j in candidates if mismatch(k, j) <= 1.0]
-            if fits:
-                j = min(fits, key=lambda j: abs(j - expected))
+        about one per tick: a tick whose reads time out on this loaded machine may not write,
+        and writes held up behind a slow plant step can be served back to back. So the state
+        index j_k of tick k never decreases and mostly grows by one. The pairing is the
+        monotone path (steps of 0 to `window` states per tick) of least total joint-angle
+        mismatch beyond one encoder pulse, found by dynamic programming over every tick; a
+        tick that read no joint costs nothing anywhere, and steps other than one cost a
+        little, which decides where the robot stands still. `check_alignment` then proves
+        the pairing from the data."""
+        if not telemetry or not truth:
+            return cls([], [], 0, [])
+        names = list(truth[0]["q"])
+        actual = np.array([[s["q"][n] for n in names] for s in truth])
+        ticks, states = len(telemetry), len(truth)
+        step_cost = np.array([0.2] + [0.0] + [0.2 * (s - 1) for s in range(2, window + 1)])
+        total = np.full(states, np.inf)
+        back = np.zeros((ticks, states), dtype=np.int8)
+        for k, record in enumerate(telemetry):
+            failed = record.get("joint_errors") or {}
+            read = [c for c, n in enumerate(names) if n in record["q_measured"] and n not in failed]
+            if read:
+                q = np.array([record["q_measured"][names[c]] for c in read])
+                cost = np.maximum(np.abs(actual[:, read] - q).max(axis=1) / RAD_PER_PULSE - 1.0, 0.0)
             else:
-                j = min(candidates, key=lambda j: (mismatch(k, j), abs(j - expected)))
-            index.append(j)
-        n = len(index)
-        return cls(telemetry[:n], [truth[j] for j in index], index[0] if index else 0, index)
+                cost = np.zeros(states)
+            if k == 0:
+                # the first read follows d start-up writes, d ≤ window
+                start = np.full(states, np.inf)
+                start[: window + 1] = 0.2 * np.abs(np.arange(min(window + 1, states)) - 2)
+                total = cost + start
+                continue
+            best = np.full(states, np.inf)
+            for s in range(window + 1):
+                shifted = np.full(states, np.inf)
+                shifted[s:] = total[: states - s] + step_cost[s]
+                better = shifted < best
+                best[better] = shifted[better]
+                back[k][better] = s
+            total = best + cost
+        # the last tick may have read any state; walk back
+        index = [int(np.argmin(total))]
+        for k in range(ticks - 1, 0, -1):
+            index.append(index[-1] - int(back[k][index[-1]]))
+        index.reverse()
+        return cls(list(telemetry), [truth[j] for j in index], index[0], index)
 
     def active(self) -> list[int]:
         """Ticks while the controller drives (soft start and running, before the stop ramp)."""

@@ -161,3 +161,30 @@ def test_negative_margin_time_is_on_the_controller_s_clock():
     # a single negative tick is one period
     assert rep.negative_run(aligned, [4, 5], 0.01) == pytest.approx(0.01)
     assert rep.negative_run(aligned, [0, 4], 0.01) == 0.0
+
+
+def test_the_alignment_pairs_ticks_with_states_through_blind_ticks_and_doubled_writes():
+    """Ticks that read nothing (every reply timed out) and writes served back to back do not
+    throw the pairing off: it is the monotone path of least mismatch, proven afterwards."""
+    from plant import report as rep
+
+    pulse = RAD_PER_PULSE
+    # the plant: a joint moving 10 pulses per state; two start-up writes before the first tick
+    truth = [{"time": 0.01 * j, "q": {"a": 10 * j * pulse, "b": -3 * j * pulse}} for j in range(40)]
+    # the ticks read states 2, 3, 4, then three blind ticks of which only one wrote, then two
+    # writes served back to back (a state skipped), then one state per tick
+    read = [2, 3, 4, None, None, None, 5, 7, 8, 9, 10, 11]
+    telemetry = []
+    for k, j in enumerate(read):
+        record = {"time": 0.01 * k, "mode": "running"}
+        if j is None:
+            record.update(q_measured={"a": 0.0, "b": 0.0}, joint_errors={"a": 1, "b": 1})
+        else:
+            # quantised to whole pulses, as an encoder reads them
+            record.update(q_measured={n: round(v / pulse) * pulse for n, v in truth[j]["q"].items()})
+        telemetry.append(record)
+    aligned = rep.Aligned.of(telemetry, truth)
+    pairs = [aligned.index[k] for k, j in enumerate(read) if j is not None]
+    assert pairs == [j for j in read if j is not None], aligned.index
+    assert aligned.offset == 2
+    assert aligned.index == sorted(aligned.index)
