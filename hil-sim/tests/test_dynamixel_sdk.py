@@ -2,7 +2,7 @@
 Dynamixel emulator (`aplomb-dxl-emulator`, crates/hal-dynamixel).
 
 Nobody here wrote the SDK, so every instruction it gets right against the emulator is one the
-emulator speaks as the servos' own client library expects.
+emulator speaks as the servos' own client SDK expects.
 """
 
 import json

@@ -42,7 +42,7 @@ enum Command {
     Pose(pose::Args),
     /// Calibrate a rig held by hand: zero offsets in a reference posture, then joint ranges.
     Calibrate(rig::CalibrateArgs),
-    /// Record poses while the rig is moved by hand, into a pose library.
+    /// Record poses while the rig is moved by hand, into a pose set.
     Record(rig::RecordArgs),
     /// Drive a follower rig from a leader rig's effector poses (leader–follower retargeting).
     Follow(rig::FollowArgs),

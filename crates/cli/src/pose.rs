@@ -38,7 +38,7 @@ pub struct Args {
     /// also read from APLOMB_POSE_TOKEN).
     #[arg(long)]
     token: Option<String>,
-    /// The pose library file.
+    /// The pose set file.
     #[arg(long, default_value = "poses.yaml")]
     poses: PathBuf,
     /// Seconds of client silence after which the robot holds its pose (0: off).

@@ -10,7 +10,7 @@ use aplomb_description::{load_robot, Robot};
 use aplomb_model::Model;
 use aplomb_rig::calibrate::{capture_range, capture_reference, results, CalibrateOptions};
 use aplomb_rig::follow::{follow_sim, ready_posture, FollowOptions, LeaderHook, Retarget, SimFollower};
-use aplomb_rig::record::{capture, save_to_library, Captured};
+use aplomb_rig::record::{capture, save_to_pose_set, Captured};
 use aplomb_rig::rig::{open_dynamixel, open_sim};
 use aplomb_rig::{write_calibration, Angles, AnyBus, CalibrationPlan, Rig};
 
@@ -197,7 +197,7 @@ pub fn calibrate(args: CalibrateArgs) -> Result<()> {
 pub struct RecordArgs {
     /// The robot file of the rig.
     robot: PathBuf,
-    /// The pose library to add the poses to (created when missing).
+    /// The pose set to add the poses to (created when missing).
     #[arg(long)]
     poses: PathBuf,
     #[command(flatten)]
@@ -260,7 +260,7 @@ pub fn record(args: RecordArgs) -> Result<()> {
         println!("no pose recorded");
         return Ok(());
     }
-    let saved = save_to_library(&args.poses, &model, &captured, args.sequence.as_deref(), 1.0)?;
+    let saved = save_to_pose_set(&args.poses, &model, &captured, args.sequence.as_deref(), 1.0)?;
     println!(
         "{} poses saved to {} ({} poses, {} sequences in the file)",
         captured.len(),

@@ -4,7 +4,7 @@
 //! What it is: the loaders that turn a file into a [`Robot`] — the kinematic and inertial
 //! tree plus what URDF and MJCF lack (foot [`Sole`]s, [`Servo`] parameters, named
 //! [`Effector`] frames) — with errors that name the file, the line, the field and what was
-//! expected. What it is not: a kinematics library (see `aplomb-model`), a simulator, or a
+//! expected. What it is not: a kinematics crate (see `aplomb-model`), a simulator, or a
 //! mesh/collision pipeline.
 //!
 //! # Tour

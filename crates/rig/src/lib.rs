@@ -11,9 +11,9 @@
 //! inverse kinematics, so arms of different sizes and joint layouts follow each other.
 //!
 //! What it is not: a controller (`aplomb-control` drives the follower), a backend (it opens
-//! the `aplomb-hal-*` buses through `aplomb-runtime`), a YAML library (the editor only sets
+//! the `aplomb-hal-*` buses through `aplomb-runtime`), a YAML pose set (the editor only sets
 //! servo fields and joint limits in files of the `configs/` style), or a pose store (poses
-//! go to the library of `aplomb-teleop`).
+//! go to the pose set of `aplomb-teleop`).
 //!
 //! # Tour
 //! - [`rig`] — [`Rig`]: buses read as one posture; [`rig::open_dynamixel`] and
@@ -24,7 +24,7 @@
 //!   kinematics, scaled by the arm-length ratio), [`follow::follow_sim`] on a simulated
 //!   follower, [`follow::LeaderHook`] for the real-time loop; latency and tracking figures.
 //! - [`record`] — by-hand recording: median poses clamped into the limits, saved to the pose
-//!   library of `aplomb-teleop`, optionally as a timed sequence.
+//!   pose set of `aplomb-teleop`, optionally as a timed sequence.
 //! - [`edit`] — the comment-preserving editor of `servos:` fields and joint `limits`.
 //!
 //! # Example
@@ -133,9 +133,9 @@ pub enum RigError {
         /// The I/O error.
         source: std::io::Error,
     },
-    /// The pose library cannot be read, validated or written.
-    #[error("pose library: {0}")]
-    Library(String),
+    /// The pose set cannot be read, validated or written.
+    #[error("pose set: {0}")]
+    Poses(String),
     /// A leader–follower set-up that cannot work.
     #[error("follow: {0}")]
     Follow(String),

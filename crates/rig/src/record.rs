@@ -1,4 +1,4 @@
-//! By-hand recording: poses read from a rig with torque off, saved to the pose library.
+//! By-hand recording: poses read from a rig with torque off, saved to the pose set.
 //!
 //! Each pose is the median of a few reads (one spike of a servo does not make the pose),
 //! clamped into the joint limits of the robot file (calibrated limits sit a margin inside the
@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use aplomb_control::Bus;
 use aplomb_model::Model;
-use aplomb_teleop::library::{Pose, PoseLibrary, SequenceStep};
+use aplomb_teleop::poses::{Pose, PoseSet, SequenceStep};
 
 use crate::rig::Rig;
 use crate::RigError;
@@ -18,7 +18,7 @@ use crate::RigError;
 /// One captured pose.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Captured {
-    /// Its name in the library.
+    /// Its name in the pose set.
     pub name: String,
     /// Joint name → angle, rad.
     pub pose: Pose,
@@ -69,20 +69,20 @@ pub fn capture<B: Bus>(
     Ok(Captured { name: name.to_string(), pose, clamped, at })
 }
 
-/// Adds `captured` to the library at `path` (created when missing), and with `sequence` a
+/// Adds `captured` to the pose set at `path` (created when missing), and with `sequence` a
 /// sequence of them whose step durations are the times between captures (the first step
-/// takes `first_step` s). The library is validated against `model` before it is saved.
-pub fn save_to_library(
+/// takes `first_step` s). The pose set is validated against `model` before it is saved.
+pub fn save_to_pose_set(
     path: &Path,
     model: &Model,
     captured: &[Captured],
     sequence: Option<&str>,
     first_step: f64,
-) -> Result<PoseLibrary, RigError> {
-    let library_error = |e: aplomb_teleop::library::LibraryError| RigError::Library(e.to_string());
-    let mut library = PoseLibrary::load(path).map_err(library_error)?;
+) -> Result<PoseSet, RigError> {
+    let pose_set_error = |e: aplomb_teleop::poses::PoseSetError| RigError::Poses(e.to_string());
+    let mut pose_set = PoseSet::load(path).map_err(pose_set_error)?;
     for c in captured {
-        library.insert_pose(c.name.clone(), c.pose.clone());
+        pose_set.insert_pose(c.name.clone(), c.pose.clone());
     }
     if let Some(name) = sequence {
         let mut steps = Vec::with_capacity(captured.len());
@@ -93,9 +93,9 @@ pub fn save_to_library(
             steps.push(SequenceStep { pose: c.name.clone(), duration });
             previous = Some(c.at);
         }
-        library.sequences.insert(name.to_string(), steps);
+        pose_set.sequences.insert(name.to_string(), steps);
     }
-    library.validate_file(model, &path.display().to_string()).map_err(library_error)?;
-    library.save(path).map_err(library_error)?;
-    Ok(library)
+    pose_set.validate_file(model, &path.display().to_string()).map_err(pose_set_error)?;
+    pose_set.save(path).map_err(pose_set_error)?;
+    Ok(pose_set)
 }

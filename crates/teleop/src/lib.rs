@@ -1,9 +1,9 @@
 //! Teleoperated posing of servo robots: the pose server on the control loop, its JSON-lines
-//! protocol over WebSocket and plain TCP, and the pose library.
+//! protocol over WebSocket and plain TCP, and the pose set.
 //!
-//! What it is: [`library`] — named joint-space poses and timed sequences in a YAML file,
+//! What it is: [`poses`] — named joint-space poses and timed sequences in a YAML file,
 //! validated against a robot's [`Model`](aplomb_model::Model); [`protocol`] — the requests
-//! and replies; [`server`] — the network side (validation, library) and [`server::PoseHook`],
+//! and replies; [`server`] — the network side (validation, pose set) and [`server::PoseHook`],
 //! the `LoopHook` that applies commands inside `run_realtime`'s tick without blocking or
 //! allocating, with the watchdog hold; [`sim`] — the simulated backend in real time;
 //! [`client`] — a small blocking client. What it is not: a motion planner, a calibration tool
@@ -17,8 +17,8 @@
 //!   lock r_hand                      # the right hand keeps its position
 //!   nudge l_hand 0 -0.01 0.02        # the left hand moves 1 cm in, 2 cm up (m, world frame)
 //!   posture head_pan 0.2             # the null-space posture reference moves
-//!   save wave_up                     # the measured posture becomes a library pose
-//!   play wave                        # a sequence of the library (edit poses.yaml, then `reload`)
+//!   save wave_up                     # the measured posture becomes a pose of the pose set
+//!   play wave                        # a sequence of the pose set (edit poses.yaml, then `reload`)
 //! ```
 //! Every line can also be a JSON request (see [`protocol`]); the client pings to keep the
 //! watchdog fed. Binding beyond loopback needs `--token` (or `APLOMB_POSE_TOKEN`).
@@ -30,9 +30,9 @@
 //!
 //! # Example
 //! ```
-//! use aplomb_teleop::library::{PoseLibrary, SequenceStep};
+//! use aplomb_teleop::poses::{PoseSet, SequenceStep};
 //!
-//! let mut lib = PoseLibrary::default();
+//! let mut lib = PoseSet::default();
 //! lib.insert_pose("rest", [("l_el".to_string(), 0.0)].into());
 //! lib.insert_pose("up", [("l_el".to_string(), 0.8)].into());
 //! lib.sequences.insert(
@@ -41,13 +41,13 @@
 //! );
 //! let path = std::env::temp_dir().join(format!("aplomb-doc-poses-{}.yaml", std::process::id()));
 //! lib.save(&path).unwrap();
-//! assert_eq!(PoseLibrary::load(&path).unwrap(), lib);
+//! assert_eq!(PoseSet::load(&path).unwrap(), lib);
 //! std::fs::remove_file(&path).unwrap();
 //! ```
 #![deny(missing_docs)]
 
 pub mod client;
-pub mod library;
+pub mod poses;
 pub mod protocol;
 pub mod server;
 pub mod sim;

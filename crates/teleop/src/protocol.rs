@@ -15,11 +15,11 @@
 //! | `{"op":"release","effector":E}` | E has no target any more |
 //! | `{"op":"lock","effector":E,"orientation":false}` / `{"op":"unlock","effector":E}` | E keeps its position (and, with `"orientation":true`, its orientation) at a priority level above the reach and the centre of mass while the others move / is free again |
 //! | `{"op":"posture","joints":{J:delta,…}}` | moves the null-space posture reference of joints J by delta rad |
-//! | `{"op":"posture","pose":P,"fraction":f}` | moves the posture reference a fraction f ∈ (0, 1] (default 1) of the way to library pose P |
+//! | `{"op":"posture","pose":P,"fraction":f}` | moves the posture reference a fraction f ∈ (0, 1] (default 1) of the way to pose P of the pose set |
 //! | `{"op":"guard","mode":"auto"\|"on"\|"off"}` | the balance guard decides by the margin / is forced on / off |
-//! | `{"op":"save","name":P}` | the measured posture becomes pose P of the library, written to its file |
-//! | `{"op":"reload"}` | reads the library file again (validated against the robot) |
-//! | `{"op":"play","sequence":S}` / `{"op":"stop"}` | plays sequence S of the library / stops where it is |
+//! | `{"op":"save","name":P}` | the measured posture becomes pose P of the pose set, written to its file |
+//! | `{"op":"reload"}` | reads the pose file again (validated against the robot) |
+//! | `{"op":"play","sequence":S}` / `{"op":"stop"}` | plays sequence S of the pose set / stops where it is |
 //!
 //! Replies: `{"id":…,"ok":true,…}` or `{"id":…,"ok":false,"error":CODE,"message":TEXT}` with
 //! CODE one of [`ErrorCode`]. A request with an error changes nothing. Limits (largest
@@ -46,16 +46,16 @@ pub enum ErrorCode {
     UnknownEffector,
     /// No joint of that name.
     UnknownJoint,
-    /// No pose of that name in the library.
+    /// No pose of that name in the pose set.
     UnknownPose,
-    /// No sequence of that name in the library.
+    /// No sequence of that name in the pose set.
     UnknownSequence,
     /// A number is NaN/infinite, outside a joint's limits, too large a nudge or too far a target.
     OutOfRange,
     /// The effector is locked: unlock it first.
     Locked,
-    /// The library file could not be read or written.
-    Library,
+    /// The pose file could not be read or written.
+    PoseFile,
     /// The control loop did not take the command in time (it is stopping or stalled).
     Timeout,
 }
@@ -72,7 +72,7 @@ impl ErrorCode {
             ErrorCode::UnknownSequence => "unknown_sequence",
             ErrorCode::OutOfRange => "out_of_range",
             ErrorCode::Locked => "locked",
-            ErrorCode::Library => "library",
+            ErrorCode::PoseFile => "pose_file",
             ErrorCode::Timeout => "timeout",
         }
     }
@@ -165,7 +165,7 @@ pub enum Request {
         /// Per-joint offsets, rad.
         #[serde(default)]
         joints: Option<BTreeMap<String, f64>>,
-        /// A library pose to move towards.
+        /// A pose of the pose set to move towards.
         #[serde(default)]
         pose: Option<String>,
         /// How far towards `pose`, in (0, 1]; 1 by default.
@@ -177,14 +177,14 @@ pub enum Request {
         /// auto, on or off.
         mode: GuardMode,
     },
-    /// Save the measured posture as a library pose.
+    /// Save the measured posture as a pose of the pose set.
     Save {
         /// Pose name.
         name: String,
     },
-    /// Read the library file again.
+    /// Read the pose file again.
     Reload {},
-    /// Play a library sequence.
+    /// Play a sequence of the pose set.
     Play {
         /// Sequence name.
         sequence: String,

@@ -1,8 +1,8 @@
 //! The pose server: the network side (tokio: WebSocket and plain TCP on one port, request
-//! validation, the pose library) and the loop side ([`PoseHook`], a
+//! validation, the pose set) and the loop side ([`PoseHook`], a
 //! [`LoopHook`](aplomb_runtime::realtime::LoopHook) that applies commands inside the tick).
 //!
-//! Requests are validated on the network side against the model, the effectors, the library
+//! Requests are validated on the network side against the model, the effectors, the pose set
 //! and the last published state; only valid commands cross to the loop, through a bounded
 //! channel that the loop drains with `try_recv`. The loop never blocks and never allocates:
 //! commands are small `Copy` values or a boxed plan that the loop hands back to the network
@@ -29,7 +29,7 @@ use tokio::io::{AsyncBufReadExt as _, AsyncWriteExt as _, BufReader};
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{mpsc, oneshot};
 
-use crate::library::{valid_name, validate_pose, LibraryError, Pose, PoseFault, PoseLibrary};
+use crate::poses::{valid_name, validate_pose, Pose, PoseFault, PoseSet, PoseSetError};
 use crate::protocol::{error_reply, ok_reply, parse, ErrorCode, GuardMode, Refusal, Request};
 
 /// Bounds a request must respect.
@@ -58,7 +58,7 @@ pub struct ServerOptions {
     pub bind: SocketAddr,
     /// Token a client must send (`auth`) first. Required unless `bind` is a loopback address.
     pub token: Option<String>,
-    /// The pose library file (missing: an empty library, created on the first `save`).
+    /// The pose set file (missing: an empty set, created on the first `save`).
     pub pose_file: PathBuf,
     /// Seconds of silence after which the robot holds its pose; 0 switches the watchdog off.
     pub watchdog: f64,
@@ -93,9 +93,9 @@ pub enum ServerError {
         /// The I/O error.
         source: std::io::Error,
     },
-    /// The pose library is invalid.
+    /// The pose set is invalid.
     #[error("pose server: {0}")]
-    Library(#[from] LibraryError),
+    Poses(#[from] PoseSetError),
     /// Threads or the runtime could not be started.
     #[error("pose server: {0}")]
     Runtime(std::io::Error),
@@ -488,7 +488,7 @@ impl std::fmt::Debug for PoseServer {
 }
 
 impl PoseServer {
-    /// Binds the listener, loads and validates the library, starts the network threads and
+    /// Binds the listener, loads and validates the pose set, starts the network threads and
     /// returns the server and the hook to give to `run_realtime` with a controller built from
     /// the same `model` and `spec`.
     pub fn start(
@@ -499,7 +499,7 @@ impl PoseServer {
         if !options.bind.ip().is_loopback() && options.token.as_deref().is_none_or(str::is_empty) {
             return Err(ServerError::TokenRequired(options.bind));
         }
-        let library = PoseLibrary::load_validated(&options.pose_file, model)?;
+        let pose_set = PoseSet::load_validated(&options.pose_file, model)?;
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(1)
             .thread_name("aplomb-pose-net")
@@ -558,8 +558,8 @@ impl PoseServer {
         let hub = Hub {
             model: model.clone(),
             effectors: spec.effectors.iter().map(|e| e.name.clone()).collect(),
-            library,
-            library_path: options.pose_file.clone(),
+            pose_set,
+            pose_path: options.pose_file.clone(),
             limits: options.limits.clone(),
             shared,
             commands: command_tx,
@@ -756,8 +756,8 @@ type Pending = (Value, oneshot::Sender<(String, bool)>, bool);
 struct Hub {
     model: Model,
     effectors: Vec<String>,
-    library: PoseLibrary,
-    library_path: PathBuf,
+    pose_set: PoseSet,
+    pose_path: PathBuf,
     limits: Limits,
     shared: Arc<Mutex<Snapshot>>,
     commands: SyncSender<Envelope>,
@@ -993,10 +993,10 @@ impl Hub {
                         if !(f.is_finite() && f > 0.0 && f <= 1.0) {
                             return Err(range(format!("posture.fraction: expected a number in (0, 1], found {f}")));
                         }
-                        let target = self.library.poses.get(&pose).ok_or_else(|| {
+                        let target = self.pose_set.poses.get(&pose).ok_or_else(|| {
                             Refusal::new(
                                 ErrorCode::UnknownPose,
-                                format!("posture.pose: no pose `{pose}` in the library"),
+                                format!("posture.pose: no pose `{pose}` in the pose set"),
                             )
                         })?;
                         let mut values = vec![f64::NAN; self.model.nq];
@@ -1040,31 +1040,31 @@ impl Hub {
                         (n.clone(), q.clamp(lo, hi))
                     })
                     .collect();
-                let mut library = self.library.clone();
-                library.insert_pose(name.clone(), pose.clone());
-                library.save(&self.library_path).map_err(|e| Refusal::new(ErrorCode::Library, e.to_string()))?;
-                self.library = library;
-                Ok(Outcome::Reply(json!({"pose": pose, "file": self.library_path.display().to_string()})))
+                let mut pose_set = self.pose_set.clone();
+                pose_set.insert_pose(name.clone(), pose.clone());
+                pose_set.save(&self.pose_path).map_err(|e| Refusal::new(ErrorCode::PoseFile, e.to_string()))?;
+                self.pose_set = pose_set;
+                Ok(Outcome::Reply(json!({"pose": pose, "file": self.pose_path.display().to_string()})))
             }
             Request::Reload {} => {
-                let library = PoseLibrary::load_validated(&self.library_path, &self.model)
-                    .map_err(|e| Refusal::new(ErrorCode::Library, e.to_string()))?;
-                self.library = library;
+                let pose_set = PoseSet::load_validated(&self.pose_path, &self.model)
+                    .map_err(|e| Refusal::new(ErrorCode::PoseFile, e.to_string()))?;
+                self.pose_set = pose_set;
                 Ok(Outcome::Reply(json!({
-                    "poses": self.library.poses.keys().collect::<Vec<_>>(),
-                    "sequences": self.library.sequences.keys().collect::<Vec<_>>(),
+                    "poses": self.pose_set.poses.keys().collect::<Vec<_>>(),
+                    "sequences": self.pose_set.sequences.keys().collect::<Vec<_>>(),
                 })))
             }
             Request::Play { sequence } => {
-                let steps = self.library.sequences.get(&sequence).ok_or_else(|| {
+                let steps = self.pose_set.sequences.get(&sequence).ok_or_else(|| {
                     Refusal::new(
                         ErrorCode::UnknownSequence,
-                        format!("play.sequence: no sequence `{sequence}` in the library"),
+                        format!("play.sequence: no sequence `{sequence}` in the pose set"),
                     )
                 })?;
                 let mut plan = Plan { steps: Vec::with_capacity(steps.len()), release: true };
                 for (k, step) in steps.iter().enumerate() {
-                    let pose = self.library.poses.get(&step.pose).ok_or_else(|| {
+                    let pose = self.pose_set.poses.get(&step.pose).ok_or_else(|| {
                         Refusal::new(
                             ErrorCode::UnknownPose,
                             format!("sequences.{sequence}[{k}]: no pose `{}`", step.pose),
@@ -1132,8 +1132,8 @@ impl Hub {
             "holds": s.holds,
             "applied": s.applied,
             "latency": {"p50": p50, "p99": p99, "max": max},
-            "poses": self.library.poses.keys().collect::<Vec<_>>(),
-            "sequences": self.library.sequences.keys().collect::<Vec<_>>(),
+            "poses": self.pose_set.poses.keys().collect::<Vec<_>>(),
+            "sequences": self.pose_set.sequences.keys().collect::<Vec<_>>(),
         })
     }
 }

@@ -14,7 +14,7 @@ use aplomb_control::{Bus, ControlParams, Controller};
 use aplomb_description::load_robot;
 use aplomb_runtime::realtime::LoopHook;
 use aplomb_teleop::client::Client;
-use aplomb_teleop::library::{PoseLibrary, SequenceStep};
+use aplomb_teleop::poses::{PoseSet, SequenceStep};
 use aplomb_teleop::server::{PoseServer, ServerOptions};
 use serde_json::json;
 
@@ -69,18 +69,18 @@ fn the_loop_side_allocates_nothing() {
     let (spec, plans) = aplomb_runtime::assemble(&robot, &model, ControlParams::default()).unwrap();
     let dir = std::env::temp_dir().join(format!("aplomb-teleop-alloc-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let library_path = dir.join("poses.yaml");
-    let mut library = PoseLibrary::default();
-    library.insert_pose("rest", [("l_sho_pitch".to_string(), 0.0), ("r_sho_pitch".to_string(), 0.0)].into());
-    library.insert_pose("up", [("l_sho_pitch".to_string(), 0.3), ("r_sho_pitch".to_string(), -0.3)].into());
-    library.sequences.insert(
+    let pose_path = dir.join("poses.yaml");
+    let mut pose_set = PoseSet::default();
+    pose_set.insert_pose("rest", [("l_sho_pitch".to_string(), 0.0), ("r_sho_pitch".to_string(), 0.0)].into());
+    pose_set.insert_pose("up", [("l_sho_pitch".to_string(), 0.3), ("r_sho_pitch".to_string(), -0.3)].into());
+    pose_set.sequences.insert(
         "nod".into(),
         vec![SequenceStep { pose: "up".into(), duration: 0.3 }, SequenceStep { pose: "rest".into(), duration: 0.3 }],
     );
-    library.save(&library_path).unwrap();
+    pose_set.save(&pose_path).unwrap();
     let options = ServerOptions {
         bind: "127.0.0.1:0".parse().unwrap(),
-        pose_file: library_path,
+        pose_file: pose_path,
         watchdog: 0.3,
         ..ServerOptions::default()
     };

@@ -17,7 +17,7 @@ use aplomb_description::{load_robot, Robot};
 use aplomb_hal_dynamixel::emulator::{Emulator, EmulatorConfig, PtyServer, PtyServerConfig};
 use aplomb_runtime::realtime::{run_realtime, LoopOptions, LoopStats};
 use aplomb_teleop::client::Client;
-use aplomb_teleop::library::{PoseLibrary, SequenceStep};
+use aplomb_teleop::poses::{PoseSet, SequenceStep};
 use aplomb_teleop::server::{PoseServer, ServerOptions};
 use aplomb_teleop::sim::sim_buses;
 use serde_json::{json, Value};
@@ -254,12 +254,12 @@ fn drive(backend: Backend, tag: &str, check_lock: bool) {
     let moved = status["joints"]["l_sho_pitch"].as_f64().unwrap();
     ok(&mut ws, json!({"op": "save", "name": "arms"}));
     let file = rig.dir.join("poses.yaml");
-    let mut library = PoseLibrary::load(&file).unwrap();
-    assert_eq!(library.poses.len(), 2);
+    let mut pose_set = PoseSet::load(&file).unwrap();
+    assert_eq!(pose_set.poses.len(), 2);
     // the posture reference started at rest (0): the arm followed it to 0.25 rad
-    let arms = library.poses["arms"]["l_sho_pitch"];
+    let arms = pose_set.poses["arms"]["l_sho_pitch"];
     assert!((arms - 0.25).abs() < 0.03, "arms pose l_sho_pitch {arms}");
-    library.sequences.insert(
+    pose_set.sequences.insert(
         "swing".into(),
         vec![
             SequenceStep { pose: "start".into(), duration: 0.8 },
@@ -267,12 +267,12 @@ fn drive(backend: Backend, tag: &str, check_lock: bool) {
             SequenceStep { pose: "start".into(), duration: 0.8 },
         ],
     );
-    library.save(&file).unwrap();
+    pose_set.save(&file).unwrap();
     let reply = ok(&mut ws, json!({"op": "reload"}));
     assert_eq!(reply["sequences"], json!(["swing"]));
     ok(&mut ws, json!({"op": "play", "sequence": "swing"}));
     let mut seen_arms = false;
-    let start_angle = library.poses["start"]["l_sho_pitch"];
+    let start_angle = pose_set.poses["start"]["l_sho_pitch"];
     let status = poll_until(&mut ws, 10.0, |s| {
         let at = s["joints"]["l_sho_pitch"].as_f64().unwrap();
         seen_arms |= (at - moved).abs() < 0.03;

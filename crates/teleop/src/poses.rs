@@ -1,7 +1,7 @@
-//! The pose library: named joint-space poses and timed sequences of them, in a YAML file.
+//! The pose set: named joint-space poses and timed sequences of them, in a YAML file.
 //!
 //! ```yaml
-//! # aplomb pose library: joint angles in rad, durations in s
+//! # aplomb pose set: joint angles in rad, durations in s
 //! poses:
 //!   rest: {l_sho_pitch: 0.0, l_el: 0.0}
 //!   up: {l_sho_pitch: -1.2, l_el: 0.5}
@@ -13,8 +13,8 @@
 //! rad (m for a prismatic joint), durations in s: a step's duration is the time to go from
 //! the previous pose (or the current posture, for the first step) to its own.
 //!
-//! [`PoseLibrary::load`] reads and parses (a missing file is an empty library);
-//! [`PoseLibrary::validate`] checks the contents against a [`Model`]; [`PoseLibrary::save`]
+//! [`PoseSet::load`] reads and parses (a missing file is an empty set);
+//! [`PoseSet::validate`] checks the contents against a [`Model`]; [`PoseSet::save`]
 //! writes to a temporary file in the same folder and renames it over the old one, so a
 //! reader never sees half a file.
 
@@ -33,7 +33,7 @@ pub type Pose = BTreeMap<String, f64>;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SequenceStep {
-    /// Name of a pose of the library.
+    /// Name of a pose of the pose set.
     pub pose: String,
     /// Time to reach it from the previous step, in s (> 0).
     pub duration: f64,
@@ -42,7 +42,7 @@ pub struct SequenceStep {
 /// Named poses and sequences; see the [module docs](self) for the file format.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct PoseLibrary {
+pub struct PoseSet {
     /// Poses by name.
     #[serde(default)]
     pub poses: BTreeMap<String, Pose>,
@@ -51,24 +51,24 @@ pub struct PoseLibrary {
     pub sequences: BTreeMap<String, Vec<SequenceStep>>,
 }
 
-/// What is wrong with a pose library, and where: the file, the pose or sequence, the field.
+/// What is wrong with a pose set, and where: the file, the pose or sequence, the field.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
-pub enum LibraryError {
+pub enum PoseSetError {
     /// The file could not be read or written.
     #[error("{file}: {action}: {source}")]
     Io {
-        /// The library file.
+        /// The pose file.
         file: PathBuf,
         /// What was being done (`read`, `write`, `rename`).
         action: &'static str,
         /// The I/O error.
         source: std::io::Error,
     },
-    /// The file is not a pose library (YAML syntax, unknown key, wrong type).
+    /// The file is not a pose set (YAML syntax, unknown key, wrong type).
     #[error("{file}: {message}")]
     Parse {
-        /// The library file.
+        /// The pose file.
         file: String,
         /// The parser's message, with line and column when it has them.
         message: String,
@@ -76,7 +76,7 @@ pub enum LibraryError {
     /// A pose names a joint the robot does not have.
     #[error("{file}: poses.{pose}.{joint}: no joint `{joint}` in robot `{robot}`")]
     UnknownJoint {
-        /// The library file.
+        /// The pose file.
         file: String,
         /// The pose.
         pose: String,
@@ -88,7 +88,7 @@ pub enum LibraryError {
     /// A pose angle is NaN or infinite.
     #[error("{file}: poses.{pose}.{joint}: expected a finite angle, found {value}")]
     NonFinite {
-        /// The library file.
+        /// The pose file.
         file: String,
         /// The pose.
         pose: String,
@@ -100,7 +100,7 @@ pub enum LibraryError {
     /// A pose angle lies outside the joint's limits.
     #[error("{file}: poses.{pose}.{joint}: expected an angle in [{lower}, {upper}] rad, found {value}")]
     OutOfLimits {
-        /// The library file.
+        /// The pose file.
         file: String,
         /// The pose.
         pose: String,
@@ -113,10 +113,10 @@ pub enum LibraryError {
         /// Upper limit, in rad.
         upper: f64,
     },
-    /// A sequence step names a pose the library does not have.
-    #[error("{file}: sequences.{sequence}[{step}].pose: no pose `{pose}` in the library")]
+    /// A sequence step names a pose the pose set does not have.
+    #[error("{file}: sequences.{sequence}[{step}].pose: no pose `{pose}` in the pose set")]
     UnknownPose {
-        /// The library file.
+        /// The pose file.
         file: String,
         /// The sequence.
         sequence: String,
@@ -128,7 +128,7 @@ pub enum LibraryError {
     /// A sequence step's duration is not a positive finite number of seconds.
     #[error("{file}: sequences.{sequence}[{step}].duration: expected a duration > 0 s, found {duration}")]
     BadDuration {
-        /// The library file.
+        /// The pose file.
         file: String,
         /// The sequence.
         sequence: String,
@@ -140,7 +140,7 @@ pub enum LibraryError {
     /// A sequence has no step.
     #[error("{file}: sequences.{sequence}: expected at least one step")]
     EmptySequence {
-        /// The library file.
+        /// The pose file.
         file: String,
         /// The sequence.
         sequence: String,
@@ -148,7 +148,7 @@ pub enum LibraryError {
     /// A pose or sequence name is empty or has characters outside `[A-Za-z0-9_.-]`.
     #[error("{file}: {section}.{name:?}: expected a name of letters, digits, `_`, `-` or `.`")]
     BadName {
-        /// The library file.
+        /// The pose file.
         file: String,
         /// `poses` or `sequences`.
         section: &'static str,
@@ -157,10 +157,10 @@ pub enum LibraryError {
     },
 }
 
-/// The header comment every saved library starts with.
-pub const HEADER: &str = "# aplomb pose library: joint angles in rad, durations in s\n";
+/// The header comment every saved pose set starts with.
+pub const HEADER: &str = "# aplomb pose set: joint angles in rad, durations in s\n";
 
-/// `true` for a name that [`PoseLibrary::validate`] accepts: 1–64 characters among
+/// `true` for a name that [`PoseSet::validate`] accepts: 1–64 characters among
 /// letters, digits, `_`, `-` and `.`.
 pub fn valid_name(name: &str) -> bool {
     !name.is_empty()
@@ -168,33 +168,33 @@ pub fn valid_name(name: &str) -> bool {
         && name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-' || b == b'.')
 }
 
-impl PoseLibrary {
-    /// Reads a library file. A missing file is an empty library; a file that does not
-    /// parse is a [`LibraryError::Parse`] naming the file, line and column.
-    pub fn load(path: impl AsRef<Path>) -> Result<PoseLibrary, LibraryError> {
+impl PoseSet {
+    /// Reads a pose file. A missing file is an empty set; a file that does not
+    /// parse is a [`PoseSetError::Parse`] naming the file, line and column.
+    pub fn load(path: impl AsRef<Path>) -> Result<PoseSet, PoseSetError> {
         let path = path.as_ref();
         match std::fs::read_to_string(path) {
-            Ok(text) => PoseLibrary::from_yaml_str(&text, &path.display().to_string()),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(PoseLibrary::default()),
-            Err(source) => Err(LibraryError::Io { file: path.to_owned(), action: "read", source }),
+            Ok(text) => PoseSet::from_yaml_str(&text, &path.display().to_string()),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(PoseSet::default()),
+            Err(source) => Err(PoseSetError::Io { file: path.to_owned(), action: "read", source }),
         }
     }
 
-    /// Parses a library from YAML text; `name_for_errors` names it in error messages.
-    pub fn from_yaml_str(text: &str, name_for_errors: &str) -> Result<PoseLibrary, LibraryError> {
-        // an empty or comment-only file is an empty library
+    /// Parses a pose set from YAML text; `name_for_errors` names it in error messages.
+    pub fn from_yaml_str(text: &str, name_for_errors: &str) -> Result<PoseSet, PoseSetError> {
+        // an empty or comment-only file is an empty set
         if text.lines().all(|l| l.trim().is_empty() || l.trim_start().starts_with('#')) {
-            return Ok(PoseLibrary::default());
+            return Ok(PoseSet::default());
         }
         serde_yaml::from_str(text)
-            .map_err(|e| LibraryError::Parse { file: name_for_errors.to_owned(), message: e.to_string() })
+            .map_err(|e| PoseSetError::Parse { file: name_for_errors.to_owned(), message: e.to_string() })
     }
 
-    /// Writes the library to `path`: a temporary file next to it, then a rename over it.
+    /// Writes the pose set to `path`: a temporary file next to it, then a rename over it.
     /// The file starts with [`HEADER`]; poses and sequences are sorted by name, one a line.
-    pub fn save(&self, path: impl AsRef<Path>) -> Result<(), LibraryError> {
+    pub fn save(&self, path: impl AsRef<Path>) -> Result<(), PoseSetError> {
         let path = path.as_ref();
-        let io = |action, source| LibraryError::Io { file: path.to_owned(), action, source };
+        let io = |action, source| PoseSetError::Io { file: path.to_owned(), action, source };
         let file_name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         let tmp = path.with_file_name(format!(".{file_name}.tmp{}", std::process::id()));
         let text = self.to_yaml_string();
@@ -213,7 +213,7 @@ impl PoseLibrary {
         })
     }
 
-    /// The library as the YAML text [`save`](Self::save) writes.
+    /// The pose set as the YAML text [`save`](Self::save) writes.
     pub fn to_yaml_string(&self) -> String {
         let mut out = String::from(HEADER);
         if self.poses.is_empty() {
@@ -251,32 +251,32 @@ impl PoseLibrary {
         self.poses.insert(name.into(), pose)
     }
 
-    /// Checks the library against `model`: joints exist, angles are finite and within the
-    /// joint limits, sequences name poses of the library, durations are > 0 and finite,
-    /// names are [`valid_name`]s. Errors name the library as `<pose library>`; see
+    /// Checks the pose set against `model`: joints exist, angles are finite and within the
+    /// joint limits, sequences name poses of the pose set, durations are > 0 and finite,
+    /// names are [`valid_name`]s. Errors name the pose set as `<pose set>`; see
     /// [`validate_file`](Self::validate_file) to name the file.
-    pub fn validate(&self, model: &Model) -> Result<(), LibraryError> {
-        self.validate_file(model, "<pose library>")
+    pub fn validate(&self, model: &Model) -> Result<(), PoseSetError> {
+        self.validate_file(model, "<pose set>")
     }
 
     /// [`validate`](Self::validate), naming `file` in the errors.
-    pub fn validate_file(&self, model: &Model, file: &str) -> Result<(), LibraryError> {
+    pub fn validate_file(&self, model: &Model, file: &str) -> Result<(), PoseSetError> {
         for (name, pose) in &self.poses {
             if !valid_name(name) {
-                return Err(LibraryError::BadName { file: file.into(), section: "poses", name: name.clone() });
+                return Err(PoseSetError::BadName { file: file.into(), section: "poses", name: name.clone() });
             }
-            validate_pose(model, pose).map_err(|e| e.into_library_error(file, name, &model.name))?;
+            validate_pose(model, pose).map_err(|e| e.into_pose_set_error(file, name, &model.name))?;
         }
         for (name, steps) in &self.sequences {
             if !valid_name(name) {
-                return Err(LibraryError::BadName { file: file.into(), section: "sequences", name: name.clone() });
+                return Err(PoseSetError::BadName { file: file.into(), section: "sequences", name: name.clone() });
             }
             if steps.is_empty() {
-                return Err(LibraryError::EmptySequence { file: file.into(), sequence: name.clone() });
+                return Err(PoseSetError::EmptySequence { file: file.into(), sequence: name.clone() });
             }
             for (i, step) in steps.iter().enumerate() {
                 if !self.poses.contains_key(&step.pose) {
-                    return Err(LibraryError::UnknownPose {
+                    return Err(PoseSetError::UnknownPose {
                         file: file.into(),
                         sequence: name.clone(),
                         step: i,
@@ -284,7 +284,7 @@ impl PoseLibrary {
                     });
                 }
                 if !(step.duration.is_finite() && step.duration > 0.0) {
-                    return Err(LibraryError::BadDuration {
+                    return Err(PoseSetError::BadDuration {
                         file: file.into(),
                         sequence: name.clone(),
                         step: i,
@@ -297,11 +297,11 @@ impl PoseLibrary {
     }
 
     /// [`load`](Self::load) then [`validate_file`](Self::validate_file) with the file's name.
-    pub fn load_validated(path: impl AsRef<Path>, model: &Model) -> Result<PoseLibrary, LibraryError> {
+    pub fn load_validated(path: impl AsRef<Path>, model: &Model) -> Result<PoseSet, PoseSetError> {
         let path = path.as_ref();
-        let library = PoseLibrary::load(path)?;
-        library.validate_file(model, &path.display().to_string())?;
-        Ok(library)
+        let pose_set = PoseSet::load(path)?;
+        pose_set.validate_file(model, &path.display().to_string())?;
+        Ok(pose_set)
     }
 }
 
@@ -317,13 +317,13 @@ pub enum PoseFault {
 }
 
 impl PoseFault {
-    fn into_library_error(self, file: &str, pose: &str, robot: &str) -> LibraryError {
+    fn into_pose_set_error(self, file: &str, pose: &str, robot: &str) -> PoseSetError {
         let (file, pose) = (file.to_owned(), pose.to_owned());
         match self {
-            PoseFault::UnknownJoint(joint) => LibraryError::UnknownJoint { file, pose, joint, robot: robot.into() },
-            PoseFault::NonFinite(joint, value) => LibraryError::NonFinite { file, pose, joint, value },
+            PoseFault::UnknownJoint(joint) => PoseSetError::UnknownJoint { file, pose, joint, robot: robot.into() },
+            PoseFault::NonFinite(joint, value) => PoseSetError::NonFinite { file, pose, joint, value },
             PoseFault::OutOfLimits(joint, value, [lower, upper]) => {
-                LibraryError::OutOfLimits { file, pose, joint, value, lower, upper }
+                PoseSetError::OutOfLimits { file, pose, joint, value, lower, upper }
             }
         }
     }
@@ -407,7 +407,7 @@ links:
         dir
     }
 
-    const EXAMPLE: &str = "# aplomb pose library: joint angles in rad, durations in s
+    const EXAMPLE: &str = "# aplomb pose set: joint angles in rad, durations in s
 poses:
   rest: {l_sho_pitch: 0.0, l_el: 0.0}
   up: {l_sho_pitch: -1.2, l_el: 0.5}
@@ -417,7 +417,7 @@ sequences:
 
     #[test]
     fn the_documented_example_parses_and_validates() {
-        let lib = PoseLibrary::from_yaml_str(EXAMPLE, "ex.yaml").unwrap();
+        let lib = PoseSet::from_yaml_str(EXAMPLE, "ex.yaml").unwrap();
         assert_eq!(lib.poses.len(), 2);
         assert_eq!(lib.poses["up"]["l_sho_pitch"], -1.2);
         assert_eq!(lib.sequences["wave"][1], SequenceStep { pose: "up".into(), duration: 1.5 });
@@ -425,13 +425,13 @@ sequences:
     }
 
     #[test]
-    fn missing_file_is_an_empty_library_and_save_load_round_trips() {
+    fn missing_file_is_an_empty_set_and_save_load_round_trips() {
         let dir = temp_dir("roundtrip");
         let path = dir.join("poses.yaml");
         let _ = std::fs::remove_file(&path);
-        assert_eq!(PoseLibrary::load(&path).unwrap(), PoseLibrary::default());
+        assert_eq!(PoseSet::load(&path).unwrap(), PoseSet::default());
 
-        let mut lib = PoseLibrary::from_yaml_str(EXAMPLE, "ex.yaml").unwrap();
+        let mut lib = PoseSet::from_yaml_str(EXAMPLE, "ex.yaml").unwrap();
         // awkward numbers and names survive the trip
         let odd: Pose = [("l_el".to_string(), 0.1 + 0.2), ("l_sho_pitch".to_string(), -1.0e-7)].into();
         assert!(lib.insert_pose("odd-one.2", odd.clone()).is_none());
@@ -440,11 +440,11 @@ sequences:
         lib.save(&path).unwrap();
         let text = std::fs::read_to_string(&path).unwrap();
         assert!(text.starts_with(HEADER), "{text}");
-        let back = PoseLibrary::load(&path).unwrap();
+        let back = PoseSet::load(&path).unwrap();
         assert_eq!(back, lib);
         assert_eq!(back.poses["odd-one.2"]["l_el"].to_bits(), (0.1f64 + 0.2).to_bits());
         // serde_yaml reads it the same way as our own writer meant it
-        let via_serde: PoseLibrary = serde_yaml::from_str(&text).unwrap();
+        let via_serde: PoseSet = serde_yaml::from_str(&text).unwrap();
         assert_eq!(via_serde, lib);
         // no temporary file left behind
         let leftovers: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
@@ -454,7 +454,7 @@ sequences:
 
     #[test]
     fn replacing_a_pose_returns_the_old_one() {
-        let mut lib = PoseLibrary::default();
+        let mut lib = PoseSet::default();
         lib.insert_pose("a", [("l_el".to_string(), 0.1)].into());
         let old = lib.insert_pose("a", [("l_el".to_string(), 0.2)].into()).unwrap();
         assert_eq!(old["l_el"], 0.1);
@@ -462,22 +462,22 @@ sequences:
     }
 
     #[test]
-    fn empty_and_comment_only_files_are_empty_libraries() {
-        assert_eq!(PoseLibrary::from_yaml_str("", "e.yaml").unwrap(), PoseLibrary::default());
-        assert_eq!(PoseLibrary::from_yaml_str(HEADER, "e.yaml").unwrap(), PoseLibrary::default());
-        assert_eq!(PoseLibrary::from_yaml_str("poses: {}\n", "e.yaml").unwrap(), PoseLibrary::default());
+    fn empty_and_comment_only_files_are_empty_sets() {
+        assert_eq!(PoseSet::from_yaml_str("", "e.yaml").unwrap(), PoseSet::default());
+        assert_eq!(PoseSet::from_yaml_str(HEADER, "e.yaml").unwrap(), PoseSet::default());
+        assert_eq!(PoseSet::from_yaml_str("poses: {}\n", "e.yaml").unwrap(), PoseSet::default());
     }
 
     #[test]
     fn parse_errors_name_the_file_and_the_line() {
-        let err = PoseLibrary::from_yaml_str("poses:\n  rest: {l_el: zero}\n", "lib.yaml").unwrap_err();
+        let err = PoseSet::from_yaml_str("poses:\n  rest: {l_el: zero}\n", "lib.yaml").unwrap_err();
         let msg = err.to_string();
         assert!(msg.starts_with("lib.yaml: "), "{msg}");
         assert!(msg.contains("line 2"), "{msg}");
-        let err = PoseLibrary::from_yaml_str("posse: {}\n", "lib.yaml").unwrap_err();
+        let err = PoseSet::from_yaml_str("posse: {}\n", "lib.yaml").unwrap_err();
         assert!(err.to_string().contains("posse"), "{err}");
-        let err = PoseLibrary::from_yaml_str("sequences:\n  w: [{pose: a, duration: 1, speed: 2}]\n", "lib.yaml")
-            .unwrap_err();
+        let err =
+            PoseSet::from_yaml_str("sequences:\n  w: [{pose: a, duration: 1, speed: 2}]\n", "lib.yaml").unwrap_err();
         assert!(err.to_string().contains("speed"), "{err}");
     }
 
@@ -485,7 +485,7 @@ sequences:
     fn validation_names_file_pose_and_field() {
         let m = model();
         let check = |yaml: &str| {
-            PoseLibrary::from_yaml_str(yaml, "lib.yaml").unwrap().validate_file(&m, "lib.yaml").unwrap_err().to_string()
+            PoseSet::from_yaml_str(yaml, "lib.yaml").unwrap().validate_file(&m, "lib.yaml").unwrap_err().to_string()
         };
         assert_eq!(
             check("poses:\n  a: {l_wrist: 0.1}\n"),
@@ -502,7 +502,7 @@ sequences:
         );
         assert_eq!(
             check("poses:\n  a: {l_el: 0.0}\nsequences:\n  s: [{pose: a, duration: 1}, {pose: b, duration: 1}]\n"),
-            "lib.yaml: sequences.s[1].pose: no pose `b` in the library"
+            "lib.yaml: sequences.s[1].pose: no pose `b` in the pose set"
         );
         assert_eq!(
             check("poses:\n  a: {l_el: 0.0}\nsequences:\n  s: [{pose: a, duration: 0}]\n"),
@@ -515,7 +515,7 @@ sequences:
         assert_eq!(check("sequences:\n  s: []\n"), "lib.yaml: sequences.s: expected at least one step");
         assert!(check("poses:\n  \"a b\": {l_el: 0.0}\n").contains("poses.\"a b\""));
         // limits are inclusive
-        PoseLibrary::from_yaml_str("poses:\n  a: {l_el: 1.5, l_sho_pitch: -2.0}\n", "x").unwrap().validate(&m).unwrap();
+        PoseSet::from_yaml_str("poses:\n  a: {l_el: 1.5, l_sho_pitch: -2.0}\n", "x").unwrap().validate(&m).unwrap();
     }
 
     #[test]
@@ -523,7 +523,7 @@ sequences:
         let dir = temp_dir("validated");
         let path = dir.join("bad.yaml");
         std::fs::write(&path, "poses:\n  a: {knee: 0.1}\n").unwrap();
-        let err = PoseLibrary::load_validated(&path, &model()).unwrap_err().to_string();
+        let err = PoseSet::load_validated(&path, &model()).unwrap_err().to_string();
         assert!(err.starts_with(&format!("{}: poses.a.knee", path.display())), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
