@@ -6,115 +6,16 @@
 //! changed), save poses, add a sequence to the file, reload and play it, and the watchdog hold
 //! of a silent client and of a client that disconnects.
 
-use std::collections::BTreeMap;
-use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+mod rig;
+
 use std::time::{Duration, Instant};
 
-use aplomb_control::{Bus, ControlParams, Controller};
-use aplomb_description::{load_robot, Robot};
-use aplomb_hal_dynamixel::emulator::{Emulator, EmulatorConfig, PtyServer, PtyServerConfig};
-use aplomb_runtime::realtime::{run_realtime, LoopOptions, LoopStats};
+use aplomb_control::ControlParams;
 use aplomb_teleop::client::Client;
 use aplomb_teleop::poses::{PoseSet, SequenceStep};
 use aplomb_teleop::server::{PoseServer, ServerOptions};
-use aplomb_teleop::sim::sim_buses;
+use rig::{op3, Backend, Rig};
 use serde_json::{json, Value};
-
-const UPPER: [u8; 8] = [1, 2, 3, 4, 5, 6, 19, 20];
-const LEGS: [u8; 12] = [7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18];
-const RATE: f64 = 200.0;
-
-#[derive(Clone, Copy, PartialEq)]
-enum Backend {
-    Sim,
-    Dynamixel,
-}
-
-struct Rig {
-    server: PoseServer,
-    stop: Arc<AtomicBool>,
-    thread: Option<std::thread::JoinHandle<LoopStats>>,
-    dir: PathBuf,
-    _ptys: Vec<PtyServer>,
-}
-
-fn op3() -> (Robot, PathBuf) {
-    let path = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/op3.yaml"));
-    (load_robot(&path).unwrap(), path)
-}
-
-impl Rig {
-    fn start(backend: Backend, tag: &str) -> Rig {
-        let (robot, _) = op3();
-        let model = robot.compile().unwrap();
-        // the emulator's servos carry no gravity load: compensating a sag they do not have would
-        // put every command off by gravity / stiffness
-        let params = ControlParams { sag_compensation: backend == Backend::Sim, ..ControlParams::default() };
-        let (spec, plans) = aplomb_runtime::assemble(&robot, &model, params).unwrap();
-        let dir = std::env::temp_dir().join(format!("aplomb-teleop-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        let options = ServerOptions {
-            bind: "127.0.0.1:0".parse().unwrap(),
-            pose_file: dir.join("poses.yaml"),
-            watchdog: 0.5,
-            ..ServerOptions::default()
-        };
-        let (server, mut hook) = PoseServer::start(&model, &spec, options).unwrap();
-        let mut ptys = Vec::new();
-        let mut ports = BTreeMap::new();
-        if backend == Backend::Dynamixel {
-            let model = aplomb_hal_dynamixel::table::Model::XM430_W350;
-            for (name, ids) in [("upper", &UPPER[..]), ("legs", &LEGS[..])] {
-                let pty = PtyServer::spawn(Emulator::new(EmulatorConfig::new(ids, model)), PtyServerConfig::default())
-                    .unwrap();
-                ports.insert(name.to_string(), pty.path().to_string());
-                ptys.push(pty);
-            }
-        }
-        let stop = Arc::new(AtomicBool::new(false));
-        let loop_stop = stop.clone();
-        let telemetry = dir.join("telemetry.jsonl");
-        let thread = std::thread::spawn(move || {
-            let mut controller = Controller::new(model.clone(), spec.clone()).unwrap();
-            let options = LoopOptions { rate: RATE, stop_grace: 3.0, ..LoopOptions::default() };
-            match backend {
-                Backend::Sim => {
-                    let mut plants = sim_buses(&robot, &model, &spec, &plans, RATE).unwrap();
-                    let mut hook = aplomb_teleop::sim::WithSimContacts::new(hook, &plants);
-                    let mut buses: Vec<&mut dyn Bus> = plants.iter_mut().map(|b| b as &mut dyn Bus).collect();
-                    run_realtime(&mut controller, &mut buses, None, &loop_stop, &options, &telemetry, &mut hook)
-                        .unwrap()
-                }
-                Backend::Dynamixel => {
-                    use aplomb_runtime::hardware::{dynamixel_configs, open_dynamixel};
-                    let configs = dynamixel_configs(&robot, &model, &plans, &ports, 1_000_000).unwrap();
-                    let mut dxl = open_dynamixel(&plans, configs).unwrap();
-                    let mut buses: Vec<&mut dyn Bus> = dxl.iter_mut().map(|b| b as &mut dyn Bus).collect();
-                    run_realtime(&mut controller, &mut buses, None, &loop_stop, &options, &telemetry, &mut hook)
-                        .unwrap()
-                }
-            }
-        });
-        Rig { server, stop, thread: Some(thread), dir, _ptys: ptys }
-    }
-
-    fn url(&self, scheme: &str) -> String {
-        format!("{scheme}://{}", self.server.local_addr())
-    }
-
-    /// Stops the loop; the folder (telemetry) stays until [`Rig::clean`].
-    fn finish(&mut self) -> LoopStats {
-        self.stop.store(true, Ordering::SeqCst);
-        self.thread.take().unwrap().join().unwrap()
-    }
-
-    fn clean(self) {
-        let _ = std::fs::remove_dir_all(&self.dir);
-    }
-}
 
 fn ok(client: &mut Client, request: Value) -> Value {
     let reply = client.request(&request).unwrap();
@@ -191,7 +92,7 @@ fn malformed(k: usize) -> String {
 }
 
 fn drive(backend: Backend, tag: &str, check_lock: bool) {
-    let rig = Rig::start(backend, tag);
+    let rig = Rig::start(backend, tag, 0.5);
     let mut ws = Client::connect(&rig.url("ws")).unwrap();
     let mut tcp = Client::connect(&rig.url("tcp")).unwrap();
     let status = poll_until(&mut ws, 20.0, |s| s["mode"] == "running");
