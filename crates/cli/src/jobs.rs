@@ -137,14 +137,7 @@ fn run_hardware(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs, back
         params.guard.enabled = s.balance_guard;
     }
     let (spec, plans) = aplomb_runtime::assemble(robot, &model, params)?;
-    let mut ports = std::collections::BTreeMap::new();
-    for entry in &args.ports {
-        match entry.split_once('=') {
-            Some((bus, path)) => ports.insert(bus.to_string(), path.to_string()),
-            None if plans.len() == 1 => ports.insert(plans[0].name.clone(), entry.clone()),
-            None => bail!("--port {entry}: this robot has {} buses; give BUS=PATH", plans.len()),
-        };
-    }
+    let ports = crate::ports::port_map(robot, &args.ports, "--port")?;
     let options = LoopOptions {
         rate: args.rate.or(scenario.map(|s| s.rate)).unwrap_or(200.0),
         duration: args.duration.or(scenario.map(|s| s.duration)),

@@ -8,6 +8,7 @@ mod export;
 mod ik;
 mod jobs;
 mod kinematics;
+mod ports;
 mod pose;
 mod rig;
 mod scan;

@@ -1,6 +1,5 @@
 //! `aplomb pose`: the pose server for teleoperated posing, and its terminal client.
 
-use std::collections::BTreeMap;
 use std::io::BufRead as _;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -84,14 +83,7 @@ fn server(args: &Args) -> Result<()> {
     let robot = load_robot(path).map_err(anyhow::Error::new)?;
     let model = robot.compile().map_err(anyhow::Error::new)?;
     let (spec, plans) = aplomb_runtime::assemble(&robot, &model, ControlParams::default())?;
-    let mut ports = BTreeMap::new();
-    for entry in &args.ports {
-        match entry.split_once('=') {
-            Some((bus, path)) => ports.insert(bus.to_string(), path.to_string()),
-            None if plans.len() == 1 => ports.insert(plans[0].name.clone(), entry.clone()),
-            None => bail!("--port {entry}: this robot has {} buses; give BUS=PATH", plans.len()),
-        };
-    }
+    let ports = crate::ports::port_map(&robot, &args.ports, "--port")?;
     let mut controller = Controller::new(model.clone(), spec.clone())?;
     let options = ServerOptions {
         bind: args.bind,

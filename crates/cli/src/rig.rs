@@ -1,10 +1,10 @@
 //! `aplomb calibrate`, `aplomb record`, `aplomb follow`: servo rigs moved by hand.
 
-use std::collections::BTreeMap;
 use std::io::BufRead as _;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
+use crate::ports::port_map;
 use anyhow::{bail, Context as _, Result};
 use aplomb_description::{load_robot, Robot};
 use aplomb_model::Model;
@@ -35,19 +35,6 @@ pub struct RigPorts {
     /// Baud rate of the Dynamixel buses.
     #[arg(long, default_value_t = 1_000_000)]
     baud: u32,
-}
-
-fn port_map(robot: &Robot, entries: &[String], flag: &str) -> Result<BTreeMap<String, String>> {
-    let buses: std::collections::BTreeSet<&str> = robot.servos.values().map(|s| s.bus.as_str()).collect();
-    let mut ports = BTreeMap::new();
-    for entry in entries {
-        match entry.split_once('=') {
-            Some((bus, path)) => ports.insert(bus.to_string(), path.to_string()),
-            None if buses.len() == 1 => ports.insert(buses.iter().next().unwrap().to_string(), entry.clone()),
-            None => bail!("{flag} {entry}: this robot has {} buses; give BUS=PATH", buses.len()),
-        };
-    }
-    Ok(ports)
 }
 
 fn open_rig(robot: &Robot, model: &Model, ports: &RigPorts, flag: &str, angles: Angles) -> Result<Rig<AnyBus>> {

@@ -1,0 +1,22 @@
+//! `--port BUS=PATH` on the command line: which serial port (or CAN interface) each bus of a
+//! robot file is on.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use anyhow::{bail, Result};
+use aplomb_description::Robot;
+
+/// The bus → port map of `entries` (each `BUS=PATH`, or a bare `PATH` when the robot has one
+/// bus); `flag` names the option in errors.
+pub fn port_map(robot: &Robot, entries: &[String], flag: &str) -> Result<BTreeMap<String, String>> {
+    let buses: BTreeSet<&str> = robot.servos.values().map(|s| s.bus.as_str()).collect();
+    let mut ports = BTreeMap::new();
+    for entry in entries {
+        match entry.split_once('=') {
+            Some((bus, path)) => ports.insert(bus.to_string(), path.to_string()),
+            None if buses.len() == 1 => ports.insert(buses.iter().next().unwrap().to_string(), entry.clone()),
+            None => bail!("{flag} {entry}: this robot has {} buses; give BUS=PATH", buses.len()),
+        };
+    }
+    Ok(ports)
+}
