@@ -554,9 +554,14 @@ impl Controller {
             };
             // with forces measured, a contact that carries nothing does not load its foot
             let forces = contacts.as_slice().iter().any(|c| c.normal_force > 0.0);
-            let loads = |c: &&aplomb_hal::Contact| c.normal_force > 0.0 || !forces;
-            let held_loaded = contacts.as_slice().iter().filter(loads).any(on_held);
-            let root_loaded = contacts.as_slice().iter().filter(loads).any(|c| !on_held(c));
+            let (mut held_loaded, mut root_loaded) = (false, false);
+            for c in contacts.as_slice().iter().filter(|c| c.normal_force > 0.0 || !forces) {
+                if on_held(c) {
+                    held_loaded = true;
+                } else {
+                    root_loaded = true;
+                }
+            }
             match (held_loaded, root_loaded) {
                 (false, true) => return (0.0, held_centre),
                 (true, false) => return (1.0, Vector3::new(self.data.com.x, self.data.com.y, held_centre.z)),
