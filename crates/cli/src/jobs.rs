@@ -83,15 +83,9 @@ pub struct RunArgs {
     /// Folder for the report.
     #[arg(long, default_value = "reports/run")]
     report: PathBuf,
-    /// Serial port of a bus, `BUS=PATH` (repeat per bus; a bare PATH for a robot with one bus).
-    #[arg(long = "port")]
-    ports: Vec<String>,
-    /// Baud rate of the Dynamixel buses.
-    #[arg(long, default_value_t = 1_000_000)]
-    baud: u32,
-    /// Bitrate of the CAN buses, bit/s (a `--port` of a CAN bus is `slcan:PATH` or `socketcan:IFACE`).
-    #[arg(long, default_value_t = 1_000_000)]
-    can_bitrate: u32,
+    /// Where the buses are.
+    #[command(flatten)]
+    buses: crate::ports::BusArgs,
     /// Stop safely after this many seconds (hardware backends); default: the scenario's
     /// duration, or until Ctrl-C / SIGTERM without a scenario.
     #[arg(long)]
@@ -137,7 +131,7 @@ fn run_hardware(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs, back
         params.guard.enabled = s.balance_guard;
     }
     let (spec, plans) = aplomb_runtime::assemble(robot, &model, params)?;
-    let ports = crate::ports::port_map(robot, &args.ports, "--port")?;
+    let ports = crate::ports::port_map(robot, &args.buses.ports, "--port")?;
     let options = LoopOptions {
         rate: args.rate.or(scenario.map(|s| s.rate)).unwrap_or(200.0),
         duration: args.duration.or(scenario.map(|s| s.duration)),
@@ -156,7 +150,7 @@ fn run_hardware(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs, back
     let mut boards = aplomb_runtime::hardware::ContactBoards::none();
     match backend {
         Backend::Dynamixel => {
-            let mut configs = dynamixel_configs(robot, &model, &plans, &ports, args.baud)?;
+            let mut configs = dynamixel_configs(robot, &model, &plans, &ports, args.buses.baud)?;
             if let Some(ms) = args.reply_timeout_ms {
                 if !(ms.is_finite() && ms > 0.0) {
                     bail!("--reply-timeout-ms {ms}: expected a positive number of milliseconds");
@@ -167,7 +161,7 @@ fn run_hardware(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs, back
             boards = aplomb_runtime::hardware::attach_contact_boards(robot, &plans, &mut dxl)?;
         }
         Backend::Can => {
-            can = open_can(&plans, can_configs(robot, &model, &plans, &ports, args.can_bitrate, options.rate)?)?
+            can = open_can(&plans, can_configs(robot, &model, &plans, &ports, args.buses.can_bitrate, options.rate)?)?
         }
         Backend::Sim => unreachable!("the simulated backend has its own runner"),
     }

@@ -6,6 +6,20 @@ use std::collections::{BTreeMap, BTreeSet};
 use anyhow::{bail, Result};
 use aplomb_description::Robot;
 
+/// The bus options of the commands that drive a robot (`run`, `pose`).
+#[derive(clap::Args, Clone, Debug)]
+pub struct BusArgs {
+    /// Serial port of a bus, `BUS=PATH` (repeat per bus; a bare PATH for a robot with one bus).
+    #[arg(long = "port")]
+    pub ports: Vec<String>,
+    /// Baud rate of the Dynamixel buses.
+    #[arg(long, default_value_t = 1_000_000)]
+    pub baud: u32,
+    /// Bitrate of the CAN buses, bit/s (a `--port` of a CAN bus is `slcan:PATH` or `socketcan:IFACE`).
+    #[arg(long, default_value_t = 1_000_000)]
+    pub can_bitrate: u32,
+}
+
 /// The bus → port map of `entries` (each `BUS=PATH`, or a bare `PATH` when the robot has one
 /// bus); `flag` names the option in errors.
 pub fn port_map(robot: &Robot, entries: &[String], flag: &str) -> Result<BTreeMap<String, String>> {

@@ -43,15 +43,9 @@ pub struct Args {
     /// Seconds of client silence after which the robot holds its pose (0: off).
     #[arg(long, default_value_t = 0.5)]
     watchdog: f64,
-    /// Serial port of a bus, `BUS=PATH` (repeat per bus; a bare PATH for a robot with one bus).
-    #[arg(long = "port")]
-    ports: Vec<String>,
-    /// Baud rate of the Dynamixel buses.
-    #[arg(long, default_value_t = 1_000_000)]
-    baud: u32,
-    /// Bitrate of the CAN buses, bit/s.
-    #[arg(long, default_value_t = 1_000_000)]
-    can_bitrate: u32,
+    /// Where the buses are.
+    #[command(flatten)]
+    buses: crate::ports::BusArgs,
     /// Control rate, Hz.
     #[arg(long, default_value_t = 200.0)]
     rate: f64,
@@ -83,7 +77,7 @@ fn server(args: &Args) -> Result<()> {
     let robot = load_robot(path).map_err(anyhow::Error::new)?;
     let model = robot.compile().map_err(anyhow::Error::new)?;
     let (spec, plans) = aplomb_runtime::assemble(&robot, &model, ControlParams::default())?;
-    let ports = crate::ports::port_map(&robot, &args.ports, "--port")?;
+    let ports = crate::ports::port_map(&robot, &args.buses.ports, "--port")?;
     let mut controller = Controller::new(model.clone(), spec.clone())?;
     let options = ServerOptions {
         bind: args.bind,
@@ -100,10 +94,10 @@ fn server(args: &Args) -> Result<()> {
             sim = aplomb_teleop::sim::sim_buses(&robot, &model, &spec, &plans, args.rate).map_err(anyhow::Error::msg)?
         }
         Backend::Dynamixel => {
-            dxl = open_dynamixel(&plans, dynamixel_configs(&robot, &model, &plans, &ports, args.baud)?)?
+            dxl = open_dynamixel(&plans, dynamixel_configs(&robot, &model, &plans, &ports, args.buses.baud)?)?
         }
         Backend::Can => {
-            can = open_can(&plans, can_configs(&robot, &model, &plans, &ports, args.can_bitrate, args.rate)?)?
+            can = open_can(&plans, can_configs(&robot, &model, &plans, &ports, args.buses.can_bitrate, args.rate)?)?
         }
     }
     // the simulated backend measures its contacts (and their forces), as `aplomb run` gives them
