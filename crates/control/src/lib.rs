@@ -79,8 +79,10 @@
 
 mod bus;
 mod controller;
+mod levels;
 mod params;
 mod record;
+mod support;
 
 pub use bus::Bus;
 pub use controller::{ControlError, Controller, ControllerSpec, Effector, JointServo, Sole, Stance};

@@ -14,7 +14,7 @@ pub enum FaultPolicy {
 }
 
 /// Limits applied to every command before it reaches a servo.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SafetyParams {
     /// Commands stay this far inside each joint's range, in rad. Larger keeps the servo off its
@@ -36,6 +36,13 @@ pub struct SafetyParams {
     pub fault_policy: FaultPolicy,
     /// Duration of the ramp to rest, in s.
     pub rest_ramp: f64,
+    /// A command stays within this of the joint's measured position, in rad: however far a
+    /// target, a ramp or a held command is, the servo is never asked to be further than this
+    /// from where it is.
+    pub max_lead: f64,
+    /// A reading further than this outside the joint's range, in rad, is not taken for a
+    /// position (a calibration error, a garbled reply): it counts as a protocol error.
+    pub reading_tolerance: f64,
 }
 
 impl Default for SafetyParams {
@@ -49,6 +56,8 @@ impl Default for SafetyParams {
             max_bus_errors: 5,
             fault_policy: FaultPolicy::HoldOthers,
             rest_ramp: 2.0,
+            max_lead: 0.5,
+            reading_tolerance: 0.3,
         }
     }
 }
@@ -56,7 +65,7 @@ impl Default for SafetyParams {
 /// The balance guard: the centre-of-mass task rises above the reach tasks (eq. 17), with the
 /// trunk's tilt held between them, while the margin is low or the reach would tilt the trunk
 /// too far.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GuardParams {
     /// Switch the guard on at all.
@@ -101,6 +110,60 @@ pub struct ControlParams {
     pub posture_gain: f64,
 }
 
+impl ControlParams {
+    /// Checks every parameter against its range; the message names the field and the value.
+    /// The controller refuses to be built with parameters that fail it, before any servo moves.
+    pub fn check(&self) -> Result<(), String> {
+        let s = &self.safety;
+        let positive = |name: &str, x: f64| {
+            if x.is_finite() && x > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("safety.{name}: expected a finite number > 0, found {x}"))
+            }
+        };
+        let non_negative = |name: &str, x: f64| {
+            if x.is_finite() && x >= 0.0 {
+                Ok(())
+            } else {
+                Err(format!("safety.{name}: expected a finite number ≥ 0, found {x}"))
+            }
+        };
+        non_negative("limit_margin", s.limit_margin)?;
+        positive("max_velocity", s.max_velocity)?;
+        positive("max_step", s.max_step)?;
+        non_negative("soft_start", s.soft_start)?;
+        positive("stale_timeout", s.stale_timeout)?;
+        non_negative("rest_ramp", s.rest_ramp)?;
+        positive("max_lead", s.max_lead)?;
+        non_negative("reading_tolerance", s.reading_tolerance)?;
+        if s.max_bus_errors == 0 {
+            return Err("safety.max_bus_errors: expected at least 1".into());
+        }
+        let g = &self.guard;
+        if !(g.engage_margin.is_finite() && g.release_margin.is_finite() && g.release_margin >= g.engage_margin) {
+            return Err(format!(
+                "guard: engage_margin {} and release_margin {} must be finite, release ≥ engage",
+                g.engage_margin, g.release_margin
+            ));
+        }
+        let half_turn = std::f64::consts::PI;
+        if !(g.engage_tilt > 0.0 && g.engage_tilt <= half_turn && g.release_tilt <= g.engage_tilt) {
+            return Err(format!(
+                "guard: engage_tilt {} rad must be in (0, π] and release_tilt {} rad at most engage_tilt",
+                g.engage_tilt, g.release_tilt
+            ));
+        }
+        if !(self.posture_gain.is_finite() && self.posture_gain >= 0.0) {
+            return Err(format!("posture_gain: expected a finite number ≥ 0, found {}", self.posture_gain));
+        }
+        if self.iterations_per_tick == 0 {
+            return Err("iterations_per_tick: expected at least 1".into());
+        }
+        Ok(())
+    }
+}
+
 impl Default for ControlParams {
     fn default() -> Self {
         Self {
@@ -109,6 +172,38 @@ impl Default for ControlParams {
             sag_compensation: true,
             iterations_per_tick: 3,
             posture_gain: 0.05,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parameters_out_of_range_are_refused_naming_the_field() {
+        assert_eq!(ControlParams::default().check(), Ok(()));
+        let base = ControlParams::default();
+        let guard = |g: GuardParams| ControlParams { guard: g, ..base.clone() };
+        let safety = |s: SafetyParams| ControlParams { safety: s, ..base.clone() };
+        let (g, s) = (base.guard, base.safety);
+        for (bad, what) in [
+            (guard(GuardParams { engage_tilt: f64::NAN, ..g }), "engage_tilt"),
+            (guard(GuardParams { release_tilt: g.engage_tilt + 0.1, ..g }), "release_tilt"),
+            (guard(GuardParams { engage_tilt: 0.0, release_tilt: 0.0, ..g }), "engage_tilt"),
+            (guard(GuardParams { release_margin: g.engage_margin - 0.001, ..g }), "release_margin"),
+            (guard(GuardParams { engage_margin: f64::INFINITY, ..g }), "engage_margin"),
+            (safety(SafetyParams { max_step: 0.0, ..s }), "max_step"),
+            (safety(SafetyParams { max_velocity: f64::NAN, ..s }), "max_velocity"),
+            (safety(SafetyParams { max_lead: -1.0, ..s }), "max_lead"),
+            (safety(SafetyParams { stale_timeout: f64::INFINITY, ..s }), "stale_timeout"),
+            (safety(SafetyParams { limit_margin: f64::NAN, ..s }), "limit_margin"),
+            (safety(SafetyParams { max_bus_errors: 0, ..s }), "max_bus_errors"),
+            (ControlParams { posture_gain: f64::NAN, ..base.clone() }, "posture_gain"),
+            (ControlParams { iterations_per_tick: 0, ..base.clone() }, "iterations_per_tick"),
+        ] {
+            let error = bad.check().unwrap_err();
+            assert!(error.contains(what), "{what}: {error}");
         }
     }
 }

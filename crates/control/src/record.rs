@@ -84,6 +84,24 @@ pub enum Event {
         /// The flags.
         flags: FaultFlags,
     },
+    /// A servo reported a position further outside its joint's range than
+    /// `SafetyParams::reading_tolerance`: not taken for a position (a calibration error or a
+    /// garbled value).
+    OutOfRange {
+        /// Its joint.
+        joint: usize,
+        /// The position it reported, rad.
+        position: f64,
+    },
+    /// The first complete reading puts a joint more than one step outside its range less the
+    /// margin: the controller does not start (nothing is commanded, torque is not touched).
+    /// Reported once per joint.
+    StartRefused {
+        /// The joint.
+        joint: usize,
+        /// Its measured position, rad.
+        position: f64,
+    },
     /// A joint's state went stale; the robot holds.
     Stale {
         /// The joint.
