@@ -1,32 +1,41 @@
 //! The synchronous controller of aplomb.
 //!
-//! One [`Controller::tick`] is sense → estimate → solve → act:
+//! One [`Controller::tick`] is sense → start → estimate → solve → act → record, each phase
+//! a method, in that order in `controller.rs`:
 //! - **sense**: one group read per bus; every servo's reading is fresh data or a recorded
-//!   error, never a stale value taken for fresh;
+//!   error, never a stale value taken for fresh. A position is taken only when it is finite
+//!   and within `reading_tolerance` of the joint's range (beyond it is a calibration error or
+//!   a garbled reply, [`Event::OutOfRange`]); fault flags and repeated bus failures start the
+//!   fault policy; a joint older than the watchdog's `stale_timeout` holds the robot;
+//! - **start**: nothing is commanded until every servo has answered; then the measured pose
+//!   (inside the range less its margin) is commanded, torque goes on where it was off, and the
+//!   soft start ramps from there. A measured joint more than one step outside that range is
+//!   refused ([`Event::StartRefused`]): nothing moves and torque is not touched;
 //! - **estimate**: forward kinematics and centre of mass from the *measured* joints (never
 //!   from the last command), the support polygon from measured contacts when the backend has
 //!   them (a foot-sensor board's contacts are in their foot's frame and placed at its
-//!   measured pose), otherwise from the soles of the stance at their measured pose, and the
-//!   margin;
-//! - **solve**: the priority cascade (held feet > reach > centre of mass, or held feet >
-//!   centre of mass > trunk tilt > reach while the balance guard is engaged — the paper's
-//!   eq. 16 and 17 orderings) from the measured posture, a few iterations per tick, posture
-//!   attraction in the null space. The guard engages when the margin — measured, or the one
-//!   the reach-first solution would have — falls low, or when that solution would tilt the
-//!   trunk (the root link) beyond a limit: with the CoM alone above it, a reach far beyond
-//!   the robot still folds the trunk over in the CoM's null space (the CoM held, the robot
-//!   on its feet, the trunk at 90°), so the guard also holds the trunk's tilt within the
-//!   limit ([`GuardParams`]);
-//! - **start**: nothing is commanded until every servo has answered; then the measured pose
-//!   is commanded, torque goes on, and the soft start ramps from there;
-//! - **act**: servo sag compensation (gravity torque at the measured posture divided by the
-//!   servo stiffness; in double support the held foot carries its share of the weight by the
-//!   lever rule on the CoM, or none when the measured contacts leave it unloaded; not by the
-//!   measured split, since in a closed chain of servos the compensation itself sets the
-//!   split and reading it back only echoes the last command), soft start, the fault policy,
-//!   then the limits every command passes —
-//!   joint range with a margin, a velocity limit, a maximum step per tick, no NaN — and one
-//!   group write per bus.
+//!   measured pose), otherwise from the soles of the stance at their measured pose, the
+//!   margin, and the gravity torques (in double support the held foot carries its share of
+//!   the weight by the lever rule on the CoM, or none when the measured contacts leave it
+//!   unloaded; not by the measured split, since in a closed chain of servos the compensation
+//!   itself sets the split and reading it back only echoes the last command);
+//! - **solve**: the priority cascade (held feet > locks > reach > centre of mass, or held
+//!   feet > locks > centre of mass > trunk tilt > reach while the balance guard is engaged —
+//!   the paper's eq. 16 and 17 orderings) from the measured posture, a few iterations per
+//!   tick, posture attraction in the null space. The guard engages when the margin —
+//!   measured, or the one the reach-first solution would have — falls low, or when that
+//!   solution would tilt the trunk (the root link) beyond a limit: with the CoM alone above
+//!   it, a reach far beyond the robot still folds the trunk over in the CoM's null space (the
+//!   CoM held, the robot on its feet, the trunk at 90°), so the guard also holds the trunk's
+//!   tilt within the limit ([`GuardParams`]). The second ordering is solved only when it can
+//!   change the answer;
+//! - **act**: the command of the mode (solution plus servo sag compensation — gravity torque
+//!   divided by the servo stiffness — through the soft start; the ramp to rest; the last
+//!   command while holding), then the limits every command passes — no NaN, within
+//!   `max_lead` of the measured position, within one step of the last command (velocity
+//!   limit and `max_step`), inside the joint range less its margin — and one group write per
+//!   bus, or torque off at the end of the policy;
+//! - **record**: the [`TickRecord`] of it all, every buffer sized when the controller is built.
 //!
 //! It is not a scheduler (that is `aplomb-runtime`, which calls `tick` at a fixed rate), it
 //! names no backend (it drives any [`Bus`], which every `aplomb_hal::ServoBus` is), and it
