@@ -42,9 +42,10 @@ fn the_can_arm_reaches_through_the_slcan_emulator() {
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["ended_by"], "duration");
-    assert_eq!(summary["final_mode"], "torque-off");
-    let ticks = summary["ticks"].as_u64().unwrap();
-    assert_eq!(summary["records_written"].as_u64(), Some(ticks));
+    assert_eq!(summary["loop"]["final_mode"], "torque-off");
+    assert_eq!(summary["safe_stop"], "ramped to rest, then torque off");
+    let ticks = summary["loop"]["ticks"].as_u64().unwrap();
+    assert_eq!(summary["loop"]["records_written"].as_u64(), Some(ticks));
     let lines: Vec<serde_json::Value> = std::fs::read_to_string(dir.join("telemetry.jsonl"))
         .unwrap()
         .lines()

@@ -58,17 +58,31 @@ fn twenty_servos_on_two_emulated_buses_faults_and_a_sigterm() {
     let stdout = String::from_utf8_lossy(&output.stdout);
     let stderr = String::from_utf8_lossy(&output.stderr);
     println!("{stdout}");
-    assert!(output.status.success(), "aplomb run failed:\n{stdout}\n{stderr}");
+    // a servo fault ran the fault policy: the run completed its safe stop but did not go as asked
+    assert_eq!(output.status.code(), Some(1), "aplomb run:\n{stdout}\n{stderr}");
 
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
-    assert_eq!(summary["ended_by"], "stop signal");
-    assert_eq!(summary["budget"].as_f64(), Some(0.004), "the configured tick budget");
-    assert_eq!(summary["final_mode"], "torque-off");
-    assert_eq!(summary["records_dropped"], 0);
-    let ticks = summary["ticks"].as_u64().unwrap();
-    assert_eq!(summary["records_written"].as_u64(), Some(ticks));
+    assert_eq!(summary["ended_by"], "signal SIGTERM");
+    assert_eq!(summary["safe_stop"], "ramped to rest, then torque off");
+    assert!(
+        summary["fault"].as_str().unwrap().contains("hardware fault FaultFlags(overload) of `r_knee`"),
+        "{summary}"
+    );
+    let figures = &summary["loop"];
+    assert_eq!(figures["budget"].as_f64(), Some(0.004), "the configured tick budget");
+    assert_eq!(figures["final_mode"], "torque-off");
+    assert_eq!(figures["records_dropped"], 0);
+    let ticks = figures["ticks"].as_u64().unwrap();
+    assert_eq!(figures["records_written"].as_u64(), Some(ticks));
     assert!(ticks > 500, "{ticks} ticks in 5 s at 200 Hz");
+    // the silent servo and the overloaded one, per servo, by name and id
+    let servos = figures["faults"]["servos"].as_array().unwrap();
+    let roll = servos.iter().find(|s| s["joint"] == "r_sho_roll").expect("r_sho_roll's silence is counted");
+    assert_eq!((roll["bus"].as_str(), roll["servo"].as_u64()), (Some("upper"), Some(3)));
+    assert!(roll["errors"].as_u64().unwrap() >= 30, "{roll}");
+    let knee = servos.iter().find(|s| s["joint"] == "r_knee").expect("r_knee's overload is counted");
+    assert_eq!(knee["fault_flags"], serde_json::json!(["overload"]));
 
     // one record per tick, numbered without a gap, and every fault handled in order
     let lines: Vec<serde_json::Value> = std::fs::read_to_string(dir.join("telemetry.jsonl"))
@@ -86,24 +100,27 @@ fn twenty_servos_on_two_emulated_buses_faults_and_a_sigterm() {
             assert!(q.is_finite() && q.abs() <= 2.8274, "command {q} out of range");
         }
     }
-    let events: Vec<(f64, String)> = lines
+    let events: Vec<(f64, serde_json::Value)> = lines
         .iter()
         .flat_map(|l| {
-            l["events"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|e| (l["time"].as_f64().unwrap(), e.as_str().unwrap().to_owned()))
-                .collect::<Vec<_>>()
+            let t = l["time"].as_f64().unwrap();
+            l["events"].as_array().unwrap().iter().map(move |e| (t, e.clone())).collect::<Vec<_>>()
         })
         .collect();
-    let first = |what: &str| events.iter().find(|(_, e)| e.contains(what)).map(|(t, _)| *t);
-    let stale = first("Stale").expect("the silent servo made the watchdog hold");
-    let resumed = events.iter().find(|(t, e)| *t > stale && e.contains("mode: Running")).map(|(t, _)| *t);
-    let fault = first("ServoFault").expect("the overload bit was reported");
-    let policy = first("PolicyStarted { reason: ServoFault").expect("the fault policy ran");
-    let stop = first("StopRequested").expect("SIGTERM asked for the safe stop");
-    let off = first("TorqueOff").expect("torque went off");
+    let first = |is: &dyn Fn(&serde_json::Value) -> bool| events.iter().find(|(_, e)| is(e)).map(|(t, _)| *t);
+    let stale = first(&|e| e["kind"] == "stale" && e["joint"] == "r_sho_roll" && e["servo"] == 3)
+        .expect("the silent servo made the watchdog hold");
+    let resumed = events
+        .iter()
+        .find(|(t, e)| *t > stale && e["kind"] == "mode_changed" && e["mode"] == "running")
+        .map(|(t, _)| *t);
+    let fault = first(&|e| e["kind"] == "servo_fault" && e["joint"] == "r_knee" && e["servo"] == 13)
+        .expect("the overload bit was reported, on r_knee (servo 13)");
+    let policy = first(&|e| e["kind"] == "policy_started" && e["reason"]["kind"] == "servo_fault")
+        .expect("the fault policy ran");
+    let stop = first(&|e| e["kind"] == "policy_started" && e["reason"]["kind"] == "stop_requested")
+        .expect("SIGTERM asked for the safe stop");
+    let off = first(&|e| e["kind"] == "torque_off").expect("torque went off");
     println!("stale {stale:.2} s, resumed {resumed:?}, fault {fault:.2} s, policy {policy:.2} s, stop {stop:.2} s, torque off {off:.2} s");
     assert!(resumed.is_some_and(|t| t < fault), "the robot resumed after the stale servo answered again");
     assert!(stale < fault && fault <= policy && policy < stop && stop < off);

@@ -15,7 +15,7 @@ use anyhow::{bail, Context, Result};
 use aplomb_description::load_robot;
 use aplomb_motion::reduce::reduce_motion;
 use aplomb_motion::{base_offsets, Bvh, BvhMapping, CorrectionSpec, Corrector, Motion};
-use aplomb_runtime::line_chart;
+use aplomb_report::line_chart;
 use serde_json::json;
 
 /// Arguments of `aplomb correct`.

@@ -1,7 +1,8 @@
-//! `aplomb demo`, `aplomb run` and `aplomb regress`: the simulated jobs.
+//! `aplomb demo`, `aplomb run` (on the simulated backend or hardware) and `aplomb regress`.
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
+use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use aplomb_control::GuardParams;
@@ -69,6 +70,16 @@ pub enum Backend {
     Can,
 }
 
+impl From<Backend> for aplomb_runtime::Backend {
+    fn from(b: Backend) -> Self {
+        match b {
+            Backend::Sim => aplomb_runtime::Backend::Sim,
+            Backend::Dynamixel => aplomb_runtime::Backend::Dynamixel,
+            Backend::Can => aplomb_runtime::Backend::Can,
+        }
+    }
+}
+
 /// Arguments of `aplomb run`.
 #[derive(clap::Args)]
 pub struct RunArgs {
@@ -88,21 +99,27 @@ pub struct RunArgs {
     buses: crate::ports::BusArgs,
     /// Stop safely after this many seconds (hardware backends); default: the scenario's
     /// duration, or until Ctrl-C / SIGTERM without a scenario.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::numbers::seconds)]
     duration: Option<f64>,
-    /// Control rate in Hz for hardware backends (default: the scenario's, else 200).
-    #[arg(long)]
+    /// Control rate in Hz for hardware backends, 1–2000 (default: the scenario's, else 200).
+    #[arg(long, value_parser = crate::numbers::rate)]
     rate: Option<f64>,
     /// Compute-time budget of one tick in ms, for the overrun count (default: the period).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::numbers::millis)]
     budget_ms: Option<f64>,
     /// Silence in ms after which a Dynamixel servo counts as not answering (default: the backend's).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::numbers::millis)]
     reply_timeout_ms: Option<f64>,
+    /// Most telemetry kept on disk, MiB (JSON lines and CSV; older records rotate out).
+    #[arg(long, default_value_t = 2048)]
+    telemetry_max_mib: u64,
+    /// Test hook: panic inside tick N of the loop, to check the safe stop after a panic.
+    #[arg(long, hide = true)]
+    panic_at_tick: Option<u64>,
 }
 
 /// Runs a robot file with a scenario.
-pub fn run(args: RunArgs) -> Result<()> {
+pub fn run(args: RunArgs) -> Result<ExitCode> {
     let robot = load_robot(&args.robot).map_err(anyhow::Error::new)?;
     let scenario = match &args.scenario {
         Some(path) => {
@@ -112,17 +129,15 @@ pub fn run(args: RunArgs) -> Result<()> {
         None => Scenario::from_yaml_str("name: stand\nduration: 5.0\n", "built-in standing scenario")?,
     };
     match args.backend {
-        Backend::Sim => run_and_report(&robot, &scenario, &args.report),
+        Backend::Sim => run_and_report(&robot, &scenario, &args.report).map(|()| ExitCode::SUCCESS),
         backend => run_hardware(&robot, args.scenario.is_some().then_some(&scenario), &args, backend),
     }
 }
 
-fn run_hardware(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs, backend: Backend) -> Result<()> {
-    use aplomb_control::{Bus, ControlParams, Controller};
-    use aplomb_runtime::hardware::{can_configs, dynamixel_configs, open_can, open_dynamixel};
-    use aplomb_runtime::realtime::{run_realtime, stop_on_signals, LoopOptions};
-    use std::sync::atomic::AtomicBool;
-    use std::sync::Arc;
+fn run_hardware(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs, backend: Backend) -> Result<ExitCode> {
+    use aplomb_control::{ControlParams, Controller};
+    use aplomb_runtime::realtime::{stop_on_signals, LoopOptions, Stop};
+    use aplomb_runtime::{run_to_folder, BusOptions, Buses, SessionOptions};
 
     let model = robot.compile().map_err(anyhow::Error::new)?;
     let mut params = ControlParams::default();
@@ -131,64 +146,75 @@ fn run_hardware(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs, back
         params.guard.enabled = s.balance_guard;
     }
     let (spec, plans) = aplomb_runtime::assemble(robot, &model, params)?;
-    let ports = crate::ports::port_map(robot, &args.buses.ports, "--port")?;
     let options = LoopOptions {
         rate: args.rate.or(scenario.map(|s| s.rate)).unwrap_or(200.0),
         duration: args.duration.or(scenario.map(|s| s.duration)),
         budget: args.budget_ms.map(|ms| ms * 1e-3),
+        panic_at_tick: args.panic_at_tick,
         ..LoopOptions::default()
     };
-    if let Some(ms) = args.budget_ms.filter(|ms| !(ms.is_finite() && *ms > 0.0)) {
-        bail!("--budget-ms {ms}: expected a positive number of milliseconds");
-    }
+    options.check().map_err(anyhow::Error::msg)?;
+    let bus_options = BusOptions {
+        ports: crate::ports::port_map(robot, &args.buses.ports, "--port")?,
+        baud: args.buses.baud,
+        can_bitrate: args.buses.can_bitrate,
+        reply_timeout: args.reply_timeout_ms.map(|ms| std::time::Duration::from_secs_f64(ms * 1e-3)),
+    };
     // everything is checked before a port is opened
-    if !robot.contact_sensors.is_empty() && backend == Backend::Can {
-        bail!("the robot file declares contact sensors; they are read on Dynamixel buses only");
-    }
-    let mut controller = Controller::new(model.clone(), spec)?;
-    let (mut dxl, mut can) = (Vec::new(), Vec::new());
-    let mut boards = aplomb_runtime::hardware::ContactBoards::none();
-    match backend {
-        Backend::Dynamixel => {
-            let mut configs = dynamixel_configs(robot, &model, &plans, &ports, args.buses.baud)?;
-            if let Some(ms) = args.reply_timeout_ms {
-                if !(ms.is_finite() && ms > 0.0) {
-                    bail!("--reply-timeout-ms {ms}: expected a positive number of milliseconds");
-                }
-                configs.iter_mut().for_each(|c| c.reply_timeout = std::time::Duration::from_secs_f64(ms * 1e-3));
-            }
-            dxl = open_dynamixel(&plans, configs)?;
-            boards = aplomb_runtime::hardware::attach_contact_boards(robot, &plans, &mut dxl)?;
-        }
-        Backend::Can => {
-            can = open_can(&plans, can_configs(robot, &model, &plans, &ports, args.buses.can_bitrate, options.rate)?)?
-        }
-        Backend::Sim => unreachable!("the simulated backend has its own runner"),
-    }
-    let mut buses: Vec<&mut dyn Bus> =
-        dxl.iter_mut().map(|b| b as &mut dyn Bus).chain(can.iter_mut().map(|b| b as &mut dyn Bus)).collect();
-    let stop = Arc::new(AtomicBool::new(false));
-    stop_on_signals(stop.clone())?;
-    std::fs::create_dir_all(&args.report).with_context(|| format!("creating {}", args.report.display()))?;
-    let telemetry = args.report.join("telemetry.jsonl");
-    eprintln!("running at {} Hz on {} bus(es); Ctrl-C or SIGTERM stops safely", options.rate, buses.len());
-    let stats = run_realtime(&mut controller, &mut buses, scenario, &stop, &options, &telemetry, &mut boards)?;
-    let board_figures = boards.figures();
-    let mut summary = serde_json::to_value(&stats)?;
-    summary["contact_boards"] = serde_json::to_value(&board_figures)?;
-    std::fs::write(args.report.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
-    for b in &board_figures {
+    let names = aplomb_runtime::names(&model, &spec, &plans);
+    let mut controller = Controller::new(model.clone(), spec.clone())?;
+    let stop = Stop::new();
+    stop_on_signals(&stop)?;
+    let mut buses = Buses::open(robot, &model, &spec, &plans, backend.into(), &bus_options, options.rate)?;
+    let mut session = SessionOptions::new(&args.report);
+    session.telemetry_cap = args.telemetry_max_mib.max(1) << 20;
+    session.plots = aplomb_report::PlotOptions {
+        engage_margin: GuardParams::default().engage_margin,
+        limits: model.joint_limits.clone(),
+    };
+    eprintln!(
+        "running at {} Hz on {} bus(es); Ctrl-C, SIGTERM or SIGHUP stops safely",
+        options.rate,
+        buses.names().len()
+    );
+    let summary = run_to_folder(
+        &mut controller,
+        &mut buses,
+        &names,
+        scenario,
+        &stop,
+        &options,
+        &session,
+        &mut aplomb_runtime::realtime::NoHook,
+    )?;
+    report_session(&summary, &buses.board_figures(), &args.report)
+}
+
+/// Prints a session's summary and returns its exit code.
+pub fn report_session(
+    summary: &aplomb_runtime::SessionSummary,
+    boards: &[aplomb_runtime::hardware::BoardFigures],
+    folder: &Path,
+) -> Result<ExitCode> {
+    for b in boards {
         println!(
             "contact board `{}`: {} reads, {} failed, {} without a new measurement, {} ticks without contacts, {} contacts on unknown channels",
             b.name, b.reads, b.errors, b.unchanged, b.ticks_without, b.unknown_channel
         );
     }
-    aplomb_runtime::telemetry_csv(&telemetry, &args.report.join("telemetry.csv"))?;
-    println!("{stats} ({})", telemetry.display());
-    if stats.records_dropped > 0 {
-        bail!("{} telemetry records were dropped", stats.records_dropped);
+    println!("{}", summary.stats);
+    match &summary.summary_file {
+        Ok(path) => println!("report        {} ({})", folder.display(), path.display()),
+        Err(e) => {
+            eprintln!("aplomb: the summary could not be written: {e}; it is:");
+            println!("{}", serde_json::to_string_pretty(&summary.json)?);
+        }
     }
-    Ok(())
+    let code = summary.exit_code();
+    if code != 0 {
+        eprintln!("aplomb: the run did not end cleanly ({}; exit code {code})", summary.stats.ended_by);
+    }
+    Ok(ExitCode::from(code.clamp(0, 255) as u8))
 }
 
 /// Arguments of `aplomb regress`.

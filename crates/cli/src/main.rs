@@ -1,5 +1,7 @@
 //! `aplomb`: the command-line tool of the aplomb robot controller.
 
+use std::process::ExitCode;
+
 use clap::{Parser, Subcommand};
 
 mod check;
@@ -8,6 +10,7 @@ mod export;
 mod ik;
 mod jobs;
 mod kinematics;
+mod numbers;
 mod ports;
 mod pose;
 mod rig;
@@ -51,20 +54,28 @@ enum Command {
     Correct(correct::Args),
 }
 
-fn main() -> anyhow::Result<()> {
-    match Cli::parse().command {
-        Command::Check(args) => check::run(args),
-        Command::Demo(args) => jobs::demo(args),
+fn main() -> ExitCode {
+    let ok = |r: anyhow::Result<()>| r.map(|()| ExitCode::SUCCESS);
+    let result = match Cli::parse().command {
+        Command::Check(args) => ok(check::run(args)),
+        Command::Demo(args) => ok(jobs::demo(args)),
         Command::Run(args) => jobs::run(args),
-        Command::Regress(args) => jobs::regress(args),
-        Command::Kinematics(args) => kinematics::run(args),
-        Command::Ik(args) => ik::run(args),
-        Command::Scan(args) => scan::run(args),
-        Command::Export(args) => export::run(args),
+        Command::Regress(args) => ok(jobs::regress(args)),
+        Command::Kinematics(args) => ok(kinematics::run(args)),
+        Command::Ik(args) => ok(ik::run(args)),
+        Command::Scan(args) => ok(scan::run(args)),
+        Command::Export(args) => ok(export::run(args)),
         Command::Pose(args) => pose::run(args),
-        Command::Calibrate(args) => rig::calibrate(args),
-        Command::Record(args) => rig::record(args),
+        Command::Calibrate(args) => ok(rig::calibrate(args)),
+        Command::Record(args) => ok(rig::record(args)),
         Command::Follow(args) => rig::follow(args),
-        Command::Correct(args) => correct::run(args),
+        Command::Correct(args) => ok(correct::run(args)),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("Error: {e:?}");
+            ExitCode::FAILURE
+        }
     }
 }

@@ -3,14 +3,13 @@
 use std::io::BufRead as _;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::atomic::AtomicBool;
+use std::process::ExitCode;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
-use aplomb_control::{Bus, ControlParams, Controller};
+use aplomb_control::{ControlParams, Controller};
 use aplomb_description::load_robot;
-use aplomb_runtime::realtime::{run_realtime, stop_on_signals, LoopOptions};
 use aplomb_teleop::client::Client;
 use aplomb_teleop::server::{PoseServer, ServerOptions};
 use serde_json::{json, Value};
@@ -40,17 +39,17 @@ pub struct Args {
     /// The pose set file.
     #[arg(long, default_value = "poses.yaml")]
     poses: PathBuf,
-    /// Seconds of client silence after which the robot holds its pose (0: off).
-    #[arg(long, default_value_t = 0.5)]
+    /// Seconds of client silence after which the robot holds its pose (0: off; at most 3600).
+    #[arg(long, default_value_t = 0.5, value_parser = crate::numbers::seconds_or_off)]
     watchdog: f64,
     /// Where the buses are.
     #[command(flatten)]
     buses: crate::ports::BusArgs,
-    /// Control rate, Hz.
-    #[arg(long, default_value_t = 200.0)]
+    /// Control rate, Hz (1–2000).
+    #[arg(long, default_value_t = 200.0, value_parser = crate::numbers::rate)]
     rate: f64,
     /// Stop safely after this many seconds (default: Ctrl-C / SIGTERM).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::numbers::seconds)]
     duration: Option<f64>,
     /// Folder for the telemetry and the summary.
     #[arg(long, default_value = "reports/pose")]
@@ -58,26 +57,32 @@ pub struct Args {
 }
 
 /// Runs the command.
-pub fn run(mut args: Args) -> Result<()> {
+pub fn run(mut args: Args) -> Result<ExitCode> {
     if args.token.is_none() {
         args.token = std::env::var("APLOMB_POSE_TOKEN").ok().filter(|t| !t.is_empty());
     }
     match &args.connect {
-        Some(url) => client(url, args.token.as_deref(), args.watchdog),
+        Some(url) => client(url, args.token.as_deref(), args.watchdog).map(|()| ExitCode::SUCCESS),
         None => server(&args),
     }
 }
 
-fn server(args: &Args) -> Result<()> {
-    use aplomb_runtime::hardware::{can_configs, dynamixel_configs, open_can, open_dynamixel};
+fn server(args: &Args) -> Result<ExitCode> {
+    use aplomb_runtime::realtime::{stop_on_signals, LoopOptions, Stop};
+    use aplomb_runtime::{run_to_folder, BusOptions, Buses, SessionOptions};
     let Some(path) = &args.robot else { bail!("give a robot file, or --connect URL") };
-    if !(args.rate.is_finite() && args.rate > 0.0) {
-        bail!("--rate {}: expected a positive rate in Hz", args.rate);
-    }
     let robot = load_robot(path).map_err(anyhow::Error::new)?;
     let model = robot.compile().map_err(anyhow::Error::new)?;
     let (spec, plans) = aplomb_runtime::assemble(&robot, &model, ControlParams::default())?;
-    let ports = crate::ports::port_map(&robot, &args.buses.ports, "--port")?;
+    let loop_options = LoopOptions { rate: args.rate, duration: args.duration, ..LoopOptions::default() };
+    loop_options.check().map_err(anyhow::Error::msg)?;
+    let bus_options = BusOptions {
+        ports: crate::ports::port_map(&robot, &args.buses.ports, "--port")?,
+        baud: args.buses.baud,
+        can_bitrate: args.buses.can_bitrate,
+        reply_timeout: None,
+    };
+    let names = aplomb_runtime::names(&model, &spec, &plans);
     let mut controller = Controller::new(model.clone(), spec.clone())?;
     let options = ServerOptions {
         bind: args.bind,
@@ -86,45 +91,24 @@ fn server(args: &Args) -> Result<()> {
         watchdog: args.watchdog,
         ..ServerOptions::default()
     };
-    let (server, hook) = PoseServer::start(&model, &spec, options)?;
-    let loop_options = LoopOptions { rate: args.rate, duration: args.duration, ..LoopOptions::default() };
-    let (mut sim, mut dxl, mut can) = (Vec::new(), Vec::new(), Vec::new());
-    match args.backend {
-        Backend::Sim => {
-            sim = aplomb_teleop::sim::sim_buses(&robot, &model, &spec, &plans, args.rate).map_err(anyhow::Error::msg)?
-        }
-        Backend::Dynamixel => {
-            dxl = open_dynamixel(&plans, dynamixel_configs(&robot, &model, &plans, &ports, args.buses.baud)?)?
-        }
-        Backend::Can => {
-            can = open_can(&plans, can_configs(&robot, &model, &plans, &ports, args.buses.can_bitrate, args.rate)?)?
-        }
-    }
-    // the simulated backend measures its contacts (and their forces), as `aplomb run` gives them
-    let mut hook = aplomb_teleop::sim::WithSimContacts::new(hook, &sim);
-    let mut buses: Vec<&mut dyn Bus> = sim
-        .iter_mut()
-        .map(|b| b as &mut dyn Bus)
-        .chain(dxl.iter_mut().map(|b| b as &mut dyn Bus))
-        .chain(can.iter_mut().map(|b| b as &mut dyn Bus))
-        .collect();
-    let stop = Arc::new(AtomicBool::new(false));
-    stop_on_signals(stop.clone())?;
-    std::fs::create_dir_all(&args.report).with_context(|| format!("creating {}", args.report.display()))?;
-    let telemetry = args.report.join("telemetry.jsonl");
+    let stop = Stop::new();
+    stop_on_signals(&stop)?;
+    let mut buses = Buses::open(&robot, &model, &spec, &plans, args.backend.into(), &bus_options, args.rate)?;
+    let (server, mut hook) = PoseServer::start(&model, &spec, options)?;
+    let mut session = SessionOptions::new(&args.report);
+    session.plots = aplomb_report::PlotOptions {
+        engage_margin: aplomb_control::GuardParams::default().engage_margin,
+        limits: model.joint_limits.clone(),
+    };
     eprintln!(
-        "pose server on ws://{0} and tcp://{0}, {1} at {2} Hz, poses in {3}; Ctrl-C or SIGTERM stops safely",
+        "pose server on ws://{0} and tcp://{0}, {1} at {2} Hz, poses in {3}; Ctrl-C, SIGTERM or SIGHUP stops safely",
         server.local_addr(),
         robot.spec.name,
         args.rate,
         args.poses.display()
     );
-    let stats = run_realtime(&mut controller, &mut buses, None, &stop, &loop_options, &telemetry, &mut hook)?;
+    let summary = run_to_folder(&mut controller, &mut buses, &names, None, &stop, &loop_options, &session, &mut hook)?;
     let [p50, p99, max] = aplomb_teleop::server::percentiles(&server.latencies());
-    let latency = json!({"commands": server.latencies().len(), "p50": p50, "p99": p99, "max": max});
-    let summary = json!({"loop": stats, "received_to_servo_write": latency});
-    std::fs::write(args.report.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
-    println!("{stats}");
     println!(
         "commands      {} applied; received → servo write p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs",
         server.latencies().len(),
@@ -132,7 +116,7 @@ fn server(args: &Args) -> Result<()> {
         p99 * 1e6,
         max * 1e6
     );
-    Ok(())
+    crate::jobs::report_session(&summary, &buses.board_figures(), &args.report)
 }
 
 /// A short form (`lock l_hand`, `nudge l_hand 0 0 0.01`, `set l_hand 0.1 0.2 0.3`, `posture

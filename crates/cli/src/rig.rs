@@ -2,6 +2,7 @@
 
 use std::io::BufRead as _;
 use std::path::PathBuf;
+use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use crate::ports::port_map;
@@ -11,7 +12,7 @@ use aplomb_model::Model;
 use aplomb_rig::calibrate::{capture_range, capture_reference, results, CalibrateOptions};
 use aplomb_rig::follow::{follow_sim, ready_posture, FollowOptions, LeaderHook, Retarget, SimFollower};
 use aplomb_rig::record::{capture, save_to_pose_set, Captured};
-use aplomb_rig::rig::{open_dynamixel, open_sim};
+use aplomb_rig::rig::{open_hardware, open_sim};
 use aplomb_rig::{write_calibration, Angles, AnyBus, CalibrationPlan, Rig};
 
 /// Where a rig's servos are.
@@ -41,7 +42,12 @@ fn open_rig(robot: &Robot, model: &Model, ports: &RigPorts, flag: &str, angles: 
     Ok(match ports.backend {
         RigBackend::Sim => open_sim(robot, model, &vec![0.0; model.nq])?,
         RigBackend::Dynamixel => {
-            open_dynamixel(robot, model, &port_map(robot, &ports.ports, flag)?, ports.baud, angles)?
+            let options = aplomb_runtime::BusOptions {
+                ports: port_map(robot, &ports.ports, flag)?,
+                baud: ports.baud,
+                ..Default::default()
+            };
+            open_hardware(robot, model, aplomb_runtime::Backend::Dynamixel, &options, angles)?
         }
     })
 }
@@ -86,16 +92,16 @@ pub struct CalibrateArgs {
     #[arg(long = "reference")]
     reference: Vec<String>,
     /// Read the reference posture after this many seconds instead of on Enter.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::numbers::seconds_or_off)]
     wait: Option<f64>,
     /// Seconds for moving every joint through its range by hand (0: offsets only, limits kept).
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = 20.0, value_parser = crate::numbers::seconds_or_off)]
     range: f64,
     /// Margin inside the observed range, rad (the limits keep clear of where the hand stopped).
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, default_value_t = 0.05, value_parser = crate::numbers::small_angle)]
     margin: f64,
     /// A joint moved through less than this, rad, keeps its limits.
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(long, default_value_t = 0.2, value_parser = crate::numbers::small_angle)]
     min_travel: f64,
     /// Write the file without asking.
     #[arg(long)]
@@ -193,7 +199,7 @@ pub struct RecordArgs {
     #[arg(long, default_value = "pose")]
     name: String,
     /// Capture a pose every this many seconds instead of on Enter.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::numbers::seconds)]
     every: Option<f64>,
     /// Number of poses to capture (default with --every: 5; interactively: until `q`).
     #[arg(long)]
@@ -201,9 +207,9 @@ pub struct RecordArgs {
     /// Also save the poses as a sequence of this name, timed as they were captured.
     #[arg(long)]
     sequence: Option<String>,
-    /// Reads per pose (the median is kept).
-    #[arg(long, default_value_t = 5)]
-    samples: usize,
+    /// Reads per pose (the median is kept), 1–1000.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u16).range(1..=1000))]
+    samples: u16,
 }
 
 /// Runs `aplomb record`.
@@ -236,7 +242,7 @@ pub fn record(args: RecordArgs) -> Result<()> {
                 }
             }
         }
-        let c = capture(&mut rig, &model, &name, start.elapsed().as_secs_f64(), args.samples)?;
+        let c = capture(&mut rig, &model, &name, start.elapsed().as_secs_f64(), args.samples.into())?;
         for (joint, read) in &c.clamped {
             eprintln!("  {joint}: {read:.4} rad is outside its limits; recorded on the limit");
         }
@@ -287,13 +293,13 @@ pub struct FollowArgs {
     #[arg(long, default_value = "tool")]
     effector: String,
     /// Follower length per leader length (default: the ratio of the arms' chain lengths).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::numbers::positive)]
     scale: Option<f64>,
-    /// Loop rate, Hz.
-    #[arg(long, default_value_t = 200.0)]
+    /// Loop rate, Hz (1–2000).
+    #[arg(long, default_value_t = 200.0, value_parser = crate::numbers::rate)]
     rate: f64,
-    /// Seconds to run (simulated follower: default 12; hardware: until Ctrl-C).
-    #[arg(long)]
+    /// Seconds to run (simulated follower: default 16; hardware: until Ctrl-C).
+    #[arg(long, value_parser = crate::numbers::seconds)]
     duration: Option<f64>,
     /// Folder for summary.json (and the follower's telemetry on hardware).
     #[arg(long, default_value = "reports/follow")]
@@ -323,7 +329,7 @@ fn demo_hand(model: &Model) -> impl FnMut(f64, &mut Rig<AnyBus>) -> bool {
 }
 
 /// Runs `aplomb follow`.
-pub fn follow(args: FollowArgs) -> Result<()> {
+pub fn follow(args: FollowArgs) -> Result<ExitCode> {
     let leader_robot = load_robot(&args.leader)?;
     let leader_model = leader_robot.compile()?;
     let follower_robot = load_robot(&args.follower)?;
@@ -366,11 +372,16 @@ pub fn follow(args: FollowArgs) -> Result<()> {
                 }
             }
         }
-        RigBackend::Dynamixel => follow_hardware(&args, &follower_robot, &follower_model, &mut leader, retarget)?,
+        RigBackend::Dynamixel => {
+            // the session writes the report folder and its summary itself
+            let (summary, code) = follow_hardware(&args, &follower_robot, &follower_model, &mut leader, retarget)?;
+            print!("{}", summary.table());
+            return Ok(code);
+        }
     };
     std::fs::write(args.report.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
     print!("{}", summary.table());
-    Ok(())
+    Ok(ExitCode::SUCCESS)
 }
 
 fn follow_hardware(
@@ -379,12 +390,10 @@ fn follow_hardware(
     model: &Model,
     leader: &mut Rig<AnyBus>,
     retarget: Retarget,
-) -> Result<aplomb_rig::follow::FollowSummary> {
-    use aplomb_control::{Bus, Controller};
-    use aplomb_runtime::hardware::{dynamixel_configs, open_dynamixel};
-    use aplomb_runtime::realtime::{run_realtime, stop_on_signals, LoopOptions};
-    use std::sync::atomic::AtomicBool;
-    use std::sync::Arc;
+) -> Result<(aplomb_rig::follow::FollowSummary, ExitCode)> {
+    use aplomb_control::Controller;
+    use aplomb_runtime::realtime::{stop_on_signals, LoopOptions, Stop};
+    use aplomb_runtime::{run_to_folder, Backend, BusOptions, Buses, SessionOptions};
 
     let (spec, plans) = aplomb_runtime::assemble(robot, model, Default::default())?;
     let effector = spec
@@ -392,30 +401,26 @@ fn follow_hardware(
         .iter()
         .position(|e| e.name == args.effector)
         .with_context(|| format!("{}: no effector `{}`", model.name, args.effector))?;
-    let ports = port_map(robot, &args.ports, "--port")?;
-    let mut controller = Controller::new(model.clone(), spec)?;
-    controller.set_posture(&ready_posture(model));
-    let mut dxl = open_dynamixel(&plans, dynamixel_configs(robot, model, &plans, &ports, args.baud)?)?;
-    let mut buses: Vec<&mut dyn Bus> = dxl.iter_mut().map(|b| b as &mut dyn Bus).collect();
-    let stop = Arc::new(AtomicBool::new(false));
-    stop_on_signals(stop.clone())?;
     let options = LoopOptions { rate: args.rate, duration: args.duration, ..LoopOptions::default() };
+    options.check().map_err(anyhow::Error::msg)?;
+    let bus_options =
+        BusOptions { ports: port_map(robot, &args.ports, "--port")?, baud: args.baud, ..Default::default() };
+    let names = aplomb_runtime::names(model, &spec, &plans);
+    let mut controller = Controller::new(model.clone(), spec.clone())?;
+    controller.set_posture(&ready_posture(model));
+    let stop = Stop::new();
+    stop_on_signals(&stop)?;
+    let mut buses = Buses::open(robot, model, &spec, &plans, Backend::Dynamixel, &bus_options, args.rate)?;
     let ticks = (args.duration.unwrap_or(3600.0) * args.rate) as usize + 1;
-    let mut hook = LeaderHook::new(leader, retarget, effector, ticks);
-    eprintln!("following at {} Hz; Ctrl-C or SIGTERM stops safely", args.rate);
-    let stats = run_realtime(
-        &mut controller,
-        &mut buses,
-        None,
-        &stop,
-        &options,
-        &args.report.join("telemetry.jsonl"),
-        &mut hook,
-    )?;
-    println!("{stats}");
+    let mut hook = LeaderHook::new(leader, retarget, effector, ticks.min(1 << 22));
+    eprintln!("following at {} Hz; Ctrl-C, SIGTERM or SIGHUP stops safely", args.rate);
+    let session = SessionOptions::new(&args.report);
+    let summary = run_to_folder(&mut controller, &mut buses, &names, None, &stop, &options, &session, &mut hook)?;
     if hook.failed_reads > 0 {
         let last = hook.last_fault.map(|f| hook.leader.describe(f).to_string()).unwrap_or_default();
         eprintln!("{} leader reads failed; the last: {last}", hook.failed_reads);
     }
-    Ok(hook.summary())
+    let follow = hook.follow_summary();
+    let code = crate::jobs::report_session(&summary, &buses.board_figures(), &args.report)?;
+    Ok((follow, code))
 }

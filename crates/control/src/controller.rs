@@ -147,6 +147,8 @@ pub struct Controller {
     policy_reason: Option<HoldReason>,
     ticks: u64,
     torque_off_sent: bool,
+    /// Per bus: the error its torque-off returned, if it refused.
+    torque_off_failed: Vec<Option<ErrorKind>>,
     in_tick: bool,
     pending: Vec<Event>,
     pending_dropped: usize,
@@ -194,6 +196,7 @@ impl Controller {
             policy_reason: None,
             ticks: 0,
             torque_off_sent: false,
+            torque_off_failed: vec![None; spec.bus_sizes.len()],
             in_tick: false,
             pending: Vec::with_capacity(MAX_EVENTS),
             pending_dropped: 0,
@@ -343,6 +346,11 @@ impl Controller {
         }
     }
 
+    /// `true` once the controller has started from a complete reading (and commanded).
+    pub fn has_started(&self) -> bool {
+        self.started
+    }
+
     /// `true` once the torque-off step of the policy has run.
     pub fn is_torque_off(&self) -> bool {
         matches!(self.mode, Mode::TorqueOff(_))
@@ -355,7 +363,16 @@ impl Controller {
         let reason = self.policy_reason.unwrap_or(HoldReason::StopRequested);
         self.mode = Mode::TorqueOff(reason);
         self.torque_off_sent = true;
-        buses.iter_mut().enumerate().filter_map(|(b, bus)| bus.set_torque(false).err().map(|e| (b, e))).collect()
+        for (b, bus) in buses.iter_mut().enumerate() {
+            self.torque_off_failed[b] = bus.set_torque(false).err();
+        }
+        self.torque_off_failures().collect()
+    }
+
+    /// The buses that refused to switch torque off, the last time it was sent: (bus index,
+    /// error). Their servos may still hold torque.
+    pub fn torque_off_failures(&self) -> impl Iterator<Item = (usize, ErrorKind)> + '_ {
+        self.torque_off_failed.iter().enumerate().filter_map(|(b, e)| e.map(|e| (b, e)))
     }
 
     /// One control tick at time `now` (s, monotonic): sense (read every bus), start (from the
@@ -614,7 +631,8 @@ impl Controller {
         if torque_off {
             if !self.torque_off_sent {
                 for (b, bus) in buses.iter_mut().enumerate() {
-                    if let Err(kind) = bus.set_torque(false) {
+                    self.torque_off_failed[b] = bus.set_torque(false).err();
+                    if let Some(kind) = self.torque_off_failed[b] {
                         self.record.push_event(Event::BusError { bus: b, kind });
                     }
                 }
@@ -777,7 +795,9 @@ fn clamp_into(x: f64, lo: f64, hi: f64) -> f64 {
     }
 }
 
-fn smoothstep(x: f64) -> f64 {
+/// The smooth step `3x² − 2x³` of `x` clamped to [0, 1]: 0 at 0, 1 at 1, zero slope at both
+/// ends. Every ramp of aplomb (soft start, ramp to rest, scenario moves, pose sequences) uses it.
+pub fn smoothstep(x: f64) -> f64 {
     let x = x.clamp(0.0, 1.0);
     x * x * (3.0 - 2.0 * x)
 }

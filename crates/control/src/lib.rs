@@ -94,6 +94,6 @@ mod record;
 mod support;
 
 pub use bus::Bus;
-pub use controller::{ControlError, Controller, ControllerSpec, Effector, JointServo, Sole, Stance};
+pub use controller::{smoothstep, ControlError, Controller, ControllerSpec, Effector, JointServo, Sole, Stance};
 pub use params::{ControlParams, FaultPolicy, GuardParams, SafetyParams};
 pub use record::{Event, HoldReason, Mode, TickRecord, MAX_EVENTS};

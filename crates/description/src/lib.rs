@@ -18,6 +18,9 @@
 //! - [`to_mjcf`] / [`write_mjcf`] with [`MjcfOptions`] — MJCF export for MuJoCo (fixed or
 //!   floating base, foot contact boxes from the soles, a position actuator per servo).
 //! - [`DescriptionError`] — file, line and column, field path, message.
+//! - [`poses`] — pose sets: named joint-space poses and timed sequences of them in a YAML
+//!   file, validated against a model (what `aplomb pose` saves and plays and `aplomb record`
+//!   writes).
 //!
 //! # Example
 //! ```
@@ -110,6 +113,7 @@ mod export;
 pub mod format;
 mod locate;
 mod mjcf;
+pub mod poses;
 mod robot;
 mod rotation;
 mod urdf;

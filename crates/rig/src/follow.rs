@@ -13,7 +13,6 @@
 //!   orientation is not retargeted.
 //! - Both bases are taken as fixed in the world (arms); a humanoid leader is not re-rooted.
 
-use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use aplomb_control::{Bus, Controller, TickRecord};
@@ -164,17 +163,7 @@ impl FollowSummary {
     }
 }
 
-/// Median, 99th percentile and maximum of the finite `samples` (NaN when there is none; a
-/// tick without a target has a NaN error).
-pub fn percentiles(samples: &[f64]) -> [f64; 3] {
-    let mut s: Vec<f64> = samples.iter().copied().filter(|x| x.is_finite()).collect();
-    if s.is_empty() {
-        return [f64::NAN; 3];
-    }
-    s.sort_by(f64::total_cmp);
-    let at = |p: f64| s[((p * (s.len() - 1) as f64).round() as usize).min(s.len() - 1)];
-    [at(0.5), at(0.99), s[s.len() - 1]]
-}
+pub use aplomb_runtime::stats::percentiles;
 
 /// Figures collected tick by tick, preallocated.
 #[derive(Clone, Debug)]
@@ -370,7 +359,7 @@ impl<'a, B: Bus> LeaderHook<'a, B> {
     }
 
     /// The figures of the ticks seen: the rate is over the hook's ticks, by the wall clock.
-    pub fn summary(&self) -> FollowSummary {
+    pub fn follow_summary(&self) -> FollowSummary {
         let n = self.figures.latency.len();
         let span = self.span() * n as f64 / (n.max(2) - 1) as f64;
         self.figures.summary(span, span, &self.retarget, f64::NAN)
@@ -378,7 +367,7 @@ impl<'a, B: Bus> LeaderHook<'a, B> {
 }
 
 impl<B: Bus> LoopHook for LeaderHook<'_, B> {
-    fn before_tick(&mut self, controller: &mut Controller, _now: f64, _stop: &AtomicBool) {
+    fn before_tick(&mut self, controller: &mut Controller, _now: f64, _stop: &aplomb_runtime::realtime::Stop) {
         let now = Instant::now();
         self.started = Some(now);
         self.first.get_or_insert(now);
@@ -393,6 +382,12 @@ impl<B: Bus> LoopHook for LeaderHook<'_, B> {
                 self.last_fault = Some(fault);
             }
         }
+    }
+
+    fn summary(&self) -> Option<serde_json::Value> {
+        let mut figures = serde_json::json!({ "follow": self.follow_summary() });
+        figures["follow"]["leader_reads_failed"] = self.failed_reads.into();
+        Some(figures)
     }
 
     fn after_tick(&mut self, record: &TickRecord) {

@@ -11,20 +11,21 @@
 //! inverse kinematics, so arms of different sizes and joint layouts follow each other.
 //!
 //! What it is not: a controller (`aplomb-control` drives the follower), a backend (it opens
-//! the `aplomb-hal-*` buses through `aplomb-runtime`), a YAML pose set (the editor only sets
-//! servo fields and joint limits in files of the `configs/` style), or a pose store (poses
-//! go to the pose set of `aplomb-teleop`).
+//! the buses through `aplomb-runtime`, as `Box<dyn Bus>`), a YAML pose set (the editor only
+//! sets servo fields and joint limits in files of the `configs/` style), or a pose store
+//! (poses go to a pose set of `aplomb_description::poses`).
 //!
 //! # Tour
-//! - [`rig`] — [`Rig`]: buses read as one posture; [`rig::open_dynamixel`] and
-//!   [`rig::open_sim`] open them with torque off and check it is off.
+//! - [`rig`] — [`Rig`]: buses read as one posture; [`rig::open_hardware`] (any backend
+//!   `aplomb-runtime` opens) and [`rig::open_sim`] open them with torque off and check it is
+//!   off.
 //! - [`calibrate`] — zero offsets from a reference posture ([`CalibrationPlan`]), range capture
 //!   ([`RangeCapture`]), limits with a margin, [`write_calibration`] with a `.bak` copy.
 //! - [`follow`] — leader–follower retargeting: [`follow::Retarget`] (leader forward
 //!   kinematics, scaled by the arm-length ratio), [`follow::follow_sim`] on a simulated
 //!   follower, [`follow::LeaderHook`] for the real-time loop; latency and tracking figures.
-//! - [`record`] — by-hand recording: median poses clamped into the limits, saved to the pose
-//!   pose set of `aplomb-teleop`, optionally as a timed sequence.
+//! - [`record`] — by-hand recording: median poses clamped into the limits, saved to a pose set
+//!   (`aplomb_description::poses`), optionally as a timed sequence.
 //! - [`edit`] — the comment-preserving editor of `servos:` fields and joint `limits`.
 //!
 //! # Example

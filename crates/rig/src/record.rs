@@ -9,8 +9,8 @@ use std::path::Path;
 use std::time::Duration;
 
 use aplomb_control::Bus;
+use aplomb_description::poses::{Pose, PoseSet, SequenceStep};
 use aplomb_model::Model;
-use aplomb_teleop::poses::{Pose, PoseSet, SequenceStep};
 
 use crate::rig::Rig;
 use crate::RigError;
@@ -79,7 +79,7 @@ pub fn save_to_pose_set(
     sequence: Option<&str>,
     first_step: f64,
 ) -> Result<PoseSet, RigError> {
-    let pose_set_error = |e: aplomb_teleop::poses::PoseSetError| RigError::Poses(e.to_string());
+    let pose_set_error = |e: aplomb_description::poses::PoseSetError| RigError::Poses(e.to_string());
     let mut pose_set = PoseSet::load(path).map_err(pose_set_error)?;
     for c in captured {
         pose_set.insert_pose(c.name.clone(), c.pose.clone());

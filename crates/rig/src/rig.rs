@@ -1,51 +1,49 @@
 //! [`Rig`]: the servo buses of a robot file read as joint angles, torque off.
 
-use std::collections::BTreeMap;
 use std::time::Duration;
 
 use aplomb_control::Bus;
 use aplomb_description::Robot;
 use aplomb_hal::{ErrorKind, ServoCommand, ServoId, ServoReading};
-use aplomb_hal_dynamixel::DynamixelBus;
 use aplomb_hal_sim::SimBus;
 use aplomb_model::Model;
-use aplomb_runtime::{assemble, hardware, BusPlan};
+use aplomb_runtime::{assemble, Backend, BusOptions, BusPlan, Buses};
 
 use crate::RigError;
 
 /// Any bus a rig is read from: a simulated bus or a Dynamixel bus.
-// The variants differ in size; a rig has a handful of buses, built once.
-#[allow(clippy::large_enum_variant)]
+/// A bus of a rig: simulated servos (moved by hand with [`Rig::place`]) or a real bus of any
+/// backend, opened by `aplomb-runtime`.
 pub enum AnyBus {
-    /// The in-process simulated servos.
-    Sim(SimBus),
-    /// A Dynamixel Protocol 2.0 bus on a serial port.
-    Dynamixel(DynamixelBus),
+    /// Simulated servos.
+    Sim(Box<SimBus>),
+    /// A hardware bus (Dynamixel, CAN, …).
+    Hardware(Box<dyn Bus>),
 }
 
 impl Bus for AnyBus {
     fn servo_ids(&self) -> &[ServoId] {
         match self {
-            AnyBus::Sim(b) => Bus::servo_ids(b),
-            AnyBus::Dynamixel(b) => Bus::servo_ids(b),
+            AnyBus::Sim(b) => Bus::servo_ids(b.as_ref()),
+            AnyBus::Hardware(b) => b.servo_ids(),
         }
     }
     fn read_states(&mut self, out: &mut [ServoReading]) -> Result<(), ErrorKind> {
         match self {
-            AnyBus::Sim(b) => Bus::read_states(b, out),
-            AnyBus::Dynamixel(b) => Bus::read_states(b, out),
+            AnyBus::Sim(b) => Bus::read_states(b.as_mut(), out),
+            AnyBus::Hardware(b) => b.read_states(out),
         }
     }
     fn write_targets(&mut self, targets: &[ServoCommand]) -> Result<(), ErrorKind> {
         match self {
-            AnyBus::Sim(b) => Bus::write_targets(b, targets),
-            AnyBus::Dynamixel(b) => Bus::write_targets(b, targets),
+            AnyBus::Sim(b) => Bus::write_targets(b.as_mut(), targets),
+            AnyBus::Hardware(b) => b.write_targets(targets),
         }
     }
     fn set_torque(&mut self, enable: bool) -> Result<(), ErrorKind> {
         match self {
-            AnyBus::Sim(b) => Bus::set_torque(b, enable),
-            AnyBus::Dynamixel(b) => Bus::set_torque(b, enable),
+            AnyBus::Sim(b) => Bus::set_torque(b.as_mut(), enable),
+            AnyBus::Hardware(b) => b.set_torque(enable),
         }
     }
 }
@@ -180,27 +178,24 @@ pub fn neutral(robot: &Robot) -> Robot {
     robot
 }
 
-/// The Dynamixel buses of `robot` on `ports` (bus name → serial port) at `baud`, torque off,
-/// reading `angles`. Opening pings every servo and checks its model.
-pub fn open_dynamixel(
+/// The hardware buses of `robot` on `backend` (`options.ports`: bus name → port), torque
+/// off, reading `angles`. Opening pings every servo and checks its model.
+pub fn open_hardware(
     robot: &Robot,
     model: &Model,
-    ports: &BTreeMap<String, String>,
-    baud: u32,
+    backend: Backend,
+    options: &BusOptions,
     angles: Angles,
 ) -> Result<Rig<AnyBus>, RigError> {
-    let (_, plans) = assemble(robot, model, Default::default())?;
+    let (spec, plans) = assemble(robot, model, Default::default())?;
     let source = match angles {
         Angles::Joint => robot.clone(),
         Angles::Servo => neutral(robot),
     };
-    let mut configs = hardware::dynamixel_configs(&source, model, &plans, ports, baud)?;
-    for config in &mut configs {
-        // not a fast loop: a loaded machine or a slow adapter must not fail the calibration
-        config.reply_timeout = Duration::from_millis(20);
-    }
-    let buses = hardware::open_dynamixel(&plans, configs)?;
-    let mut rig = Rig::new(model, plans, buses.into_iter().map(AnyBus::Dynamixel).collect());
+    // not a fast loop: a loaded machine or a slow adapter must not fail the calibration
+    let options = BusOptions { reply_timeout: Some(Duration::from_millis(20)), ..options.clone() };
+    let buses = Buses::open(&source, model, &spec, &plans, backend, &options, 100.0)?;
+    let mut rig = Rig::new(model, plans, buses.into_boxed().into_iter().map(AnyBus::Hardware).collect());
     rig.torque_off()?;
     Ok(rig)
 }
@@ -216,7 +211,7 @@ pub fn open_sim(robot: &Robot, model: &Model, q0: &[f64]) -> Result<Rig<AnyBus>,
         for (slot, &j) in plan.joints.iter().enumerate() {
             bus.place(slot, q0[j]);
         }
-        buses.push(AnyBus::Sim(bus));
+        buses.push(AnyBus::Sim(Box::new(bus)));
     }
     let mut rig = Rig::new(model, plans, buses);
     rig.torque_off()?;

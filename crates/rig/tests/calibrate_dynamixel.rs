@@ -14,8 +14,8 @@ use aplomb_description::Robot;
 use aplomb_hal_dynamixel::emulator::{Emulator, EmulatorConfig, Faults, PtyServer, PtyServerConfig};
 use aplomb_hal_dynamixel::table::{addr, Model, RAD_PER_PULSE};
 use aplomb_rig::calibrate::{capture_range, capture_reference, results, CalibrateOptions};
-use aplomb_rig::rig::open_dynamixel;
-use aplomb_rig::{write_calibration, Angles, AnyBus, CalibrationPlan};
+use aplomb_rig::rig::{neutral, open_hardware};
+use aplomb_rig::{write_calibration, Angles, AnyBus, CalibrationPlan, Rig};
 use aplomb_runtime::{assemble, hardware};
 
 /// Horn angles at the reference posture, pulses from the centre (2048), ids 1–6.
@@ -55,17 +55,21 @@ fn offsets_to_one_count_limits_with_margin_comments_kept() {
     let robot = Robot::from_yaml_file(&path).unwrap();
     let model = robot.compile().unwrap();
     let ports = BTreeMap::from([("leader".to_string(), server.path().to_string())]);
-    let mut rig = open_dynamixel(&robot, &model, &ports, 1_000_000, Angles::Servo).unwrap();
+    // two servos already carry a Homing Offset (set by another tool, before the calibration)
+    {
+        let (_, plans) = assemble(&robot, &model, Default::default()).unwrap();
+        let configs = hardware::dynamixel_configs(&neutral(&robot), &model, &plans, &ports, 1_000_000).unwrap();
+        let mut bus = aplomb_hal_dynamixel::DynamixelBus::open(configs.into_iter().next().unwrap()).unwrap();
+        for (k, &offset) in HOMING.iter().enumerate() {
+            if offset != 0 {
+                bus.link_mut().write(k as u8 + 1, addr::HOMING_OFFSET, &offset.to_le_bytes()).unwrap();
+            }
+        }
+    }
+    let mut rig = open_rig(&robot, &model, &ports, Angles::Servo);
     for id in 1..=6u8 {
         let torque = server.emulator().lock().unwrap().peek(id, 64, 1).unwrap()[0];
         assert_eq!(torque, 0, "servo {id}: torque must stay off");
-    }
-
-    for (k, &offset) in HOMING.iter().enumerate() {
-        if offset != 0 {
-            let AnyBus::Dynamixel(bus) = &mut rig.buses_mut()[0] else { unreachable!() };
-            bus.link_mut().write(k as u8 + 1, addr::HOMING_OFFSET, &offset.to_le_bytes()).unwrap();
-        }
     }
 
     // reference posture: the servo angles are the horn angles (plus the homing offsets)
@@ -158,11 +162,21 @@ fn offsets_to_one_count_limits_with_margin_comments_kept() {
     // reference posture as zero (to one count)
     drop(rig);
     place(&server, &[0.0; 6]);
-    let mut rig = open_dynamixel(&robot, &model, &ports, 1_000_000, Angles::Joint).unwrap();
+    let mut rig = open_rig(&robot, &model, &ports, Angles::Joint);
     let mut q = [1.0; 6];
     rig.read(&mut q).unwrap();
     for (k, x) in q.iter().enumerate() {
         assert!(x.abs() <= RAD_PER_PULSE + 1e-12, "joint {k}: {x} rad at the reference posture");
     }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn open_rig(
+    robot: &Robot,
+    model: &aplomb_model::Model,
+    ports: &BTreeMap<String, String>,
+    angles: Angles,
+) -> Rig<AnyBus> {
+    let options = aplomb_runtime::BusOptions { ports: ports.clone(), ..Default::default() };
+    open_hardware(robot, model, aplomb_runtime::Backend::Dynamixel, &options, angles).unwrap()
 }

@@ -5,17 +5,16 @@
 //! 2 mm of the leader's effector, and so does the tracking error the hook recorded.
 
 use std::collections::BTreeMap;
-use std::sync::atomic::AtomicBool;
 
-use aplomb_control::{Bus, Controller};
+use aplomb_control::Controller;
 use aplomb_description::Robot;
 use aplomb_hal_dynamixel::emulator::{Emulator, EmulatorConfig, PtyServer, PtyServerConfig};
 use aplomb_hal_dynamixel::table::Model;
 use aplomb_model::{forward_kinematics, Data};
 use aplomb_rig::follow::{ready_posture, LeaderHook, Retarget};
 use aplomb_rig::rig::open_sim;
-use aplomb_runtime::hardware::{dynamixel_configs, open_dynamixel};
-use aplomb_runtime::realtime::{run_realtime, LoopOptions};
+use aplomb_runtime::realtime::{LoopOptions, Stop};
+use aplomb_runtime::{run_to_folder, Backend, BusOptions, Buses, SessionOptions};
 
 #[test]
 fn a_leader_drives_a_dynamixel_follower_through_the_loop_hook() {
@@ -35,21 +34,26 @@ fn a_leader_drives_a_dynamixel_follower_through_the_loop_hook() {
     let (spec, plans) = aplomb_runtime::assemble(&robot, &model, params).unwrap();
     let effector = spec.effectors.iter().position(|e| e.name == "tool").unwrap();
     let ports = BTreeMap::from([("leader".to_string(), server.path().to_string())]);
-    let mut configs = dynamixel_configs(&robot, &model, &plans, &ports, 1_000_000).unwrap();
-    configs[0].reply_timeout = std::time::Duration::from_millis(20);
-    let mut dxl = open_dynamixel(&plans, configs).unwrap();
-    let mut buses: Vec<&mut dyn Bus> = dxl.iter_mut().map(|b| b as &mut dyn Bus).collect();
+    let bus_options =
+        BusOptions { ports, reply_timeout: Some(std::time::Duration::from_millis(20)), ..BusOptions::default() };
+    let mut buses = Buses::open(&robot, &model, &spec, &plans, Backend::Dynamixel, &bus_options, 100.0).unwrap();
+    let names = aplomb_runtime::names(&model, &spec, &plans);
     let mut controller = Controller::new(model.clone(), spec).unwrap();
     controller.set_posture(&ready_posture(&model));
 
     let options = LoopOptions { rate: 100.0, duration: Some(4.0), ..LoopOptions::default() };
-    let telemetry = std::env::temp_dir().join(format!("aplomb-rig-hook-{}.jsonl", std::process::id()));
+    let folder = std::env::temp_dir().join(format!("aplomb-rig-hook-{}", std::process::id()));
     let mut hook = LeaderHook::new(&mut leader, retarget, effector, 1000);
-    let stop = AtomicBool::new(false);
-    let stats = run_realtime(&mut controller, &mut buses, None, &stop, &options, &telemetry, &mut hook).unwrap();
-    let records: Vec<serde_json::Value> =
-        std::fs::read_to_string(&telemetry).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-    let _ = std::fs::remove_file(&telemetry);
+    let session = SessionOptions::new(&folder);
+    let stats = run_to_folder(&mut controller, &mut buses, &names, None, &Stop::new(), &options, &session, &mut hook)
+        .unwrap()
+        .stats;
+    let records: Vec<serde_json::Value> = std::fs::read_to_string(folder.join("telemetry.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let _ = std::fs::remove_dir_all(&folder);
     assert_eq!(hook.failed_reads, 0);
     assert!(hook.figures.latency.len() as u64 >= stats.ticks.min(1000) / 2, "{} latencies", hook.figures.latency.len());
     assert!(hook.figures.latency.iter().all(|l| l.is_finite() && *l > 0.0));

@@ -1,8 +1,6 @@
 //! Reading a rig, retargeting and the leader hook's work in a tick allocate nothing once
 //! built, also when a leader servo stops answering.
 
-use std::sync::atomic::AtomicBool;
-
 use aplomb_control::{Bus, Controller};
 use aplomb_description::Robot;
 use aplomb_hal_sim::CommFault;
@@ -29,7 +27,7 @@ fn read_retarget_and_the_leader_hook_allocate_nothing() {
     let mut leader = open_sim(&leader_robot, &leader_model, &[0.1, -0.4, 1.0, 0.3, 0.0, 0.2]).unwrap();
     let mut follower = SimFollower::new(&follower_robot, "tool").unwrap();
     let controller: &mut Controller = &mut follower.controller;
-    let stop = AtomicBool::new(false);
+    let stop = aplomb_runtime::realtime::Stop::new();
     let mut q = vec![0.0; leader_model.nq];
     let mut retarget_alone = retarget.clone();
     let mut hook = LeaderHook::new(&mut leader, retarget, 0, 1000);

@@ -2,10 +2,10 @@
 //! (torque off) are captured, saved to a pose set with a sequence, and read back; a pose
 //! beyond a joint limit is clamped onto it and reported.
 
+use aplomb_description::poses::PoseSet;
 use aplomb_description::Robot;
 use aplomb_rig::record::{capture, save_to_pose_set};
 use aplomb_rig::rig::open_sim;
-use aplomb_teleop::poses::PoseSet;
 
 #[test]
 fn poses_moved_by_hand_reach_the_pose_file() {

@@ -6,14 +6,13 @@
 //! support while the left hand's target circles; each bus steps its servos by one period on
 //! every write.
 
-use std::sync::atomic::AtomicBool;
-
 use aplomb_control::{Bus, ControlParams, Controller};
 use aplomb_description::load_robot;
 use aplomb_hal::{ServoBus, ServoCommand, ServoReading};
 use aplomb_hal_sim::{ServoParams, SimBus, SimParams};
-use aplomb_runtime::realtime::{run_realtime, LoopOptions};
-use aplomb_runtime::{assemble, Scenario};
+use aplomb_runtime::realtime::{run_realtime, LoopOptions, Stop};
+use aplomb_runtime::session::TelemetryFiles;
+use aplomb_runtime::{assemble, names, Scenario};
 
 /// A simulated bus that advances its servos by one period on every group write.
 struct SteppedBus {
@@ -45,6 +44,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let robot = load_robot(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/op3.yaml"))?;
     let model = robot.compile()?;
     let (spec, plans) = assemble(&robot, &model, ControlParams::default())?;
+    let names = names(&model, &spec, &plans);
     let mut buses: Vec<SteppedBus> = plans
         .iter()
         .map(|p| SteppedBus {
@@ -65,19 +65,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         &format!("name: timing\nduration: {seconds}\nrate: {rate}\nevents:\n{events}"),
         "timing",
     )?;
-    let stop = AtomicBool::new(false);
+    let stop = Stop::new();
     let options = LoopOptions { rate, duration: Some(seconds), ..LoopOptions::default() };
-    let telemetry = std::env::temp_dir().join("aplomb-realtime-sim.jsonl");
+    let folder = std::env::temp_dir().join(format!("aplomb-realtime-sim-{}", std::process::id()));
+    std::fs::create_dir_all(&folder)?;
+    let sink = TelemetryFiles::create(&folder, names.clone(), 2 << 30)?;
     let mut dyn_buses: Vec<&mut dyn Bus> = buses.iter_mut().map(|b| b as &mut dyn Bus).collect();
-    let stats = run_realtime(
+    let (stats, _) = run_realtime(
         &mut controller,
         &mut dyn_buses,
         Some(&scenario),
         &stop,
         &options,
-        &telemetry,
+        &names,
+        sink,
         &mut aplomb_runtime::realtime::NoHook,
     )?;
-    println!("{stats} ({})", telemetry.display());
+    println!("{stats} ({})", folder.display());
     Ok(())
 }

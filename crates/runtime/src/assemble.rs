@@ -147,3 +147,21 @@ pub fn assemble(
 pub fn effector_point(robot: &Robot, name: &str) -> Option<Vector3<f64>> {
     robot.effectors.iter().find(|e| e.name == name).map(|e| e.body_from_frame.translation.vector)
 }
+
+/// The names telemetry and reports use for a controller built by [`assemble`]: joints,
+/// effectors, stances, buses, and the bus and id of each joint's servo.
+pub fn names(model: &Model, spec: &ControllerSpec, plans: &[BusPlan]) -> aplomb_report::Names {
+    let mut servos = vec![(usize::MAX, 0); model.nq];
+    for (b, plan) in plans.iter().enumerate() {
+        for (&id, &j) in plan.ids.iter().zip(&plan.joints) {
+            servos[j] = (b, id);
+        }
+    }
+    aplomb_report::Names {
+        joints: model.joint_name.clone(),
+        effectors: spec.effectors.iter().map(|e| e.name.clone()).collect(),
+        stances: spec.stances.iter().map(|s| s.name.clone()).collect(),
+        buses: plans.iter().map(|p| p.name.clone()).collect(),
+        servos,
+    }
+}

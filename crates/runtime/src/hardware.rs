@@ -14,7 +14,6 @@ use aplomb_hal_dynamixel::{BoardReading, BusConfig, Calibration, DynamixelBus, S
 use aplomb_model::Model;
 
 use crate::assemble::BusPlan;
-use crate::realtime::LoopHook;
 
 /// Why the hardware cannot be opened. Nothing has been sent to a servo when this is returned
 /// from a check; an error while opening names the bus and the port.
@@ -67,6 +66,12 @@ pub enum HardwareError {
         /// All buses.
         known: String,
     },
+    /// An option out of range, or a combination that cannot work (named).
+    #[error("{0}")]
+    Option(String),
+    /// The simulated backend could not be built.
+    #[error("{0}")]
+    Sim(String),
     /// The bus could not be opened or set up.
     #[error("bus `{bus}` on {port}: {message}")]
     Open {
@@ -229,12 +234,12 @@ pub fn open_can(plans: &[BusPlan], configs: Vec<CanBusConfig>) -> Result<Vec<Can
         .collect()
 }
 
-/// The foot-sensor boards of a robot, attached to their Dynamixel buses: a [`LoopHook`] that
-/// hands the controller their latest contacts every tick, each in the frame of its sole's
+/// The foot-sensor boards of a robot, attached to their Dynamixel buses: they hand the loop
+/// their latest contacts every tick, each in the frame of its sole's
 /// foot (the controller places them at the measured foot pose).
 ///
 /// A board whose last read failed contributes nothing that tick; when no board has a valid
-/// reading the hook reports none and the controller falls back to the soles in support.
+/// reading they report none and the controller falls back to the soles in support.
 /// Failures are counted per board and reported by [`ContactBoards::figures`], never dropped.
 pub struct ContactBoards {
     boards: Vec<AttachedBoard>,
@@ -336,8 +341,10 @@ impl ContactBoards {
     }
 }
 
-impl LoopHook for ContactBoards {
-    fn contacts(&mut self, out: &mut ContactSet, _now: f64) -> bool {
+impl ContactBoards {
+    /// The boards' latest contacts into `out`, each in its sole's foot frame; `false` when no
+    /// board has a valid reading.
+    pub fn read_into(&mut self, out: &mut ContactSet) -> bool {
         let mut any = false;
         for board in &mut self.boards {
             let reading = board.reading.lock().unwrap_or_else(|e| e.into_inner());

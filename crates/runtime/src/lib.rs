@@ -40,16 +40,21 @@
 #![deny(missing_docs)]
 
 pub mod assemble;
+pub mod buses;
 pub mod hardware;
 pub mod realtime;
 pub mod regress;
 mod report;
 pub mod run;
 pub mod scenario;
+pub mod session;
 pub mod sim;
+pub mod stats;
 
-pub use assemble::{assemble, AssembleError, BusPlan};
-pub use report::{line_chart, summary_table, telemetry_csv, write_report};
+pub use assemble::{assemble, names, AssembleError, BusPlan};
+pub use buses::{Backend, BusOptions, Buses};
+pub use report::{summary_table, write_report};
 pub use run::{run_sim, Run, RunError, RunSummary};
-pub use scenario::{Scenario, ScenarioError};
+pub use scenario::{Player, Scenario, ScenarioError};
+pub use session::{run_to_folder, SessionError, SessionOptions, SessionSummary};
 pub use sim::SimRobot;

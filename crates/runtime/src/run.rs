@@ -6,10 +6,11 @@ use std::collections::BTreeMap;
 use aplomb_control::{Bus, ControlParams, Controller, ControllerSpec, Event, Mode, TickRecord};
 use aplomb_description::Robot;
 use aplomb_hal_sim::SimParams;
-use nalgebra::{Vector2, Vector3};
+use aplomb_report::Names;
+use nalgebra::Vector3;
 
-use crate::assemble::{assemble, AssembleError};
-use crate::scenario::Scenario;
+use crate::assemble::{assemble, names, AssembleError};
+use crate::scenario::{Player, Scenario};
 use crate::sim::SimRobot;
 
 /// Why a run cannot start.
@@ -66,7 +67,7 @@ pub struct RunSummary {
     pub guard_engaged: usize,
     /// Faults, errors and holds, as text, in order.
     pub faults: Vec<String>,
-    /// Ticks whose compute time exceeded the period.
+    /// Ticks whose compute time exceeded the period (reported, never asserted).
     pub overruns: usize,
     /// Compute time per tick, s: median, 99th percentile, maximum.
     pub tick_time: [f64; 3],
@@ -88,58 +89,10 @@ pub struct Run {
     pub summary: RunSummary,
     /// One record per tick, none missing.
     pub records: Vec<TickRecord>,
-    /// Joint names in record order.
-    pub joints: Vec<String>,
-    /// Effector names in record order.
-    pub effectors: Vec<String>,
+    /// What the records' indices stand for (joints, effectors, stances, buses, servos).
+    pub names: Names,
     /// Joint limits (nq).
     pub limits: Vec<[f64; 2]>,
-}
-
-/// Plays a scenario's events into a controller, tick by tick.
-#[derive(Debug)]
-pub struct Player {
-    started: Vec<bool>,
-    from: Vec<Vec<f64>>,
-    targets: Vec<Option<Vector3<f64>>>,
-    posture: Vec<f64>,
-    track: Option<Track>,
-}
-
-/// The reference track's state: motion column → model joint, the sample, the blend start.
-#[derive(Debug)]
-struct Track {
-    map: Vec<(usize, usize)>,
-    sample: Vec<f64>,
-    from: Vec<f64>,
-}
-
-impl Player {
-    /// A player for `scenario` driving a controller built from `spec`.
-    pub fn new(scenario: &Scenario, spec: &ControllerSpec) -> Self {
-        Self {
-            started: vec![false; scenario.events.len()],
-            from: vec![Vec::new(); scenario.events.len()],
-            targets: vec![None; spec.effectors.len()],
-            posture: spec.rest.clone(),
-            track: None,
-        }
-    }
-
-    /// Applies every event due at `now`; `sim`, when given, follows stance changes with its
-    /// contacts. Does nothing before the controller has its first states.
-    pub fn play(&mut self, scenario: &Scenario, controller: &mut Controller, sim: Option<&mut SimRobot>, now: f64) {
-        if controller.mode() == Mode::WaitingForStates {
-            return;
-        }
-        let spec = controller.spec().clone();
-        play(scenario, self, controller, sim, &spec, now);
-    }
-
-    /// The current effector targets (world frame, m).
-    pub fn targets(&self) -> &[Option<Vector3<f64>>] {
-        &self.targets
-    }
 }
 
 /// Runs `scenario` on the simulated backend with `robot`; `progress(fraction)` is called
@@ -151,6 +104,7 @@ pub fn run_sim(robot: &Robot, scenario: &Scenario, mut progress: impl FnMut(f64)
     let (spec, plans) = assemble(robot, &model, params)?;
     check_names(scenario, &spec, &model)?;
 
+    let plans_copy = plans.clone();
     let stance = &spec.stances[0];
     let q0: Vec<f64> = spec.rest.clone();
     let servo_params = |j: usize| crate::sim::servo_params(robot, &model, j);
@@ -158,12 +112,13 @@ pub fn run_sim(robot: &Robot, scenario: &Scenario, mut progress: impl FnMut(f64)
     let mut sim =
         SimRobot::new(model.clone(), plans, sim_params, servo_params, &q0, stance.root, stance_soles(&spec, 0))
             .map_err(|e| RunError::Sim(e.to_string()))?;
+    let names = names(&model, &spec, &plans_copy);
     let mut controller = Controller::new(model.clone(), spec.clone())?;
 
     let dt = 1.0 / scenario.rate;
     let nticks = (scenario.duration * scenario.rate).round() as usize;
-    let mut records = Vec::with_capacity(nticks);
-    let mut player = Player::new(scenario, &spec);
+    let mut records = Vec::with_capacity(nticks.min(crate::scenario::MAX_TICKS));
+    let mut player = Player::new(scenario, &controller);
     for k in 0..nticks {
         let now = k as f64 * dt;
         player.play(scenario, &mut controller, Some(&mut sim), now);
@@ -186,14 +141,8 @@ pub fn run_sim(robot: &Robot, scenario: &Scenario, mut progress: impl FnMut(f64)
             final_reach_error.insert(e.name.clone(), (at - t).norm());
         }
     }
-    let summary = summarise(scenario, &model.name, &records, final_reach_error, spec.balance, dt);
-    Ok(Run {
-        summary,
-        records,
-        joints: model.joint_name.clone(),
-        effectors: spec.effectors.iter().map(|e| e.name.clone()).collect(),
-        limits: model.joint_limits.clone(),
-    })
+    let summary = summarise(scenario, &model.name, &records, &names, final_reach_error, spec.balance, dt);
+    Ok(Run { summary, records, names, limits: model.joint_limits.clone() })
 }
 
 /// The soles of stance `k` as (body, vertices in the body frame), for the simulated contacts.
@@ -254,126 +203,11 @@ fn check_names(scenario: &Scenario, spec: &ControllerSpec, model: &aplomb_model:
     Ok(())
 }
 
-fn play(
-    scenario: &Scenario,
-    player: &mut Player,
-    controller: &mut Controller,
-    mut sim: Option<&mut SimRobot>,
-    spec: &ControllerSpec,
-    now: f64,
-) {
-    let Player { started, from: starts, targets, posture, track } = player;
-    if let Some(r) = &scenario.reference {
-        if let (Some(motion), true) = (&r.motion, now + 1e-12 >= r.at) {
-            let t = track.get_or_insert_with(|| {
-                let model = controller.model();
-                let map = (0..motion.joints.len())
-                    .filter(|&c| r.joints.as_ref().is_none_or(|js| js.contains(&motion.joints[c])))
-                    .filter_map(|c| model.joint(&motion.joints[c]).map(|j| (c, j)))
-                    .collect();
-                Track { map, sample: vec![0.0; motion.joints.len()], from: posture.clone() }
-            });
-            motion.sample_into(now - r.at + motion.time[0], &mut t.sample);
-            let s = if r.over > 0.0 { smoothstep((now - r.at) / r.over) } else { 1.0 };
-            for &(c, j) in &t.map {
-                posture[j] = t.from[j] + s * (t.sample[c] - t.from[j]);
-            }
-            controller.set_posture(posture);
-        }
-    }
-    for (k, e) in scenario.events.iter().enumerate() {
-        if now + 1e-12 < e.at {
-            continue;
-        }
-        let s = if e.over > 0.0 { smoothstep((now - e.at) / e.over) } else { 1.0 };
-        let first = !started[k];
-        started[k] = true;
-        if let Some(name) = &e.effector {
-            let i = spec.effectors.iter().position(|x| &x.name == name).unwrap_or(0);
-            if first {
-                let effector = &spec.effectors[i];
-                let here =
-                    targets[i].unwrap_or_else(|| controller.data().point_in_world(effector.body, &effector.point));
-                starts[k] = here.iter().copied().collect();
-            }
-            let from = Vector3::from_column_slice(&starts[k]);
-            targets[i] = if e.release {
-                None
-            } else {
-                let goal = match (e.offset, e.target) {
-                    (Some(o), _) => from + Vector3::from(o),
-                    (_, Some(t)) => Vector3::from(t),
-                    _ => from,
-                };
-                Some(from + s * (goal - from))
-            };
-            controller.set_effector_target(i, targets[i]);
-        }
-        if let Some(goal) = &e.com {
-            if first {
-                let com = controller.data().com;
-                starts[k] = vec![com.x, com.y];
-            }
-            let from = Vector2::new(starts[k][0], starts[k][1]);
-            let to = if let Some(sole) = &goal.sole {
-                let stance = spec.stances.iter().position(|st| &st.name == sole).unwrap_or(0);
-                sole_centre(controller, spec, stance).unwrap_or(from)
-            } else if let Some(o) = goal.offset {
-                from + Vector2::from(o)
-            } else {
-                goal.target.map(Vector2::from).unwrap_or(from)
-            };
-            controller.set_com_target(Some(from + s * (to - from)));
-        }
-        if let Some(name) = &e.stance {
-            if first {
-                let index = spec.stances.iter().position(|st| &st.name == name).unwrap_or(0);
-                controller.set_stance(index);
-                if let Some(sim) = sim.as_deref_mut() {
-                    sim.set_soles(stance_soles(spec, index));
-                }
-            }
-        }
-        if let Some(keys) = &e.posture {
-            if first {
-                starts[k] = posture.to_vec();
-            }
-            for (name, &value) in keys {
-                if let Some(j) = controller.model().joint(name) {
-                    posture[j] = starts[k][j] + s * (value - starts[k][j]);
-                }
-            }
-            controller.set_posture(posture);
-        }
-    }
-}
-
-/// Area centroid of the first sole of `stance` at the measured pose (x, y).
-fn sole_centre(controller: &Controller, spec: &ControllerSpec, stance: usize) -> Option<Vector2<f64>> {
-    let sole = &spec.soles[*spec.stances[stance].soles.first()?];
-    let data = controller.data();
-    let pts: Vec<Vector3<f64>> = sole.vertices.iter().map(|v| data.point_in_world(sole.body, v)).collect();
-    let n = pts.len();
-    let (mut a, mut cx, mut cy) = (0.0, 0.0, 0.0);
-    for i in 0..n {
-        let (p, q) = (pts[i], pts[(i + 1) % n]);
-        let w = p.x * q.y - q.x * p.y;
-        a += w;
-        cx += (p.x + q.x) * w;
-        cy += (p.y + q.y) * w;
-    }
-    (a.abs() > 1e-12).then(|| Vector2::new(cx / (3.0 * a), cy / (3.0 * a)))
-}
-
-fn smoothstep(x: f64) -> f64 {
-    let x = x.clamp(0.0, 1.0);
-    x * x * (3.0 - 2.0 * x)
-}
-
 fn summarise(
     scenario: &Scenario,
     robot: &str,
     records: &[TickRecord],
+    names: &Names,
     final_reach_error: BTreeMap<String, f64>,
     balance: bool,
     dt: f64,
@@ -387,16 +221,14 @@ fn summarise(
             match e {
                 Event::GuardEngaged { .. } => guard_engaged += 1,
                 Event::GuardReleased { .. } | Event::ModeChanged { .. } | Event::StanceChanged { .. } => {}
-                other => faults.push(format!("t={:.3} s: {other:?}", r.time)),
+                other => faults.push(format!("t={:.3} s: {}", r.time, aplomb_report::describe(names, other))),
             }
         }
         if r.events_dropped > 0 {
             faults.push(format!("t={:.3} s: {} more events", r.time, r.events_dropped));
         }
     }
-    let mut times: Vec<f64> = records.iter().map(|r| r.compute_time).collect();
-    times.sort_by(f64::total_cmp);
-    let pick = |p: f64| times.get(((times.len() as f64 - 1.0) * p).round() as usize).copied().unwrap_or(0.0);
+    let times: Vec<f64> = records.iter().map(|r| r.compute_time).collect();
     let overruns = times.iter().filter(|&&t| t > dt).count();
     let mut failures = Vec::new();
     let a = &scenario.assertions;
@@ -417,11 +249,6 @@ fn summarise(
     if a.no_fault && !faults.is_empty() {
         failures.push(format!("{} faults (first: {})", faults.len(), faults[0]));
     }
-    if let Some(limit) = a.max_overruns {
-        if overruns > limit {
-            failures.push(format!("{overruns} tick overruns > {limit}"));
-        }
-    }
     RunSummary {
         scenario: scenario.name.clone(),
         robot: robot.to_owned(),
@@ -432,7 +259,7 @@ fn summarise(
         guard_engaged,
         faults,
         overruns,
-        tick_time: [pick(0.5), pick(0.99), pick(1.0)],
+        tick_time: crate::stats::percentiles(&times),
         failures,
     }
 }
@@ -466,8 +293,8 @@ mod tests {
         std::fs::write(&file, text).unwrap();
         let scenario = Scenario::from_yaml_str(text, &file.display().to_string()).unwrap();
         let run = run_sim(&op3(), &scenario, |_| {}).unwrap();
-        let j = run.joints.iter().position(|n| n == "l_sho_pitch").unwrap();
-        let other = run.joints.iter().position(|n| n == "r_sho_pitch").unwrap();
+        let j = run.names.joints.iter().position(|n| n == "l_sho_pitch").unwrap();
+        let other = run.names.joints.iter().position(|n| n == "r_sho_pitch").unwrap();
         let motion = scenario.reference.as_ref().unwrap().motion.as_ref().unwrap();
         let mut worst: f64 = 0.0;
         let mut sample = [0.0; 2];
@@ -523,7 +350,7 @@ mod corrected_walk {
         let run = run_sim(&robot, &scenario, |_| {}).unwrap();
         assert!(run.summary.passed(), "{:?}", run.summary.failures);
         // the knees' posture reference follows the track: it moves by the motion's range
-        let j = run.joints.iter().position(|n| n == "l_knee").unwrap();
+        let j = run.names.joints.iter().position(|n| n == "l_knee").unwrap();
         let motion = scenario.reference.as_ref().unwrap().motion.as_ref().unwrap();
         let c = motion.joint_index("l_knee").unwrap();
         let range = |v: &mut dyn Iterator<Item = f64>| {

@@ -15,8 +15,9 @@
 //!   max_reach_error: {l_hand: 0.005}   # m, at the end
 //!   min_margin: 0.005                  # m, after the soft start
 //!   no_fault: true
-//!   max_overruns: 0
 //! ```
+//! A scenario lasts at most [`MAX_DURATION`] and [`MAX_TICKS`] ticks; every number must be
+//! finite. Compute-time overruns are reported, never asserted: they measure the machine.
 //!
 //! A scenario may also play a reference joint motion (a CSV of `aplomb_motion::Motion`, e.g. one
 //! written by `aplomb correct`) as its posture reference, tick by tick (sec. 3.2.5: tracking a
@@ -38,7 +39,12 @@
 
 use std::collections::BTreeMap;
 
+use aplomb_control::{smoothstep, Controller, Mode};
+use aplomb_model::BodyId;
+use nalgebra::{Vector2, Vector3};
 use serde::Deserialize;
+
+use crate::sim::SimRobot;
 
 /// A scenario, as read from YAML.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
@@ -167,10 +173,17 @@ pub struct Assertions {
     /// No servo fault, bus error or hold.
     #[serde(default)]
     pub no_fault: bool,
-    /// Largest number of ticks whose compute time exceeded the period.
+    /// Refused: compute-time overruns depend on the machine's load, not on the controller (the
+    /// summary reports them).
     #[serde(default)]
     pub max_overruns: Option<usize>,
 }
+
+/// The longest scenario, s: its records are kept in memory for the report.
+pub const MAX_DURATION: f64 = 3600.0;
+
+/// The most ticks of one scenario (duration × rate).
+pub const MAX_TICKS: usize = 250_000;
 
 /// Why a scenario cannot be read.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -193,11 +206,35 @@ impl Scenario {
             message: e.to_string(),
         })?;
         let fail = |message: String| Err(ScenarioError { file: file.to_owned(), location: String::new(), message });
-        if !(scenario.duration.is_finite() && scenario.duration > 0.0) {
-            return fail(format!("duration: expected a time > 0 s, found {}", scenario.duration));
+        if !(scenario.duration.is_finite() && scenario.duration > 0.0 && scenario.duration <= MAX_DURATION) {
+            return fail(format!("duration: expected a time in (0, {MAX_DURATION}] s, found {}", scenario.duration));
         }
         if !(scenario.rate.is_finite() && (1.0..=2000.0).contains(&scenario.rate)) {
             return fail(format!("rate: expected 1–2000 Hz, found {}", scenario.rate));
+        }
+        let ticks = scenario.duration * scenario.rate;
+        if ticks > MAX_TICKS as f64 {
+            return fail(format!(
+                "duration × rate is {ticks:.0} ticks; a scenario holds at most {MAX_TICKS} (its records are kept for the report)"
+            ));
+        }
+        let a = &scenario.assertions;
+        for (name, limit) in &a.max_reach_error {
+            if !(limit.is_finite() && *limit >= 0.0) {
+                return fail(format!("assert.max_reach_error.{name}: expected a distance ≥ 0 m, found {limit}"));
+            }
+        }
+        if let Some(m) = a.min_margin {
+            if !m.is_finite() {
+                return fail(format!("assert.min_margin: expected a finite distance in m, found {m}"));
+            }
+        }
+        if a.max_overruns.is_some() {
+            return fail(
+                "assert.max_overruns: compute-time overruns are not asserted in scenarios (a shared machine's load \
+                 decides them, not the controller); the run's summary reports them"
+                    .into(),
+            );
         }
         for (k, e) in scenario.events.iter().enumerate() {
             if !(e.at.is_finite() && e.at >= 0.0 && e.over.is_finite() && e.over >= 0.0) {
@@ -220,6 +257,16 @@ impl Scenario {
             let finite = e.offset.iter().chain(e.target.iter()).flatten().all(|x| x.is_finite());
             if !finite {
                 return fail(format!("events[{k}]: expected finite numbers"));
+            }
+            if let Some(c) = &e.com {
+                if !c.offset.iter().chain(c.target.iter()).flatten().all(|x| x.is_finite()) {
+                    return fail(format!("events[{k}].com: expected finite numbers"));
+                }
+            }
+            for (joint, value) in e.posture.iter().flatten() {
+                if !value.is_finite() {
+                    return fail(format!("events[{k}].posture.{joint}: expected a finite angle in rad, found {value}"));
+                }
             }
         }
         let mut scenario = scenario;
@@ -273,3 +320,202 @@ assert:
   min_margin: 0.005
   no_fault: true
 "#;
+
+/// Plays a scenario's events into a controller, tick by tick. Built once per run: every name
+/// the events use is resolved here, so [`play`](Self::play) only reads and allocates nothing
+/// (but at the first sample of a reference track).
+#[derive(Debug)]
+pub struct Player {
+    started: Vec<bool>,
+    /// Per event, its starting value (an effector's position, the CoM, a posture).
+    from: Vec<Vec<f64>>,
+    targets: Vec<Option<Vector3<f64>>>,
+    posture: Vec<f64>,
+    track: Option<Track>,
+    /// Per event: what it names, resolved.
+    resolved: Vec<Resolved>,
+    /// The effectors' bodies and points.
+    effectors: Vec<(BodyId, Vector3<f64>)>,
+}
+
+/// What one event names, as indices.
+#[derive(Clone, Debug, Default)]
+struct Resolved {
+    effector: Option<usize>,
+    stance: Option<usize>,
+    /// The soles of the stance (body, vertices) for the simulated robot's contacts.
+    stance_soles: Vec<(BodyId, Vec<Vector3<f64>>)>,
+    /// The sole a CoM goal is over (body, vertices).
+    com_sole: Option<(BodyId, Vec<Vector3<f64>>)>,
+    /// The joints of a posture keyframe with their target.
+    posture: Vec<(usize, f64)>,
+}
+
+/// The reference track's state: motion column → model joint, the sample, the blend start.
+#[derive(Debug)]
+struct Track {
+    map: Vec<(usize, usize)>,
+    sample: Vec<f64>,
+    from: Vec<f64>,
+}
+
+impl Player {
+    /// A player for `scenario` driving `controller`. Names the controller does not have are
+    /// left unresolved (the run's checks refuse them first).
+    pub fn new(scenario: &Scenario, controller: &Controller) -> Self {
+        let (spec, model) = (controller.spec(), controller.model());
+        let stance_of = |name: &str| spec.stances.iter().position(|st| st.name == name);
+        let soles_of = |k: usize| -> Vec<(BodyId, Vec<Vector3<f64>>)> {
+            spec.stances[k].soles.iter().map(|&s| (spec.soles[s].body, spec.soles[s].vertices.clone())).collect()
+        };
+        let resolved = scenario
+            .events
+            .iter()
+            .map(|e| {
+                let stance = e.stance.as_deref().and_then(stance_of);
+                Resolved {
+                    effector: e.effector.as_deref().and_then(|n| spec.effectors.iter().position(|x| x.name == n)),
+                    stance,
+                    stance_soles: stance.map(soles_of).unwrap_or_default(),
+                    com_sole: e
+                        .com
+                        .as_ref()
+                        .and_then(|g| g.sole.as_deref())
+                        .and_then(stance_of)
+                        .and_then(|k| soles_of(k).into_iter().next()),
+                    posture: e
+                        .posture
+                        .iter()
+                        .flatten()
+                        .filter_map(|(name, &v)| model.joint(name).map(|j| (j, v)))
+                        .collect(),
+                }
+            })
+            .collect();
+        Self {
+            started: vec![false; scenario.events.len()],
+            from: scenario.events.iter().map(|_| Vec::with_capacity(spec.rest.len().max(3))).collect(),
+            targets: vec![None; spec.effectors.len()],
+            posture: spec.rest.clone(),
+            track: None,
+            resolved,
+            effectors: spec.effectors.iter().map(|e| (e.body, e.point)).collect(),
+        }
+    }
+
+    /// Applies every event due at `now`; `sim`, when given, follows stance changes with its
+    /// contacts. Does nothing before the controller has its first states.
+    pub fn play(&mut self, scenario: &Scenario, controller: &mut Controller, sim: Option<&mut SimRobot>, now: f64) {
+        if controller.mode() == Mode::WaitingForStates {
+            return;
+        }
+        self.play_track(scenario, controller, now);
+        let mut sim = sim;
+        for (k, e) in scenario.events.iter().enumerate() {
+            if now + 1e-12 < e.at {
+                continue;
+            }
+            let s = if e.over > 0.0 { smoothstep((now - e.at) / e.over) } else { 1.0 };
+            let first = !self.started[k];
+            self.started[k] = true;
+            let resolved = &self.resolved[k];
+            if let Some(i) = resolved.effector {
+                if first {
+                    let (body, point) = self.effectors[i];
+                    let here = self.targets[i].unwrap_or_else(|| controller.data().point_in_world(body, &point));
+                    self.from[k].clear();
+                    self.from[k].extend(here.iter());
+                }
+                let from = Vector3::from_column_slice(&self.from[k]);
+                self.targets[i] = if e.release {
+                    None
+                } else {
+                    let goal = match (e.offset, e.target) {
+                        (Some(o), _) => from + Vector3::from(o),
+                        (_, Some(t)) => Vector3::from(t),
+                        _ => from,
+                    };
+                    Some(from + s * (goal - from))
+                };
+                controller.set_effector_target(i, self.targets[i]);
+            }
+            if let Some(goal) = &e.com {
+                if first {
+                    let com = controller.data().com;
+                    self.from[k].clear();
+                    self.from[k].extend([com.x, com.y]);
+                }
+                let from = Vector2::new(self.from[k][0], self.from[k][1]);
+                let to = if goal.sole.is_some() {
+                    resolved
+                        .com_sole
+                        .as_ref()
+                        .and_then(|(body, vertices)| sole_centre(controller, *body, vertices))
+                        .unwrap_or(from)
+                } else if let Some(o) = goal.offset {
+                    from + Vector2::from(o)
+                } else {
+                    goal.target.map(Vector2::from).unwrap_or(from)
+                };
+                controller.set_com_target(Some(from + s * (to - from)));
+            }
+            if let (Some(index), true) = (resolved.stance, first) {
+                controller.set_stance(index);
+                if let Some(sim) = sim.as_deref_mut() {
+                    sim.set_soles(resolved.stance_soles.clone());
+                }
+            }
+            if !resolved.posture.is_empty() {
+                if first {
+                    self.from[k].clear();
+                    self.from[k].extend_from_slice(&self.posture);
+                }
+                for &(j, value) in &resolved.posture {
+                    self.posture[j] = self.from[k][j] + s * (value - self.from[k][j]);
+                }
+                controller.set_posture(&self.posture);
+            }
+        }
+    }
+
+    /// The current effector targets (world frame, m).
+    pub fn targets(&self) -> &[Option<Vector3<f64>>] {
+        &self.targets
+    }
+
+    /// The reference track as the posture reference (sec. 3.2.5), blended in.
+    fn play_track(&mut self, scenario: &Scenario, controller: &mut Controller, now: f64) {
+        let Some(r) = &scenario.reference else { return };
+        let (Some(motion), true) = (&r.motion, now + 1e-12 >= r.at) else { return };
+        let posture = &self.posture;
+        let t = self.track.get_or_insert_with(|| {
+            let model = controller.model();
+            let map = (0..motion.joints.len())
+                .filter(|&c| r.joints.as_ref().is_none_or(|js| js.contains(&motion.joints[c])))
+                .filter_map(|c| model.joint(&motion.joints[c]).map(|j| (c, j)))
+                .collect();
+            Track { map, sample: vec![0.0; motion.joints.len()], from: posture.clone() }
+        });
+        motion.sample_into(now - r.at + motion.time[0], &mut t.sample);
+        let s = if r.over > 0.0 { smoothstep((now - r.at) / r.over) } else { 1.0 };
+        for &(c, j) in &t.map {
+            self.posture[j] = t.from[j] + s * (t.sample[c] - t.from[j]);
+        }
+        controller.set_posture(&self.posture);
+    }
+}
+
+/// Area centroid (x, y) of a sole at the measured pose of its body.
+fn sole_centre(controller: &Controller, body: BodyId, vertices: &[Vector3<f64>]) -> Option<Vector2<f64>> {
+    let data = controller.data();
+    let n = vertices.len();
+    let (mut a, mut cx, mut cy) = (0.0, 0.0, 0.0);
+    for i in 0..n {
+        let (p, q) = (data.point_in_world(body, &vertices[i]), data.point_in_world(body, &vertices[(i + 1) % n]));
+        let w = p.x * q.y - q.x * p.y;
+        a += w;
+        cx += (p.x + q.x) * w;
+        cy += (p.y + q.y) * w;
+    }
+    (a.abs() > 1e-12).then(|| Vector2::new(cx / (3.0 * a), cy / (3.0 * a)))
+}

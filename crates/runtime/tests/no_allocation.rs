@@ -44,3 +44,93 @@ fn a_control_tick_allocates_nothing_after_warm_up() {
     assert_eq!(controller.mode(), aplomb_control::Mode::Running);
     assert_eq!(after - before, 0, "200 ticks allocated {} times", after - before);
 }
+
+/// A simulated bus that advances its servos by one period on every group write.
+struct SteppedBus {
+    bus: SimBus,
+    dt: f64,
+    load: Vec<f64>,
+}
+
+impl Bus for SteppedBus {
+    fn servo_ids(&self) -> &[u16] {
+        aplomb_hal::ServoBus::servo_ids(&self.bus)
+    }
+    fn read_states(&mut self, out: &mut [aplomb_hal::ServoReading]) -> Result<(), aplomb_hal::ErrorKind> {
+        Bus::read_states(&mut self.bus, out)
+    }
+    fn write_targets(&mut self, targets: &[aplomb_hal::ServoCommand]) -> Result<(), aplomb_hal::ErrorKind> {
+        Bus::write_targets(&mut self.bus, targets)?;
+        self.bus.step(self.dt, &self.load).map_err(|e| aplomb_hal::Error::kind(&e))
+    }
+    fn set_torque(&mut self, enable: bool) -> Result<(), aplomb_hal::ErrorKind> {
+        Bus::set_torque(&mut self.bus, enable)
+    }
+}
+
+/// Allocations of one whole `run_realtime` of `ticks` ticks on the loop's thread (its set-up
+/// and its summary included), with a scenario playing, the telemetry writer running on its own
+/// thread, and simulated time so that 100 000 ticks take seconds.
+fn run_realtime_allocations(ticks: usize) -> (usize, aplomb_runtime::realtime::LoopStats) {
+    use aplomb_runtime::realtime::{run_realtime, LoopClock, LoopOptions, NoHook, NoSink, Stop};
+    let robot = load_robot(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/op3.yaml")).unwrap();
+    let model = robot.compile().unwrap();
+    let (spec, plans) = assemble(&robot, &model, ControlParams::default()).unwrap();
+    let names = aplomb_runtime::names(&model, &spec, &plans);
+    let rate = 500.0;
+    let mut buses: Vec<SteppedBus> = plans
+        .iter()
+        .map(|p| SteppedBus {
+            bus: SimBus::uniform(SimParams::default(), &p.ids, ServoParams::default()).unwrap(),
+            dt: 1.0 / rate,
+            load: vec![0.0; p.ids.len()],
+        })
+        .collect();
+    // the same events in every run (the player's set-up is per event): a posture keyframe, a
+    // stance change, and the left hand moving out and back, the way back lasting to the end
+    let duration = ticks as f64 / rate;
+    let events = [
+        "  - {at: 1.0, posture: {head_pan: 0.3}, over: 1.0}".to_string(),
+        "  - {at: 2.5, stance: double}".to_string(),
+        "  - {at: 3.0, effector: l_hand, offset: [0.03, 0.02, 0.02], over: 2.0}".to_string(),
+        format!("  - {{at: 6.0, effector: l_hand, offset: [-0.03, -0.02, -0.02], over: {}}}", duration - 6.0),
+    ]
+    .join("\n");
+    let scenario = aplomb_runtime::Scenario::from_yaml_str(
+        &format!("name: allocations\nduration: {duration}\nrate: {rate}\nevents:\n{events}"),
+        "allocations",
+    )
+    .unwrap();
+    let mut controller = Controller::new(model, spec).unwrap();
+    let options = LoopOptions {
+        rate,
+        duration: Some(duration),
+        clock: LoopClock::Simulated,
+        pool: 256,
+        ..LoopOptions::default()
+    };
+    let mut dyn_buses: Vec<&mut dyn Bus> = buses.iter_mut().map(|b| b as &mut dyn Bus).collect();
+    let stop = Stop::new();
+    let before = counting_allocator::allocations();
+    let (stats, _) =
+        run_realtime(&mut controller, &mut dyn_buses, Some(&scenario), &stop, &options, &names, NoSink, &mut NoHook)
+            .unwrap();
+    (counting_allocator::allocations() - before, stats)
+}
+
+#[test]
+fn a_hundred_thousand_ticks_of_the_real_time_loop_allocate_what_ten_thousand_do() {
+    // a first run takes the process's one-time allocations (lazy statics of std and the crates)
+    run_realtime_allocations(4_000);
+    let (short, short_stats) = run_realtime_allocations(10_000);
+    let (long, long_stats) = run_realtime_allocations(100_000);
+    println!(
+        "run_realtime: {short} allocations over {} ticks, {long} over {} ticks (set-up and summary)",
+        short_stats.ticks, long_stats.ticks
+    );
+    assert!(long_stats.ticks >= 100_000, "{} ticks", long_stats.ticks);
+    assert_eq!(long_stats.records_dropped, 0);
+    assert_eq!(long_stats.ended_by, "duration");
+    assert!(long_stats.clean(), "{long_stats}");
+    assert_eq!(long, short, "the 90 000 extra ticks allocated {} times", long as i64 - short as i64);
+}

@@ -67,8 +67,8 @@ fn run(backend: Backend, name: &str, n: usize) {
         "{name}: {} ticks, {} skipped, tick compute p50 {:.0} µs p99 {:.0} µs",
         stats.ticks,
         stats.skipped,
-        stats.compute[0] * 1e6,
-        stats.compute[1] * 1e6
+        stats.compute.p50 * 1e6,
+        stats.compute.p99 * 1e6
     );
     rig.clean();
 }

@@ -1,12 +1,10 @@
 //! Teleoperated posing of servo robots: the pose server on the control loop, its JSON-lines
 //! protocol over WebSocket and plain TCP, and the pose set.
 //!
-//! What it is: [`poses`] — named joint-space poses and timed sequences in a YAML file,
-//! validated against a robot's [`Model`](aplomb_model::Model); [`protocol`] — the requests
-//! and replies; [`server`] — the network side (validation, pose set) and [`server::PoseHook`],
-//! the `LoopHook` that applies commands inside `run_realtime`'s tick without blocking or
-//! allocating, with the watchdog hold; [`sim`] — the simulated backend in real time;
-//! [`client`] — a small blocking client. What it is not: a motion planner, a calibration tool
+//! What it is: [`protocol`] — the requests and replies; [`server`] — the network side
+//! (validation, the pose set of `aplomb_description::poses`) and [`server::PoseHook`], the
+//! `LoopHook` that applies commands inside `run_realtime`'s tick without blocking or
+//! allocating, with the watchdog hold; [`client`] — a small blocking client. What it is not: a motion planner, a calibration tool
 //! or a recorder (those live in `aplomb-rig`), and not a scheduler (`aplomb-runtime` runs the
 //! loop).
 //!
@@ -30,7 +28,7 @@
 //!
 //! # Example
 //! ```
-//! use aplomb_teleop::poses::{PoseSet, SequenceStep};
+//! use aplomb_description::poses::{PoseSet, SequenceStep};
 //!
 //! let mut lib = PoseSet::default();
 //! lib.insert_pose("rest", [("l_el".to_string(), 0.0)].into());
@@ -47,7 +45,5 @@
 #![deny(missing_docs)]
 
 pub mod client;
-pub mod poses;
 pub mod protocol;
 pub mod server;
-pub mod sim;

@@ -14,11 +14,12 @@
 use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TryRecvError};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
+use aplomb_control::smoothstep;
 use aplomb_control::{Controller, ControllerSpec, Mode, TickRecord};
 use aplomb_model::Model;
 use aplomb_runtime::realtime::LoopHook;
@@ -29,8 +30,8 @@ use tokio::io::{AsyncBufReadExt as _, AsyncWriteExt as _, BufReader};
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{mpsc, oneshot};
 
-use crate::poses::{valid_name, validate_pose, Pose, PoseFault, PoseSet, PoseSetError};
 use crate::protocol::{error_reply, ok_reply, parse, ErrorCode, GuardMode, Refusal, Request};
+use aplomb_description::poses::{valid_name, validate_pose, Pose, PoseFault, PoseSet, PoseSetError};
 
 /// Bounds a request must respect.
 #[derive(Clone, Debug, PartialEq)]
@@ -225,17 +226,14 @@ pub struct PoseHook {
     done: [(u64, Instant); MAX_PER_TICK],
     ndone: usize,
     initialised: bool,
+    /// The latencies the hub measures (read after the run for the summary).
+    latency: Arc<Mutex<Vec<f64>>>,
 }
 
 impl std::fmt::Debug for PoseHook {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("PoseHook").field("watchdog", &self.watchdog).field("holds", &self.holds).finish()
     }
-}
-
-fn smoothstep(x: f64) -> f64 {
-    let x = x.clamp(0.0, 1.0);
-    x * x * (3.0 - 2.0 * x)
 }
 
 impl PoseHook {
@@ -418,7 +416,16 @@ impl PoseHook {
 }
 
 impl LoopHook for PoseHook {
-    fn before_tick(&mut self, controller: &mut Controller, now: f64, _stop: &AtomicBool) {
+    fn summary(&self) -> Option<serde_json::Value> {
+        let latencies = self.latency.lock().map(|v| v.clone()).unwrap_or_default();
+        let [p50, p99, max] = percentiles(&latencies);
+        Some(json!({
+            "received_to_servo_write": {"commands": latencies.len(), "p50": p50, "p99": p99, "max": max},
+            "watchdog_holds": self.holds,
+        }))
+    }
+
+    fn before_tick(&mut self, controller: &mut Controller, now: f64, _stop: &aplomb_runtime::realtime::Stop) {
         if !self.initialised {
             self.posture.copy_from_slice(&controller.spec().rest);
             self.last_heard = now;
@@ -518,6 +525,7 @@ impl PoseServer {
         let velocity = (0..nq)
             .map(|j| 0.8 * model.joint_velocity_limit[j].min(spec.params.safety.max_velocity).max(1e-3))
             .collect();
+        let latency = Arc::new(Mutex::new(Vec::new()));
         let hook = PoseHook {
             commands: command_rx,
             acks: ack_tx,
@@ -538,6 +546,7 @@ impl PoseServer {
             done: [(0, Instant::now()); MAX_PER_TICK],
             ndone: 0,
             initialised: false,
+            latency: latency.clone(),
         };
 
         let (hub_tx, hub_rx) = mpsc::unbounded_channel::<HubMessage>();
@@ -554,7 +563,6 @@ impl PoseServer {
             })
             .map_err(ServerError::Runtime)?;
 
-        let latency = Arc::new(Mutex::new(Vec::new()));
         let hub = Hub {
             model: model.clone(),
             effectors: spec.effectors.iter().map(|e| e.name.clone()).collect(),
@@ -616,13 +624,7 @@ impl Drop for PoseServer {
     }
 }
 
-/// p50, p99 and max of `values` (0 when empty).
-pub fn percentiles(values: &[f64]) -> [f64; 3] {
-    let mut v = values.to_vec();
-    v.sort_by(f64::total_cmp);
-    let pick = |p: f64| v.get(((v.len() as f64 - 1.0) * p).round() as usize).copied().unwrap_or(0.0);
-    [pick(0.5), pick(0.99), pick(1.0)]
-}
+pub use aplomb_runtime::stats::percentiles;
 
 async fn connection(stream: TcpStream, hub: mpsc::UnboundedSender<HubMessage>, token: Option<Arc<str>>) {
     let mut head = [0u8; 4];

@@ -12,9 +12,9 @@ use std::time::Duration;
 
 use aplomb_control::{Bus, ControlParams, Controller};
 use aplomb_description::load_robot;
+use aplomb_description::poses::{PoseSet, SequenceStep};
 use aplomb_runtime::realtime::LoopHook;
 use aplomb_teleop::client::Client;
-use aplomb_teleop::poses::{PoseSet, SequenceStep};
 use aplomb_teleop::server::{PoseServer, ServerOptions};
 use serde_json::json;
 
@@ -86,9 +86,9 @@ fn the_loop_side_allocates_nothing() {
     };
     let (server, mut hook) = PoseServer::start(&model, &spec, options).unwrap();
     let rate = 200.0;
-    let mut plants = aplomb_teleop::sim::sim_buses(&robot, &model, &spec, &plans, rate).unwrap();
+    let mut plants = aplomb_runtime::sim::sim_buses(&robot, &model, &spec, &plans, rate).unwrap();
     let mut controller = Controller::new(model, spec).unwrap();
-    let stop = AtomicBool::new(false);
+    let stop = aplomb_runtime::realtime::Stop::new();
 
     let url = format!("ws://{}", server.local_addr());
     let client_done = Arc::new(AtomicBool::new(false));

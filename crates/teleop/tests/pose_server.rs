@@ -11,8 +11,8 @@ mod rig;
 use std::time::{Duration, Instant};
 
 use aplomb_control::ControlParams;
+use aplomb_description::poses::{PoseSet, SequenceStep};
 use aplomb_teleop::client::Client;
-use aplomb_teleop::poses::{PoseSet, SequenceStep};
 use aplomb_teleop::server::{PoseServer, ServerOptions};
 use rig::{op3, Backend, Rig};
 use serde_json::{json, Value};

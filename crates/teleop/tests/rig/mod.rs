@@ -3,17 +3,14 @@
 //! the latency example (`#[path]`-included there).
 #![allow(dead_code)]
 
-use std::collections::BTreeMap;
-use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
-
-use aplomb_control::{Bus, ControlParams, Controller};
+use aplomb_control::{ControlParams, Controller};
 use aplomb_description::{load_robot, Robot};
 use aplomb_hal_dynamixel::emulator::{Emulator, EmulatorConfig, PtyServer, PtyServerConfig};
-use aplomb_runtime::realtime::{run_realtime, LoopOptions, LoopStats};
+use aplomb_runtime::realtime::{LoopOptions, LoopStats, Stop};
+use aplomb_runtime::{run_to_folder, BusOptions, Buses, SessionOptions};
 use aplomb_teleop::server::{PoseServer, ServerOptions};
-use aplomb_teleop::sim::sim_buses;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
 
 pub const UPPER: [u8; 8] = [1, 2, 3, 4, 5, 6, 19, 20];
 pub const LEGS: [u8; 12] = [7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18];
@@ -29,7 +26,7 @@ pub enum Backend {
 
 pub struct Rig {
     pub server: PoseServer,
-    stop: Arc<AtomicBool>,
+    stop: Stop,
     thread: Option<std::thread::JoinHandle<LoopStats>>,
     pub dir: PathBuf,
     _ptys: Vec<PtyServer>,
@@ -71,29 +68,23 @@ impl Rig {
                 ptys.push(pty);
             }
         }
-        let stop = Arc::new(AtomicBool::new(false));
+        let stop = Stop::new();
         let loop_stop = stop.clone();
-        let telemetry = dir.join("telemetry.jsonl");
+        let folder = dir.clone();
         let thread = std::thread::spawn(move || {
             let mut controller = Controller::new(model.clone(), spec.clone()).unwrap();
             let options = LoopOptions { rate: RATE, stop_grace: 3.0, ..LoopOptions::default() };
-            match backend {
-                Backend::Sim => {
-                    let mut plants = sim_buses(&robot, &model, &spec, &plans, RATE).unwrap();
-                    let mut hook = aplomb_teleop::sim::WithSimContacts::new(hook, &plants);
-                    let mut buses: Vec<&mut dyn Bus> = plants.iter_mut().map(|b| b as &mut dyn Bus).collect();
-                    run_realtime(&mut controller, &mut buses, None, &loop_stop, &options, &telemetry, &mut hook)
-                        .unwrap()
-                }
-                Backend::Dynamixel => {
-                    use aplomb_runtime::hardware::{dynamixel_configs, open_dynamixel};
-                    let configs = dynamixel_configs(&robot, &model, &plans, &ports, 1_000_000).unwrap();
-                    let mut dxl = open_dynamixel(&plans, configs).unwrap();
-                    let mut buses: Vec<&mut dyn Bus> = dxl.iter_mut().map(|b| b as &mut dyn Bus).collect();
-                    run_realtime(&mut controller, &mut buses, None, &loop_stop, &options, &telemetry, &mut hook)
-                        .unwrap()
-                }
-            }
+            let backend = match backend {
+                Backend::Sim => aplomb_runtime::Backend::Sim,
+                Backend::Dynamixel => aplomb_runtime::Backend::Dynamixel,
+            };
+            let bus_options = BusOptions { ports, ..BusOptions::default() };
+            let mut buses = Buses::open(&robot, &model, &spec, &plans, backend, &bus_options, RATE).unwrap();
+            let names = aplomb_runtime::names(&model, &spec, &plans);
+            let session = SessionOptions::new(folder);
+            run_to_folder(&mut controller, &mut buses, &names, None, &loop_stop, &options, &session, &mut hook)
+                .unwrap()
+                .stats
         });
         Rig { server, stop, thread: Some(thread), dir, _ptys: ptys }
     }
@@ -104,7 +95,7 @@ impl Rig {
 
     /// Stops the loop; the folder (telemetry) stays until [`Rig::clean`].
     pub fn finish(&mut self) -> LoopStats {
-        self.stop.store(true, Ordering::SeqCst);
+        self.stop.request();
         self.thread.take().unwrap().join().unwrap()
     }
 

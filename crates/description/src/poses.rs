@@ -382,7 +382,7 @@ fn yaml_float(value: f64) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use aplomb_description::Robot;
+    use crate::Robot;
 
     const ARM: &str = "
 links:

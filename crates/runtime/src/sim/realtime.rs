@@ -1,5 +1,5 @@
-//! The simulated backend in real time: `aplomb_runtime::SimRobot` behind the [`Bus`] trait, so
-//! that `run_realtime` drives it like hardware.
+//! The simulated backend in real time: [`SimRobot`] behind the [`Bus`] trait, so that
+//! [`run_realtime`](crate::realtime::run_realtime) drives it like hardware.
 //!
 //! The first bus's group read advances the simulation by one control period before reading,
 //! so each tick sees the servos one period after the previous tick's command. Everything runs
@@ -8,15 +8,16 @@
 use std::cell::RefCell;
 use std::rc::Rc;
 
+use crate::assemble::BusPlan;
+use crate::sim::SimRobot;
 use aplomb_control::{Bus, ControllerSpec};
 use aplomb_description::Robot;
 use aplomb_hal::{Error as _, ErrorKind, ServoCommand, ServoId, ServoReading};
 use aplomb_hal_sim::SimParams;
 use aplomb_model::Model;
-use aplomb_runtime::{BusPlan, SimRobot};
 
 /// One bus of a shared real-time simulated robot.
-#[derive(Debug)]
+#[derive(Clone, Debug)]
 pub struct SimPlant {
     robot: Rc<RefCell<SimRobot>>,
     bus: usize,
@@ -36,7 +37,7 @@ pub fn sim_buses(
 ) -> Result<Vec<SimPlant>, String> {
     let stance = &spec.stances[0];
     let soles = stance.soles.iter().map(|&s| (spec.soles[s].body, spec.soles[s].vertices.clone())).collect();
-    let servo_params = |j: usize| aplomb_runtime::sim::servo_params(robot, model, j);
+    let servo_params = |j: usize| crate::sim::servo_params(robot, model, j);
     let sim = SimRobot::new(
         model.clone(),
         plans.to_vec(),
@@ -60,6 +61,14 @@ impl SimPlant {
     pub fn q(&self) -> Vec<f64> {
         self.robot.borrow().q().to_vec()
     }
+
+    /// The simulated robot's measured contacts, copied into `out` (the sole vertices in
+    /// support with their normal forces, as [`crate::run_sim`] hands them to the controller).
+    pub fn contacts_into(&self, out: &mut aplomb_hal::ContactSet) {
+        for c in self.robot.borrow().contacts().as_slice() {
+            out.push(*c);
+        }
+    }
 }
 
 impl Bus for SimPlant {
@@ -78,50 +87,5 @@ impl Bus for SimPlant {
     }
     fn set_torque(&mut self, enable: bool) -> Result<(), ErrorKind> {
         aplomb_hal::ServoBus::set_torque(&mut self.robot.borrow_mut().buses[self.bus], enable).map_err(|e| e.kind())
-    }
-}
-
-/// A [`LoopHook`](aplomb_runtime::realtime::LoopHook) around `hook` that reports the simulated
-/// robot's ground contacts (sole vertices and normal forces, as `aplomb run --backend sim`
-/// gives them to the controller), so that the controller shares the weight between the feet
-/// as the simulation does.
-pub struct WithSimContacts<H> {
-    /// The wrapped hook.
-    pub hook: H,
-    robot: Option<Rc<RefCell<SimRobot>>>,
-}
-
-impl<H> std::fmt::Debug for WithSimContacts<H> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("WithSimContacts").finish_non_exhaustive()
-    }
-}
-
-impl<H> WithSimContacts<H> {
-    /// `hook` with the contacts of the robot behind `plants` (any of its buses); with no
-    /// plants (a hardware backend), `hook` alone.
-    pub fn new(hook: H, plants: &[SimPlant]) -> Self {
-        Self { hook, robot: plants.first().map(|p| p.robot.clone()) }
-    }
-}
-
-impl<H: aplomb_runtime::realtime::LoopHook> aplomb_runtime::realtime::LoopHook for WithSimContacts<H> {
-    fn before_tick(
-        &mut self,
-        controller: &mut aplomb_control::Controller,
-        now: f64,
-        stop: &std::sync::atomic::AtomicBool,
-    ) {
-        self.hook.before_tick(controller, now, stop);
-    }
-    fn contacts(&mut self, out: &mut aplomb_hal::ContactSet, now: f64) -> bool {
-        let Some(robot) = &self.robot else { return self.hook.contacts(out, now) };
-        for c in robot.borrow().contacts().as_slice() {
-            out.push(*c);
-        }
-        true
-    }
-    fn after_tick(&mut self, record: &aplomb_control::TickRecord) {
-        self.hook.after_tick(record);
     }
 }

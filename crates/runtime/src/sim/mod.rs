@@ -8,6 +8,10 @@ use nalgebra::Vector3;
 
 use crate::assemble::BusPlan;
 
+pub mod realtime;
+
+pub use realtime::{sim_buses, SimPlant};
+
 /// The simulated servo of joint `j` of `robot`: the default OP3-class servo with the robot
 /// file's `kp` and `torque_limit` where it gives them.
 pub fn servo_params(robot: &aplomb_description::Robot, model: &Model, j: usize) -> ServoParams {
