@@ -1,23 +1,39 @@
 //! The unmodified `aplomb run --backend can` through the slcan + MIT-motor emulator on a
 //! pseudo-terminal: the CAN arm of `configs/` (five Damiao DM-J4310, one CubeMars AK60-6 on one
-//! bus) plays a reach scenario at 200 Hz, then stops safely; every tick is in the log.
+//! bus) plays a reach scenario at 200 Hz, then stops safely; every tick is in the log. It runs
+//! twice: behind an adapter that acknowledges every command (Lawicel) and behind the stock
+//! CANable 2.0 firmware, which acknowledges none.
 
 use std::process::Command;
 
 use aplomb_hal_can::config::MotorConfig;
-use aplomb_hal_can::emulator::{Emulator, EmulatorConfig};
+use aplomb_hal_can::emulator::{AdapterFirmware, Emulator, EmulatorConfig};
 use aplomb_hal_can::motor::MotorModel;
 
 #[test]
-fn the_can_arm_reaches_through_the_slcan_emulator() {
+fn the_can_arm_reaches_through_an_acknowledging_slcan_adapter() {
+    reach(AdapterFirmware::Lawicel);
+}
+
+#[test]
+fn the_can_arm_reaches_through_a_stock_canable_that_acknowledges_nothing() {
+    reach(AdapterFirmware::CanableStock);
+}
+
+fn reach(adapter: AdapterFirmware) {
     let models = ["dm-j4310", "dm-j4310", "dm-j4310", "dm-j4310", "dm-j4310", "ak60-6"];
     let motors: Vec<MotorConfig> = models
         .iter()
         .enumerate()
         .map(|(k, m)| MotorConfig::new(k as u16 + 1, MotorModel::from_name(m).unwrap(), 20.0, 0.8))
         .collect();
-    let emulator = Emulator::spawn(EmulatorConfig::for_motors(&motors)).unwrap();
-    let dir = std::env::temp_dir().join(format!("aplomb-e2e-can-{}", std::process::id()));
+    let mut config = EmulatorConfig::for_motors(&motors);
+    config.adapter = adapter;
+    if adapter == AdapterFirmware::CanableStock {
+        config.s7_bitrate = 750_000; // canable2-fw `inc/can.h`
+    }
+    let emulator = Emulator::spawn(config).unwrap();
+    let dir = std::env::temp_dir().join(format!("aplomb-e2e-can-{adapter:?}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     // the emulator's motors carry no gravity load, so the sag compensation stays off
@@ -58,4 +74,7 @@ fn the_can_arm_reaches_through_the_slcan_emulator() {
     assert!(error < 0.003, "tool error {error}");
     let missing: usize = lines.iter().map(|l| l["joint_errors"].as_object().unwrap().len()).sum();
     println!("joint readings missing over the run: {missing}");
+    // The adapter saw the set-up as aplomb sends it, acknowledged or not.
+    let commands = emulator.take_commands();
+    assert_eq!(commands[..4], ["C", "V", "S8", "O"], "{commands:?}");
 }

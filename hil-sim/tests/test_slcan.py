@@ -1,9 +1,11 @@
 """python-can's `slcan` interface (PyPI `python-can`) as an independent client of the CAN
-emulator (`aplomb-can-emulator`, crates/hal-can).
+emulator (`aplomb-can-emulator`, crates/hal-can, feature `emulator`).
 
 Nobody here wrote python-can, and the MIT-mode packing below is written from the published
 frame layout (servo-buses.md 3.1), not from the Rust codec: what python-can sends and what this
-file decodes are checks of the emulator's slcan and firmware side.
+file decodes are checks of the emulator's slcan and firmware side. Every test runs against both
+adapter firmwares the emulator has: Lawicel (answers every command with CR or BEL) and the stock
+CANable 2.0 firmware (answers none; python-can never waits for an answer, so both must work).
 """
 
 import json
@@ -13,7 +15,7 @@ import threading
 import time
 
 import pytest
-from conftest import cargo_bin
+from conftest import REPO, target_dir
 
 can = pytest.importorskip("can")
 
@@ -59,12 +61,23 @@ def mit_reply(ranges, data):
     )
 
 
+def emulator_bin():
+    """Builds the emulator (behind hal-can's `emulator` feature) and returns its path."""
+    subprocess.run(
+        ["cargo", "build", "--quiet", "-p", "aplomb-hal-can", "--features", "emulator", "--bin", "aplomb-can-emulator"],
+        cwd=REPO,
+        check=True,
+    )
+    path = target_dir() / "debug" / "aplomb-can-emulator"
+    assert path.exists(), f"cargo built the emulator but {path} is missing"
+    return path
+
+
 class Emulator:
     """The emulator process with its stdout read into a queue of JSON objects."""
 
-    def __init__(self, *motors):
-        binary = cargo_bin("aplomb-can-emulator", "aplomb-hal-can")
-        args = [str(binary)]
+    def __init__(self, *motors, adapter="lawicel"):
+        args = [str(emulator_bin()), "--adapter", adapter]
         for motor in motors:
             args += ["--motor", motor]
         self.process = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
@@ -109,9 +122,9 @@ class Emulator:
             self.process.wait()
 
 
-@pytest.fixture()
-def emulator():
-    emu = Emulator("1:dm-j4310", "2:ak80-9")
+@pytest.fixture(params=["lawicel", "canable-stock"])
+def emulator(request):
+    emu = Emulator("1:dm-j4310", "2:ak80-9", adapter=request.param)
     yield emu
     emu.close()
 
@@ -132,6 +145,8 @@ def test_header_names_the_pty_and_the_motors(emulator):
     header = emulator.header
     assert header["pty"].startswith("/dev/")
     assert header["bitrate"] == 1_000_000
+    # The stock CANable 2.0's S7 is 750 kbit/s (canable2-fw inc/can.h), Lawicel's 800 kbit/s.
+    assert header["s7_bitrate"] == {"lawicel": 800_000, "canable-stock": 750_000}[header["adapter"]]
     assert [(m["id"], m["model"], m["reply_id"], m["reply_format"]) for m in header["motors"]] == [
         (1, "dm-j4310", 0x11, "damiao"),
         (2, "ak80-9", 0, "cube-mars"),
@@ -176,6 +191,26 @@ def test_python_can_opens_enables_commands_and_decodes_a_damiao_motor(emulator):
     # python-can's set-up as the adapter saw it (servo-buses.md 3.4): C, S8, "", O.
     commands = list(emulator.commands)
     assert commands[:4] == ["C", "S8", "", "O"], commands
+
+
+def test_only_an_acknowledging_adapter_answers_set_up_commands(emulator):
+    """The stock firmware answers `V` and nothing else; Lawicel answers CR (or BEL)."""
+    import serial  # pyserial, python-can's own dependency for slcan
+
+    port = serial.Serial(emulator.header["pty"], timeout=0.3)
+    try:
+        port.write(b"C\r")
+        ack = port.read(1)
+        port.write(b"V\r")
+        version = port.read_until(b"\r")
+    finally:
+        port.close()
+    if emulator.header["adapter"] == "lawicel":
+        assert ack in (b"\r", b"\x07"), ack
+        assert version == b"V1013\r", version
+    else:
+        assert ack == b"", f"the stock CANable firmware acknowledged: {ack!r}"
+        assert b"canable2-fw" in version, version
 
 
 def test_python_can_sees_injected_cubemars_faults_and_dropped_replies(emulator):

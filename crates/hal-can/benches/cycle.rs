@@ -1,7 +1,7 @@
 //! One bus cycle (write_targets + read_states) for 6 MIT motors over the emulator's pty, and
 //! the codec alone.
 //!
-//! `CARGO_TARGET_DIR=/work/target-hal-can cargo bench -p aplomb-hal-can --bench cycle`
+//! `cargo bench -p aplomb-hal-can --bench cycle`
 
 use aplomb_hal::{ErrorKind, ServoBus, ServoCommand, ServoReading};
 use aplomb_hal_can::config::{CanBusConfig, InterfaceConfig, MotorConfig};

@@ -1,7 +1,7 @@
 //! Prints the distribution of one bus cycle (write_targets + read_states) for 6 MIT motors
 //! over the emulator's pty, next to the CAN wire time the same cycle would take.
 //!
-//! `CARGO_TARGET_DIR=/work/target-hal-can cargo run --release -p aplomb-hal-can --example cycle_time`
+//! `cargo run --release -p aplomb-hal-can --example cycle_time`
 
 use std::time::Instant;
 

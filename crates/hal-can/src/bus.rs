@@ -116,13 +116,42 @@ pub enum CanError {
         /// The motor.
         id: ServoId,
     },
+    /// The motor is set up in a way aplomb cannot drive (read from its registers at start).
+    #[error("CAN bus {bus:?}: motor {id}: {message}")]
+    MotorSetup {
+        /// The bus name.
+        bus: String,
+        /// The motor.
+        id: ServoId,
+        /// What the motor says and what to do about it.
+        message: String,
+    },
+    /// Setting a zero needs torque off: a holding motor would jump to its new zero.
+    #[error("CAN bus: motor {id} has torque on; switch it off before setting its zero")]
+    TorqueOn {
+        /// The motor.
+        id: ServoId,
+    },
+    /// A CubeMars motor did not answer again after setting its zero.
+    #[error(
+        "CAN bus: motor {id} did not answer within {waited_ms} ms of setting its zero \
+         (CubeMars AK stops answering for about 1 s while it zeroes)"
+    )]
+    ZeroStall {
+        /// The motor.
+        id: ServoId,
+        /// How long aplomb waited, in ms.
+        waited_ms: u64,
+    },
 }
 
 impl aplomb_hal::Error for CanError {
     fn kind(&self) -> ErrorKind {
         match self {
             CanError::Transport(_) => ErrorKind::Bus,
-            CanError::NoReply { .. } | CanError::UnknownServo { .. } => ErrorKind::NoResponse,
+            CanError::NoReply { .. } | CanError::UnknownServo { .. } | CanError::ZeroStall { .. } => {
+                ErrorKind::NoResponse
+            }
             CanError::Malformed { .. } => ErrorKind::Protocol,
             _ => ErrorKind::Other,
         }
@@ -186,11 +215,17 @@ struct Motor {
     zero_offset: f64,
     sign: f64,
     max_temperature: f64,
+    /// Damiao: the TIMEOUT register value to write at start, in s (0: off).
+    command_timeout: Option<f64>,
     enabled: bool,
-    /// The command the motor is holding (motor side), while enabled.
+    /// The command the motor is holding (motor side, multi-turn), while enabled.
     hold: Option<MitCommand>,
-    /// Last reported motor-side position, rad.
+    /// Last reported motor-side position (multi-turn), rad.
     measured: Option<f64>,
+    /// CubeMars: whole wraps of the reported position (see [`Motor::unwrap`]).
+    turns: i64,
+    /// CubeMars: the last reported position as sent (wrapped), rad.
+    last_raw: Option<f64>,
 }
 
 impl Motor {
@@ -205,6 +240,44 @@ impl Motor {
         CanFrame::standard(self.id, data).expect("ids are checked at construction")
     }
 
+    /// The span the reported position wraps over: `P_MAX − P_MIN` for CubeMars (its replies
+    /// wrap to −P_MAX past +P_MAX, TMotorCANControl `mit_can.py` `update`), none for the others
+    /// (Damiao and bgkatz clamp).
+    fn wrap_span(&self) -> Option<f64> {
+        (self.format == ReplyFormat::CubeMars).then_some(self.ranges.position.max - self.ranges.position.min)
+    }
+
+    /// The multi-turn position of a reported one: a jump of more than half the span between
+    /// two replies is a wrap (a motor cannot turn half of ±12.5 rad between two cycles).
+    fn unwrap(&mut self, raw: f64) -> f64 {
+        let Some(span) = self.wrap_span() else { return raw };
+        if let Some(last) = self.last_raw {
+            if raw - last > span / 2.0 {
+                self.turns -= 1;
+            } else if last - raw > span / 2.0 {
+                self.turns += 1;
+            }
+        }
+        self.last_raw = Some(raw);
+        raw + self.turns as f64 * span
+    }
+
+    /// A multi-turn command in the motor's own (wrapped) frame.
+    fn to_wire(&self, command: MitCommand) -> MitCommand {
+        match self.wrap_span() {
+            Some(span) => MitCommand { position: command.position - self.turns as f64 * span, ..command },
+            None => command,
+        }
+    }
+
+    /// A command in the motor's frame back in the multi-turn frame.
+    fn off_wire(&self, command: MitCommand) -> MitCommand {
+        match self.wrap_span() {
+            Some(span) => MitCommand { position: command.position + self.turns as f64 * span, ..command },
+            None => command,
+        }
+    }
+
     /// The status query of this motor (see the module docs).
     fn query(&self) -> CanFrame {
         if self.format == ReplyFormat::Damiao {
@@ -216,7 +289,7 @@ impl Motor {
             (true, Some(hold)) => hold,
             _ => MitCommand::limp(self.measured.unwrap_or(0.0)),
         };
-        let data = mit::encode_command(&command, &self.ranges).unwrap_or(mit::DISABLE);
+        let data = mit::encode_command(&self.to_wire(command), &self.ranges).unwrap_or(mit::DISABLE);
         self.frame(&data)
     }
 
@@ -270,6 +343,9 @@ pub struct CanBus<T: CanTransport> {
     last_write: Option<Instant>,
 }
 
+/// The least a set-up exchange (a Damiao register) waits for its answer.
+const SETUP_REPLY_TIMEOUT: Duration = Duration::from_millis(50);
+
 /// Checks a configuration without opening anything: ids, ranges, gains, reply matching and
 /// the bus-time budget. Returns the budget.
 pub fn check(config: &CanBusConfig) -> Result<BusBudget, CanError> {
@@ -290,6 +366,14 @@ fn compile(config: &CanBusConfig) -> Result<(Vec<Motor>, BusBudget), CanError> {
     if !(config.max_bus_load > 0.0 && config.max_bus_load <= 1.0) {
         return Err(fail(format!("max_bus_load {} is not in (0, 1]", config.max_bus_load)));
     }
+    if let Some(t) = config.reply_timeout {
+        if !(t.is_finite() && t > 0.0) {
+            return Err(fail(format!("reply_timeout {t} s is not positive")));
+        }
+    }
+    // A cycle that waits out its reply timeout; the Damiao watchdog must outlast a few.
+    let slowest_cycle = config.reply_timeout.unwrap_or(0.01) + 1.0 / config.cycle_rate;
+    let default_timeout = crate::config::DEFAULT_DAMIAO_TIMEOUT.max(4.0 * slowest_cycle);
     let mut motors = Vec::with_capacity(config.motors.len());
     let (mut nominal_bits, mut worst_bits) = (0u64, 0u64);
     for (k, m) in config.motors.iter().enumerate() {
@@ -320,6 +404,18 @@ fn compile(config: &CanBusConfig) -> Result<(Vec<Motor>, BusBudget), CanError> {
         }
         if !m.zero_offset.is_finite() {
             return Err(fail(format!("{what}: zero_offset is not finite")));
+        }
+        if let Some(t) = m.command_timeout {
+            // TIMEOUT is a u32 count of 50 µs.
+            if !(t.is_finite() && (0.0..=3600.0).contains(&t)) {
+                return Err(fail(format!("{what}: command_timeout {t} s is not in [0, 3600]")));
+            }
+            if t > 0.0 && t < 2.0 * slowest_cycle {
+                return Err(fail(format!(
+                    "{what}: command_timeout {t} s is shorter than two slow cycles (2 × {slowest_cycle:.3} s, \
+                     a cycle waiting its reply timeout): one missed reply would stop the motor"
+                )));
+            }
         }
         for (j, other) in config.motors[..k].iter().enumerate() {
             if other.id == m.id {
@@ -352,9 +448,12 @@ fn compile(config: &CanBusConfig) -> Result<(Vec<Motor>, BusBudget), CanError> {
             zero_offset: m.zero_offset,
             sign: if m.reversed { -1.0 } else { 1.0 },
             max_temperature: m.max_temperature.unwrap_or(config.max_temperature),
+            command_timeout: (format == ReplyFormat::Damiao).then(|| m.command_timeout.unwrap_or(default_timeout)),
             enabled: false,
             hold: None,
             measured: None,
+            turns: 0,
+            last_raw: None,
         });
     }
     let bitrate = config.bitrate as f64;
@@ -374,11 +473,6 @@ fn compile(config: &CanBusConfig) -> Result<(Vec<Motor>, BusBudget), CanError> {
             load_percent: config.max_bus_load * 100.0,
         });
     }
-    if let Some(t) = config.reply_timeout {
-        if !(t.is_finite() && t > 0.0) {
-            return Err(fail(format!("reply_timeout {t} s is not positive")));
-        }
-    }
     Ok((motors, budget))
 }
 
@@ -392,9 +486,9 @@ impl CanBus<AnyTransport> {
                 AnyTransport::Slcan(crate::slcan::SlcanTransport::open(&slcan)?)
             }
             #[cfg(all(feature = "socketcan", target_os = "linux"))]
-            InterfaceConfig::Socketcan { interface } => {
-                AnyTransport::SocketCan(crate::socketcan::SocketCanTransport::open(interface)?)
-            }
+            InterfaceConfig::Socketcan { interface } => AnyTransport::SocketCan(
+                crate::socketcan::SocketCanTransport::open(interface, config.bitrate, config.bitrate)?,
+            ),
             #[cfg(not(all(feature = "socketcan", target_os = "linux")))]
             InterfaceConfig::Socketcan { interface } => {
                 return Err(CanError::Config {
@@ -416,7 +510,7 @@ impl<T: CanTransport> CanBus<T> {
         let (motors, budget) = compile(config)?;
         let n = motors.len();
         let reply_timeout = config.reply_timeout.unwrap_or(budget.worst_case + 0.002);
-        Ok(Self {
+        let mut bus = Self {
             transport,
             name: config.name.clone(),
             ids: motors.iter().map(|m| m.id).collect(),
@@ -428,7 +522,96 @@ impl<T: CanTransport> CanBus<T> {
             budget,
             stats: BusStats::default(),
             last_write: None,
-        })
+        };
+        for k in 0..bus.motors.len() {
+            if bus.motors[k].format == ReplyFormat::Damiao {
+                bus.set_up_damiao(k)?;
+            }
+        }
+        Ok(bus)
+    }
+
+    /// Reads a Damiao motor's CTRL_MODE (must be MIT) and its PMAX / VMAX / TMAX (must be the
+    /// configured ranges, or every frame would be scaled wrongly), then writes its TIMEOUT
+    /// (the motor's own watchdog, in RAM: written at every start).
+    fn set_up_damiao(&mut self, k: usize) -> Result<(), CanError> {
+        use mit::damiao;
+        let id = self.motors[k].id;
+        let bus = self.name.clone();
+        let fail = |message: String| CanError::MotorSetup { bus: bus.clone(), id, message };
+        let mode = u32::from_le_bytes(self.register(k, mit::DAMIAO_READ, damiao::CTRL_MODE, [0; 4])?);
+        if mode != damiao::MIT_MODE {
+            return Err(fail(format!(
+                "CTRL_MODE is {mode} ({}), aplomb drives MIT mode (1): switch the motor to MIT mode \
+                 (register 10, then save) with the vendor's tool",
+                damiao::mode_name(mode)
+            )));
+        }
+        let ranges = self.motors[k].ranges;
+        for (rid, name, configured) in [
+            (damiao::PMAX, "PMAX", ranges.position.max),
+            (damiao::VMAX, "VMAX", ranges.velocity.max),
+            (damiao::TMAX, "TMAX", ranges.torque.max),
+        ] {
+            let value = f32::from_le_bytes(self.register(k, mit::DAMIAO_READ, rid, [0; 4])?) as f64;
+            if (value - configured).abs() > 1e-3 * configured.abs().max(1.0) {
+                return Err(fail(format!(
+                    "{name} is {value} in the motor but {configured} in the configuration: every frame would be \
+                     scaled wrongly; set the motor's model, or its `ranges`, to what the motor says"
+                )));
+            }
+        }
+        if let Some(timeout) = self.motors[k].command_timeout {
+            let counts = (timeout / damiao::TIMEOUT_UNIT).round() as u32;
+            let echo = self.register(k, mit::DAMIAO_WRITE, damiao::TIMEOUT, counts.to_le_bytes())?;
+            if u32::from_le_bytes(echo) != counts {
+                return Err(fail(format!(
+                    "writing TIMEOUT = {counts} (× 50 µs) was answered with {}",
+                    u32::from_le_bytes(echo)
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Reads (`DAMIAO_READ`) or writes (`DAMIAO_WRITE`) register `rid` of the Damiao motor on
+    /// slot `k`; returns the value the motor answers with.
+    fn register(&mut self, k: usize, command: u8, rid: u8, value: [u8; 4]) -> Result<[u8; 4], CanError> {
+        while self.transport.receive(Duration::ZERO)?.is_some() {
+            self.stats.late += 1;
+        }
+        let motor = &self.motors[k];
+        let (id, reply_id) = (motor.id, motor.reply_id);
+        let data = mit::damiao_register_request(id, command, rid, value);
+        let frame = CanFrame::standard(mit::DAMIAO_PARAMETER_ID, &data).expect("0x7FF is a standard id");
+        self.transport.send(&frame)?;
+        self.stats.transactions += 1;
+        // Set-up, not the control loop: one late answer on a loaded host must not abort it.
+        let deadline = Instant::now() + self.reply_timeout.max(SETUP_REPLY_TIMEOUT);
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let Some(frame) = self.transport.receive(left)? else {
+                self.stats.missing += 1;
+                return Err(CanError::NoReply { id });
+            };
+            match mit::parse_damiao_register_reply(frame.data()) {
+                Some((who, cmd, r, value))
+                    if frame.id() == reply_id as u32 && who == id && cmd == command && r == rid =>
+                {
+                    return Ok(value)
+                }
+                _ => self.stats.unexpected += 1,
+            }
+        }
+    }
+
+    /// Reads register `rid` of Damiao motor `id` (see [`mit::damiao`]): its 4 bytes as sent.
+    pub fn read_damiao_register(&mut self, id: ServoId, rid: u8) -> Result<[u8; 4], CanError> {
+        let k = self.slot(id)?;
+        if self.motors[k].format != ReplyFormat::Damiao {
+            return Err(CanError::UnknownServo { id });
+        }
+        self.register(k, mit::DAMIAO_READ, rid, [0; 4])
     }
 
     /// The bus-time budget computed at construction.
@@ -465,13 +648,37 @@ impl<T: CanTransport> CanBus<T> {
         self.ids.iter().position(|i| *i == id).ok_or(CanError::UnknownServo { id })
     }
 
-    /// Makes the current position of motor `id` its zero (the MIT "set zero" frame). The motor
-    /// should have torque off: a holding motor would jump. Its zero_offset still applies.
-    pub fn set_zero(&mut self, id: ServoId) -> Result<(), CanError> {
+    /// Makes the current position of motor `id` its zero (the MIT "set zero" frame); returns how
+    /// long the motor took to answer again. Torque must be off ([`CanError::TorqueOn`]): a
+    /// holding motor would jump. Its zero_offset still applies, and its turn count restarts.
+    ///
+    /// A CubeMars AK stops answering for about a second while it zeroes (TMotorCANControl
+    /// `mit_can.py` `zero`: "This code will shut off communication with the motor for about a
+    /// second"): this waits for it, asking every 50 ms, for at most 3 s
+    /// ([`CanError::ZeroStall`] beyond). bgkatz firmware zeroes only outside motor mode
+    /// (`Core/Src/fsm.c`, `ZERO_CMD` in `MENU_MODE`), which torque off is.
+    pub fn set_zero(&mut self, id: ServoId) -> Result<Duration, CanError> {
+        const POLL: Duration = Duration::from_millis(50);
+        const LIMIT: Duration = Duration::from_secs(3);
         let k = self.slot(id)?;
-        self.motors[k].hold = None;
+        if self.motors[k].enabled {
+            return Err(CanError::TorqueOn { id });
+        }
+        let motor = &mut self.motors[k];
+        (motor.hold, motor.measured, motor.turns, motor.last_raw) = (None, None, 0, None);
+        let start = Instant::now();
         self.transact(Some(k), Request::SetZero)?;
-        self.expect_reply(k)
+        if self.motors[k].format != ReplyFormat::CubeMars {
+            return self.expect_reply(k).map(|_| start.elapsed());
+        }
+        while !matches!(self.outcome[k], Outcome::Reply(_)) {
+            if start.elapsed() >= LIMIT {
+                return Err(CanError::ZeroStall { id, waited_ms: start.elapsed().as_millis() as u64 });
+            }
+            std::thread::sleep(POLL);
+            self.transact(Some(k), Request::Query)?;
+        }
+        Ok(start.elapsed())
     }
 
     fn expect_reply(&self, k: usize) -> Result<(), CanError> {
@@ -518,7 +725,8 @@ impl<T: CanTransport> CanBus<T> {
             }
             let motor = &mut self.motors[k];
             self.outcome[k] = match mit::decode_reply(motor.format, &motor.ranges, frame.data()) {
-                Ok(reply) => {
+                Ok(mut reply) => {
+                    reply.position = motor.unwrap(reply.position);
                     motor.measured = Some(reply.position);
                     Outcome::Reply(reply)
                 }
@@ -605,12 +813,14 @@ impl<T: CanTransport> ServoBus for CanBus<T> {
         // Build every frame first: a bad target sends nothing.
         for (k, target) in targets.iter().enumerate() {
             let frame = if self.motors[k].enabled {
-                let (command, clamped) = self.command_for(k, target, dt)?.clamped(&self.motors[k].ranges);
+                let motor = &self.motors[k];
+                let (wire, clamped) = motor.to_wire(self.command_for(k, target, dt)?).clamped(&motor.ranges);
                 self.stats.clamped += clamped as u64;
-                let data = mit::encode_command(&command, &self.motors[k].ranges)
+                let data = mit::encode_command(&wire, &motor.ranges)
                     .map_err(|_| CanError::InvalidTarget { id: self.ids[k], field: "position" })?;
-                self.motors[k].hold = Some(command);
-                self.motors[k].frame(&data)
+                let frame = motor.frame(&data);
+                self.motors[k].hold = Some(self.motors[k].off_wire(wire));
+                frame
             } else {
                 self.motors[k].query()
             };
@@ -627,17 +837,16 @@ impl<T: CanTransport> ServoBus for CanBus<T> {
         for (motor, outcome) in self.motors.iter_mut().zip(&self.outcome) {
             motor.enabled = enable;
             motor.hold = match (enable, outcome) {
-                (true, Outcome::Reply(reply)) => Some(
-                    MitCommand {
+                (true, Outcome::Reply(reply)) => {
+                    let hold = MitCommand {
                         position: reply.position,
                         velocity: 0.0,
                         kp: motor.kp,
                         kd: motor.kd,
                         torque: motor.torque_feedforward,
-                    }
-                    .clamped(&motor.ranges)
-                    .0,
-                ),
+                    };
+                    Some(motor.off_wire(motor.to_wire(hold).clamped(&motor.ranges).0))
+                }
                 _ => None,
             };
         }

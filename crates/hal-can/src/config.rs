@@ -142,7 +142,20 @@ pub struct MotorConfig {
     /// Over-temperature threshold of this motor in °C (default: the bus's).
     #[serde(default)]
     pub max_temperature: Option<f64>,
+    /// The motor's own command watchdog in s: how long the motor keeps acting on its last
+    /// command when no frame arrives. Damiao: written to its TIMEOUT register (RAM, units of
+    /// 50 µs) when the bus opens, default the larger of [`DEFAULT_DAMIAO_TIMEOUT`] and four
+    /// slow cycles (a cycle that waits out its reply timeout); 0 switches the watchdog off, a
+    /// value below two slow cycles is refused. Other models have no register for it: CubeMars AK holds its last command, bgkatz
+    /// firmware goes limp after its `CAN_TIMEOUT` set in its own setup menu; this field is
+    /// not used for them.
+    #[serde(default)]
+    pub command_timeout: Option<f64>,
 }
+
+/// The default Damiao command watchdog in s: long enough for a loaded host's late cycle, short
+/// enough that a dead host's motor stops within a fraction of a second.
+pub const DEFAULT_DAMIAO_TIMEOUT: f64 = 0.2;
 
 impl MotorConfig {
     /// A motor with the model's defaults and the given gains.
@@ -159,6 +172,7 @@ impl MotorConfig {
             zero_offset: 0.0,
             reversed: false,
             max_temperature: None,
+            command_timeout: None,
         }
     }
 

@@ -19,9 +19,7 @@
 //! The plant advances by the wall time between frames (at most 50 ms at a time, in steps of at
 //! most 0.2 ms), so an idle emulator does not burn CPU.
 
-use std::fs::File;
 use std::io::{Read, Write};
-use std::os::fd::{FromRawFd, RawFd};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
@@ -121,6 +119,24 @@ pub struct EmulatedMotorConfig {
     /// Nominal reported temperature in °C (default 35).
     #[serde(default = "default_temperature")]
     pub temperature: f64,
+    /// A mini-cheetah fork's 8-byte reply (the eighth byte 0) instead of bgkatz's 7.
+    #[serde(default)]
+    pub fork_reply: bool,
+    /// Damiao: the CTRL_MODE register (default 1, MIT).
+    #[serde(default = "default_ctrl_mode")]
+    pub ctrl_mode: u32,
+    /// Damiao: the TIMEOUT register before the host writes it, in counts of 50 µs (default 0:
+    /// no watchdog).
+    #[serde(default)]
+    pub timeout_register: u32,
+    /// bgkatz firmware: `CAN_TIMEOUT`, in loop cycles of 25 µs (`Core/Inc/hw_config.h` `DT`),
+    /// set in its setup menu; 0 (default) = none (`Core/Src/fsm.c`).
+    #[serde(default)]
+    pub can_timeout_cycles: u32,
+}
+
+fn default_ctrl_mode() -> u32 {
+    1
 }
 
 fn default_inertia() -> f64 {
@@ -153,6 +169,10 @@ impl EmulatedMotorConfig {
             damping: default_damping(),
             initial_position: 0.0,
             temperature: default_temperature(),
+            fork_reply: false,
+            ctrl_mode: default_ctrl_mode(),
+            timeout_register: 0,
+            can_timeout_cycles: 0,
         }
     }
 
@@ -166,14 +186,30 @@ impl EmulatedMotorConfig {
     }
 }
 
+/// Which slcan firmware the emulated adapter runs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AdapterFirmware {
+    /// Lawicel / CanHacker: every command answered CR or BEL, S7 as configured.
+    #[default]
+    Lawicel,
+    /// The stock CANable 2.0 firmware (normaldotcom/canable2-fw): no answer to any command
+    /// but `V`, S7 = 750 kbit/s, no `Z`/`L`/`F`/`N`, CAN-FD frames after `Y2` / `Y5`.
+    CanableStock,
+}
+
 /// The emulated adapter and bus.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EmulatorConfig {
+    /// The adapter's firmware (default Lawicel).
+    #[serde(default)]
+    pub adapter: AdapterFirmware,
     /// The bitrate the motors run at, in bit/s (default 1 000 000).
     #[serde(default = "default_bitrate")]
     pub bitrate: u32,
-    /// What this adapter's `S7` means (default 800 000).
+    /// What this adapter's `S7` means (default 800 000); must be 750 000 with the stock
+    /// CANable firmware.
     #[serde(default = "default_s7")]
     pub s7_bitrate: u32,
     /// The motors.
@@ -185,6 +221,7 @@ impl EmulatorConfig {
     /// ranges), with the default plant.
     pub fn for_motors(motors: &[MotorConfig]) -> Self {
         Self {
+            adapter: AdapterFirmware::Lawicel,
             bitrate: default_bitrate(),
             s7_bitrate: default_s7(),
             motors: motors
@@ -214,6 +251,9 @@ pub enum EmulatorError {
     /// Two motors share a command id.
     #[error("emulator: motor id {0} is configured twice")]
     DuplicateId(u16),
+    /// The configuration contradicts the emulated firmware.
+    #[error("emulator: {0}")]
+    Config(&'static str),
 }
 
 /// What one emulated motor is doing, for tests.
@@ -233,6 +273,10 @@ pub struct MotorSnapshot {
     pub replies: u64,
     /// The true motor-side position when the last reply was packed.
     pub last_reported_position: f64,
+    /// The torque the motor applies now, N·m.
+    pub torque: f64,
+    /// The error the motor reports (Damiao state 8–E, CubeMars code), if any.
+    pub error: Option<u8>,
 }
 
 struct EmulatedMotor {
@@ -251,6 +295,20 @@ struct EmulatedMotor {
     frames: u64,
     replies: u64,
     last_reported_position: f64,
+    fork_reply: bool,
+    /// Damiao registers CTRL_MODE and TIMEOUT (counts of 50 µs).
+    ctrl_mode: u32,
+    timeout_register: u32,
+    /// Damiao: the watchdog tripped (state 0xD) until the next enable or clear-error.
+    comm_lost: bool,
+    /// bgkatz: CAN_TIMEOUT in s (0: none).
+    can_timeout: f64,
+    /// Emulator time (s since spawn) of the last frame for this motor, and of its last
+    /// control command.
+    last_frame_at: f64,
+    last_command_at: f64,
+    /// CubeMars: no frame is heard before this time (zeroing stalls the motor's CAN).
+    stalled_until: f64,
 }
 
 impl EmulatedMotor {
@@ -258,8 +316,22 @@ impl EmulatedMotor {
         self.plant.position() - self.zero
     }
 
-    fn torque(&self) -> f64 {
-        if !self.enabled || self.fault.error.is_some() {
+    /// The error the motor reports now.
+    fn error(&self) -> Option<u8> {
+        self.fault.error.or((self.comm_lost).then_some(0xD))
+    }
+
+    /// The torque of the MIT law at emulator time `t`, or 0 when the motor applies none.
+    fn torque(&self, t: f64) -> f64 {
+        if !self.enabled || self.error().is_some() {
+            return 0.0;
+        }
+        // bgkatz `Core/Src/fsm.c` MOTOR_MODE: past CAN_TIMEOUT cycles without a command,
+        // `zero_commands` (kp = kd = t_ff = 0): limp, still in motor mode, until the next one.
+        if self.format == ReplyFormat::MiniCheetah
+            && self.can_timeout > 0.0
+            && t - self.last_command_at > self.can_timeout
+        {
             return 0.0;
         }
         let c = &self.command;
@@ -267,16 +339,31 @@ impl EmulatedMotor {
         self.ranges.torque.clamp(tau)
     }
 
-    fn advance(&mut self, dt: f64) {
-        const STEP: f64 = 2e-4;
-        let mut left = dt.min(0.05);
-        while left > 0.0 {
-            let h = left.min(STEP);
-            self.applied_torque = self.torque();
-            self.plant.step(self.applied_torque, h);
-            left -= h;
+    /// Damiao: TIMEOUT counts of 50 µs without a frame disable the motor, which then reports
+    /// state 0xD (lost communication) — LeRobot `damiao/tables.py` (TIMEOUT, register 9), the
+    /// Seeed wiki's Damiao page (unit 50 µs; 0 = off).
+    fn watchdog(&mut self, t: f64) {
+        let timeout = self.timeout_register as f64 * mit::damiao::TIMEOUT_UNIT;
+        if self.format == ReplyFormat::Damiao && self.enabled && timeout > 0.0 && t - self.last_frame_at > timeout {
+            self.enabled = false;
+            self.comm_lost = true;
         }
-        self.applied_torque = self.torque();
+    }
+
+    /// Advances the plant from emulator time `t0` by `dt` s (at most 50 ms at a time).
+    fn advance(&mut self, t0: f64, dt: f64) {
+        const STEP: f64 = 2e-4;
+        let mut t = t0;
+        let end = t0 + dt.min(0.05);
+        while t < end {
+            let h = (end - t).min(STEP);
+            self.watchdog(t);
+            self.applied_torque = self.torque(t);
+            self.plant.step(self.applied_torque, h);
+            t += h;
+        }
+        self.watchdog(t);
+        self.applied_torque = self.torque(t);
     }
 
     /// The reply frame, or `None` when a drop is injected.
@@ -288,18 +375,26 @@ impl EmulatedMotor {
             return None;
         }
         let temperature = self.fault.temperature.unwrap_or(self.temperature);
+        let mut position = self.position();
+        self.last_reported_position = position;
+        if self.format == ReplyFormat::CubeMars {
+            // TMotorCANControl `mit_can.py` `update`: "The TMotor will wrap around to -max at the
+            // limits for all values it returns".
+            let (min, span) = (self.ranges.position.min, self.ranges.position.max - self.ranges.position.min);
+            position = min + (position - min).rem_euclid(span);
+        }
         let reply = MitReply {
             motor_id: self.id as u8,
-            state: Some(self.fault.error.unwrap_or(self.enabled as u8)),
-            position: self.position(),
+            state: Some(self.error().unwrap_or(self.enabled as u8)),
+            position,
             velocity: self.plant.velocity(),
             torque: self.applied_torque,
             temperature: Some(temperature),
             rotor_temperature: Some(temperature),
-            error_code: Some(self.fault.error.unwrap_or(0)),
+            error_code: Some(self.error().unwrap_or(0)),
             vbus_raw: Some(24),
+            extra_raw: self.fork_reply.then_some(0),
         };
-        self.last_reported_position = reply.position;
         self.replies += 1;
         let (data, len) = mit::encode_reply(self.format, &self.ranges, &reply, self.long_reply);
         CanFrame::standard(self.reply_id, &data[..len])
@@ -314,15 +409,43 @@ impl EmulatedMotor {
             frames: self.frames,
             replies: self.replies,
             last_reported_position: self.last_reported_position,
+            torque: self.applied_torque,
+            error: self.error(),
         }
+    }
+
+    /// A Damiao register request: the answer, sent on the Master ID.
+    fn register(&mut self, command: u8, rid: u8, value: [u8; 4]) -> Option<CanFrame> {
+        use mit::damiao;
+        if command == mit::DAMIAO_WRITE {
+            let v = u32::from_le_bytes(value);
+            match rid {
+                damiao::TIMEOUT => self.timeout_register = v,
+                damiao::CTRL_MODE => self.ctrl_mode = v,
+                _ => {}
+            }
+        }
+        let answer = match rid {
+            damiao::TIMEOUT => self.timeout_register.to_le_bytes(),
+            damiao::CTRL_MODE => self.ctrl_mode.to_le_bytes(),
+            damiao::PMAX => (self.ranges.position.max as f32).to_le_bytes(),
+            damiao::VMAX => (self.ranges.velocity.max as f32).to_le_bytes(),
+            damiao::TMAX => (self.ranges.torque.max as f32).to_le_bytes(),
+            _ => [0; 4],
+        };
+        let data = mit::damiao_register_request(self.id, command, rid, answer);
+        CanFrame::standard(self.reply_id, &data)
     }
 }
 
 struct State {
     motors: Vec<EmulatedMotor>,
+    adapter: AdapterFirmware,
     bus_bitrate: u32,
     s7_bitrate: u32,
     adapter_bitrate: Option<u32>,
+    /// The CAN-FD data-phase bitrate set with `Y` (stock CANable firmware only).
+    data_bitrate: Option<u32>,
     open: bool,
     listen_only: bool,
     timestamps: bool,
@@ -335,63 +458,135 @@ impl State {
     fn advance(&mut self) {
         let now = Instant::now();
         let dt = now.duration_since(self.last_update).as_secs_f64();
+        let t0 = self.last_update.duration_since(self.started).as_secs_f64();
         self.last_update = now;
         for motor in &mut self.motors {
-            motor.advance(dt);
+            motor.advance(t0, dt);
         }
     }
 
-    /// Answers one line (without CR) into `out`.
+    /// Answers one line (without CR) into `out`, as the emulated firmware does.
     fn handle_line(&mut self, line: &[u8], out: &mut Vec<u8>) {
-        const OK: &[u8] = b"\r";
-        const BEL: &[u8] = b"\x07";
-        let Some(&first) = line.first() else {
-            self.log(line);
-            out.extend_from_slice(BEL);
-            return;
-        };
-        if !matches!(first, b't' | b'T' | b'r' | b'R') {
+        let first = line.first().copied().unwrap_or(0);
+        if !matches!(first, b't' | b'T' | b'r' | b'R' | b'd' | b'D' | b'b' | b'B') {
             self.log(line);
         }
-        match (first, line.len()) {
+        let ok = match self.adapter {
+            AdapterFirmware::Lawicel => self.lawicel_command(first, line, out),
+            AdapterFirmware::CanableStock => self.canable_command(first, line, out),
+        };
+        self.acknowledge(ok, out);
+    }
+
+    /// Lawicel / CanHacker protocol: CR for OK, BEL for an error. canable2-fw
+    /// `src/usbd_cdc_if.c`: both answers are commented out, the adapter stays silent.
+    /// `None`: already acknowledged (a transmitted frame, acknowledged before the reply).
+    fn acknowledge(&self, ok: Option<bool>, out: &mut Vec<u8>) {
+        if let (Some(ok), AdapterFirmware::Lawicel) = (ok, self.adapter) {
+            out.push(if ok { b'\r' } else { 0x07 });
+        }
+    }
+
+    /// A Lawicel / CanHacker adapter: `C`, `O`, `L`, `Sn` (refused while open), `s`, `Z0`/`Z1`,
+    /// `V`, `N`, `F`, `M`/`m`; an empty line, `Y` (CAN-FD) and anything unknown are errors.
+    fn lawicel_command(&mut self, first: u8, line: &[u8], out: &mut Vec<u8>) -> Option<bool> {
+        Some(match (first, line.len()) {
             (b'C', 1) => {
                 self.open = false;
-                out.extend_from_slice(OK);
+                true
             }
             (b'O' | b'L', 1) => {
                 self.open = true;
                 self.listen_only = first == b'L';
-                out.extend_from_slice(OK);
+                true
             }
             (b'S', 2) if !self.open => match slcan::bitrate_of_code(line[1], self.s7_bitrate) {
                 Some(rate) => {
                     self.adapter_bitrate = Some(rate);
-                    out.extend_from_slice(OK);
+                    true
                 }
-                None => out.extend_from_slice(BEL),
+                None => false,
             },
             (b's', 5) if !self.open => {
                 self.adapter_bitrate = None;
-                out.extend_from_slice(OK);
+                true
             }
             (b'Z', 2) if line[1] == b'0' || line[1] == b'1' => {
                 self.timestamps = line[1] == b'1';
-                out.extend_from_slice(OK);
+                true
             }
-            (b'V', 1) => out.extend_from_slice(b"V1013\r"),
-            (b'N', 1) => out.extend_from_slice(b"NA123\r"),
-            (b'F', 1) => out.extend_from_slice(b"F00\r"),
-            (b'M' | b'm', 9) => out.extend_from_slice(OK),
-            (b't' | b'T' | b'r' | b'R', _) => match slcan::parse_frame(line) {
-                Ok((frame, _)) if self.open && !self.listen_only => {
-                    out.extend_from_slice(OK);
-                    if self.adapter_bitrate == Some(self.bus_bitrate) {
-                        self.deliver(&frame, out);
-                    }
+            // The answer's own CR is the acknowledgement.
+            (b'V', 1) => {
+                out.extend_from_slice(b"V1013");
+                true
+            }
+            (b'N', 1) => {
+                out.extend_from_slice(b"NA123");
+                true
+            }
+            (b'F', 1) => {
+                out.extend_from_slice(b"F00");
+                true
+            }
+            (b'M' | b'm', 9) => true,
+            (b't' | b'T' | b'r' | b'R', _) => return self.transmit(line, false, out),
+            _ => false,
+        })
+    }
+
+    /// The stock CANable 2.0 firmware (normaldotcom/canable2-fw `src/slcan.c`
+    /// `slcan_parse_str`): `O`, `C`, `S0`–`S8` with S7 = 750 kbit/s (`inc/can.h`, no S9),
+    /// `Y2`/`Y5` data bitrates, `M1` silent mode, `A` auto-retransmit, `V` answers
+    /// `GIT_VERSION GIT_REMOTE` (the hash here is made up), classic and FD frames
+    /// (`t T r R d D b B`); anything else (`Z`, `L`, `F`, `N`, an empty line) is ignored.
+    fn canable_command(&mut self, first: u8, line: &[u8], out: &mut Vec<u8>) -> Option<bool> {
+        Some(match first {
+            b'O' => {
+                self.open = true;
+                true
+            }
+            b'C' => {
+                self.open = false;
+                true
+            }
+            // `can_set_bitrate` refuses a change while the channel is open (`inc/can.h`).
+            b'S' if !self.open && line.len() == 2 && (b'0'..=b'8').contains(&line[1]) => {
+                self.adapter_bitrate = slcan::bitrate_of_code(line[1], 750_000);
+                true
+            }
+            b'Y' if line.len() == 2 && matches!(line[1], b'2' | b'5') => {
+                self.data_bitrate = Some(if line[1] == b'2' { 2_000_000 } else { 5_000_000 });
+                true
+            }
+            b'M' => {
+                self.listen_only = line.get(1) == Some(&b'1');
+                true
+            }
+            b'A' => true,
+            b'V' => {
+                out.extend_from_slice(b"3f1c0a2e github.com/normaldotcom/canable2-fw.git\r");
+                true
+            }
+            b't' | b'T' | b'r' | b'R' => return self.transmit(line, false, out),
+            b'd' | b'D' | b'b' | b'B' => return self.transmit(line, true, out),
+            _ => false,
+        })
+    }
+
+    /// A frame to transmit: the addressed motor hears it when the channel is open (not
+    /// listen-only) at the motors' bitrate. `false` when the line does not parse or the
+    /// channel is closed. The acknowledgement goes out before the motor's reply.
+    fn transmit(&mut self, line: &[u8], fd: bool, out: &mut Vec<u8>) -> Option<bool> {
+        let parsed = slcan::parse_frame(line);
+        match parsed {
+            Ok((frame, _)) if self.open && !self.listen_only && frame.is_fd() == fd => {
+                self.acknowledge(Some(true), out);
+                if self.adapter_bitrate == Some(self.bus_bitrate) && (!fd || self.data_bitrate.is_some()) {
+                    self.deliver(&frame, out);
                 }
-                _ => out.extend_from_slice(BEL),
-            },
-            _ => out.extend_from_slice(BEL),
+                None
+            }
+            _ => Some(false),
         }
     }
 
@@ -407,10 +602,12 @@ impl State {
             return;
         }
         self.advance();
+        let now = self.last_update.duration_since(self.started).as_secs_f64();
         let data = frame.data();
-        let target = if frame.id() == mit::DAMIAO_PARAMETER_ID as u32 {
-            // Damiao parameter channel: only "refresh" is emulated.
-            if data.len() < 3 || data[2] != mit::DAMIAO_REFRESH {
+        let reply = if frame.id() == mit::DAMIAO_PARAMETER_ID as u32 {
+            // Damiao parameter channel `[id_lo, id_hi, cmd, …]`: refresh (0xCC) answers a normal
+            // reply; read (0x33) and write (0x55) answer `[id_lo, id_hi, cmd, rid, value]`.
+            if data.len() < 3 {
                 return;
             }
             let id = u16::from_le_bytes([data[0], data[1]]);
@@ -418,26 +615,57 @@ impl State {
                 return;
             };
             motor.frames += 1;
-            motor
+            motor.last_frame_at = now;
+            match data[2] {
+                mit::DAMIAO_REFRESH => motor.reply(),
+                mit::DAMIAO_READ | mit::DAMIAO_WRITE if data.len() == 8 => {
+                    motor.register(data[2], data[3], [data[4], data[5], data[6], data[7]])
+                }
+                _ => None,
+            }
         } else {
             let Some(motor) = self.motors.iter_mut().find(|m| m.id as u32 == frame.id()) else { return };
+            // TMotorCANControl `mit_can.py` `zero`: zeroing "will shut off communication with
+            // the motor for about a second".
+            if now < motor.stalled_until {
+                return;
+            }
             let Ok(decoded) = mit::decode_command(data, &motor.ranges) else { return };
             motor.frames += 1;
+            motor.last_frame_at = now;
             match decoded {
-                MitFrame::Enable => motor.enabled = true,
+                MitFrame::Enable => {
+                    motor.enabled = true;
+                    motor.comm_lost = false;
+                    motor.last_command_at = now;
+                }
                 MitFrame::Disable => motor.enabled = false,
+                // bgkatz `Core/Src/fsm.c`: ZERO_CMD is handled in MENU_MODE only.
+                MitFrame::SetZero if motor.format == ReplyFormat::MiniCheetah && motor.enabled => {}
                 MitFrame::SetZero => {
                     motor.zero = motor.plant.position();
                     motor.command.position = 0.0;
+                    if motor.format == ReplyFormat::CubeMars {
+                        motor.stalled_until = now + CUBEMARS_ZERO_STALL;
+                        return;
+                    }
                 }
-                MitFrame::ClearError if motor.format == ReplyFormat::Damiao => motor.fault.error = None,
+                MitFrame::ClearError if motor.format == ReplyFormat::Damiao => {
+                    motor.fault.error = None;
+                    motor.comm_lost = false;
+                }
                 MitFrame::ClearError => {}
-                MitFrame::Command(command) => motor.command = command,
+                MitFrame::Command(command) => {
+                    motor.command = command;
+                    motor.last_command_at = now;
+                }
             }
-            motor.applied_torque = motor.torque();
-            motor
+            motor.applied_torque = motor.torque(now);
+            motor.reply()
         };
-        let Some(reply) = target.reply() else { return };
+        let Some(reply) = reply else { return };
+        // A motor on a CAN-FD bus answers in the format it was addressed in.
+        let reply = reply.with_format(frame.is_fd(), frame.is_brs());
         let timestamp =
             self.timestamps.then(|| (self.last_update.duration_since(self.started).as_millis() % 60_000) as u16);
         let mut line = [0u8; 32];
@@ -445,6 +673,9 @@ impl State {
         out.extend_from_slice(&line[..n]);
     }
 }
+
+/// How long a CubeMars motor stops answering after a set-zero frame, in s ("about a second").
+pub const CUBEMARS_ZERO_STALL: f64 = 1.0;
 
 /// A running emulator; dropping it stops the thread and closes the pty.
 pub struct Emulator {
@@ -454,41 +685,18 @@ pub struct Emulator {
     thread: Option<JoinHandle<()>>,
 }
 
-fn os_error(doing: &'static str) -> EmulatorError {
-    EmulatorError::Pty { doing, source: std::io::Error::last_os_error() }
-}
-
-/// Opens a pty pair in raw mode; returns (master, slave, slave path).
-fn open_pty() -> Result<(File, File, String), EmulatorError> {
-    let (mut master, mut slave): (RawFd, RawFd) = (-1, -1);
-    // SAFETY: openpty writes two fds; the name, termios and winsize pointers may be null.
-    let rc =
-        unsafe { libc::openpty(&mut master, &mut slave, std::ptr::null_mut(), std::ptr::null(), std::ptr::null()) };
-    if rc != 0 {
-        return Err(os_error("openpty"));
-    }
-    // SAFETY: both fds were just returned by openpty and are owned by nobody else.
-    let (master_file, slave_file) = unsafe { (File::from_raw_fd(master), File::from_raw_fd(slave)) };
-    let mut buf = [0 as libc::c_char; 128];
-    // SAFETY: buf is writable for its length.
-    if unsafe { libc::ttyname_r(slave, buf.as_mut_ptr(), buf.len()) } != 0 {
-        return Err(os_error("naming the slave"));
-    }
-    // SAFETY: ttyname_r wrote a NUL-terminated string into buf.
-    let path = unsafe { std::ffi::CStr::from_ptr(buf.as_ptr()) }.to_string_lossy().into_owned();
-    // Raw mode on the slave, so CR is not turned into NL before a client sets its own mode.
-    // SAFETY: termios is plain data; tcgetattr fills it for a valid tty fd.
-    unsafe {
-        let mut tio: libc::termios = std::mem::zeroed();
-        if libc::tcgetattr(slave, &mut tio) != 0 {
-            return Err(os_error("reading the slave's termios"));
-        }
-        libc::cfmakeraw(&mut tio);
-        if libc::tcsetattr(slave, libc::TCSANOW, &tio) != 0 {
-            return Err(os_error("setting raw mode"));
-        }
-    }
-    Ok((master_file, slave_file, path))
+/// Opens a pty pair (`serialport`'s `TTYPort::pair`, which puts the slave in raw mode so CR is
+/// not turned into NL before a client sets its own mode); returns (master, slave, slave path).
+fn open_pty() -> Result<(serialport::TTYPort, serialport::TTYPort, String), EmulatorError> {
+    use serialport::SerialPort;
+    let pty = |doing: &'static str| move |e: serialport::Error| EmulatorError::Pty { doing, source: e.into() };
+    let (mut master, slave) = serialport::TTYPort::pair().map_err(pty("opening a pty pair"))?;
+    master.set_timeout(Duration::from_millis(20)).map_err(pty("setting the master's timeout"))?;
+    let path = slave.name().ok_or_else(|| EmulatorError::Pty {
+        doing: "naming the slave",
+        source: std::io::Error::other("the pty pair has no slave path"),
+    })?;
+    Ok((master, slave, path))
 }
 
 impl Emulator {
@@ -509,6 +717,11 @@ impl Emulator {
         config: EmulatorConfig,
         mut plant: impl FnMut(&EmulatedMotorConfig) -> Box<dyn Plant>,
     ) -> Result<Self, EmulatorError> {
+        if config.adapter == AdapterFirmware::CanableStock && config.s7_bitrate != 750_000 {
+            return Err(EmulatorError::Config(
+                "the stock CANable 2.0 firmware's S7 is 750 kbit/s (s7_bitrate: 750000)",
+            ));
+        }
         for (k, m) in config.motors.iter().enumerate() {
             if config.motors[..k].iter().any(|o| o.id == m.id) {
                 return Err(EmulatorError::DuplicateId(m.id));
@@ -535,6 +748,14 @@ impl Emulator {
                     frames: 0,
                     replies: 0,
                     last_reported_position: f64::NAN,
+                    fork_reply: m.fork_reply,
+                    ctrl_mode: m.ctrl_mode,
+                    timeout_register: m.timeout_register,
+                    comm_lost: false,
+                    can_timeout: m.can_timeout_cycles as f64 * 25e-6,
+                    last_frame_at: 0.0,
+                    last_command_at: 0.0,
+                    stalled_until: 0.0,
                 }
             })
             .collect();
@@ -542,9 +763,11 @@ impl Emulator {
         let now = Instant::now();
         let state = Arc::new(Mutex::new(State {
             motors,
+            adapter: config.adapter,
             bus_bitrate: config.bitrate,
             s7_bitrate: config.s7_bitrate,
             adapter_bitrate: None,
+            data_bitrate: None,
             open: false,
             listen_only: false,
             timestamps: false,
@@ -606,24 +829,20 @@ impl Drop for Emulator {
     }
 }
 
-/// The emulator thread: read lines from the master, answer each.
-fn serve(mut master: File, _slave: File, state: &Mutex<State>, stop: &AtomicBool) {
-    use std::os::fd::AsRawFd;
+/// The emulator thread: read lines from the master, answer each. The slave stays open here so
+/// that the master never sees a hang-up between two clients.
+fn serve(mut master: serialport::TTYPort, _slave: serialport::TTYPort, state: &Mutex<State>, stop: &AtomicBool) {
     let mut buf = [0u8; 4096];
     let mut line = [0u8; 64];
     let mut len = 0usize;
     let mut overflow = false;
     let mut out = Vec::with_capacity(4096);
     while !stop.load(Ordering::Relaxed) {
-        let mut pollfd = libc::pollfd { fd: master.as_raw_fd(), events: libc::POLLIN, revents: 0 };
-        // SAFETY: one valid pollfd.
-        let ready = unsafe { libc::poll(&mut pollfd, 1, 20) };
-        if ready <= 0 {
-            continue;
-        }
+        // The master's read waits at most its 20 ms timeout, so `stop` is seen promptly.
         let n = match master.read(&mut buf) {
+            Ok(0) => continue,
             Ok(n) => n,
-            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e) if matches!(e.kind(), std::io::ErrorKind::TimedOut | std::io::ErrorKind::Interrupted) => continue,
             Err(_) => {
                 std::thread::sleep(Duration::from_millis(5));
                 continue;

@@ -82,6 +82,7 @@
 
 pub mod bus;
 pub mod config;
+#[cfg(feature = "emulator")]
 pub mod emulator;
 pub mod frame;
 pub mod mit;

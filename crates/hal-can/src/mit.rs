@@ -30,6 +30,62 @@ pub const CLEAR_ERROR: [u8; 8] = [0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFB
 pub const DAMIAO_PARAMETER_ID: u16 = 0x7FF;
 /// Damiao's "refresh status" command byte: the motor answers with a normal reply, no motion.
 pub const DAMIAO_REFRESH: u8 = 0xCC;
+/// Damiao's "read register" command byte (LeRobot `damiao/tables.py` `CAN_CMD_QUERY_PARAM`).
+pub const DAMIAO_READ: u8 = 0x33;
+/// Damiao's "write register" command byte (RAM only until saved with 0xAA).
+pub const DAMIAO_WRITE: u8 = 0x55;
+
+/// Damiao registers aplomb reads or writes (LeRobot `damiao/tables.py` `MotorVariable`).
+pub mod damiao {
+    /// Command watchdog: the motor stops when no frame arrives for this long, in units of
+    /// [`TIMEOUT_UNIT`]; 0 = never (u32).
+    pub const TIMEOUT: u8 = 9;
+    /// Control mode (u32): 1 MIT, 2 position-velocity, 3 velocity, 4 torque-position.
+    pub const CTRL_MODE: u8 = 10;
+    /// Position range of the MIT frame, ±PMAX rad (f32).
+    pub const PMAX: u8 = 21;
+    /// Velocity range, ±VMAX rad/s (f32).
+    pub const VMAX: u8 = 22;
+    /// Torque range, ±TMAX N·m (f32).
+    pub const TMAX: u8 = 23;
+    /// CTRL_MODE of MIT mode.
+    pub const MIT_MODE: u32 = 1;
+    /// One count of TIMEOUT, in s (50 µs: Seeed wiki, Damiao series, "CAN timeout").
+    pub const TIMEOUT_UNIT: f64 = 50e-6;
+
+    /// `true` for the registers that hold a u32 (DM_Control_Python `DM_CAN.py is_in_ranges`:
+    /// 7–10, 13–16, 35–36); the others hold an f32. Both little-endian.
+    pub const fn is_integer(rid: u8) -> bool {
+        matches!(rid, 7..=10 | 13..=16 | 35..=36)
+    }
+
+    /// The name of a control mode, for messages.
+    pub const fn mode_name(mode: u32) -> &'static str {
+        match mode {
+            1 => "MIT",
+            2 => "position-velocity",
+            3 => "velocity",
+            4 => "torque-position",
+            _ => "unknown",
+        }
+    }
+}
+
+/// A Damiao register request on [`DAMIAO_PARAMETER_ID`]: `[id_lo, id_hi, command, rid, value
+/// (LE)]`.
+pub fn damiao_register_request(id: u16, command: u8, rid: u8, value: [u8; 4]) -> [u8; 8] {
+    let [lo, hi] = id.to_le_bytes();
+    [lo, hi, command, rid, value[0], value[1], value[2], value[3]]
+}
+
+/// The answer to a register request, sent by the motor on its Master ID with the request's
+/// first four bytes and the value: `(id, command, rid, value)`, or `None` when `data` is not
+/// shaped like one.
+pub fn parse_damiao_register_reply(data: &[u8]) -> Option<(u16, u8, u8, [u8; 4])> {
+    let data: &[u8; 8] = data.try_into().ok()?;
+    matches!(data[2], DAMIAO_READ | DAMIAO_WRITE)
+        .then(|| (u16::from_le_bytes([data[0], data[1]]), data[2], data[3], [data[4], data[5], data[6], data[7]]))
+}
 
 /// What could not be decoded.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
@@ -214,6 +270,8 @@ pub struct MitReply {
     pub error_code: Option<u8>,
     /// mini-cheetah firmware's bus-voltage byte, unscaled (its scale is firmware-specific).
     pub vbus_raw: Option<u8>,
+    /// The eighth byte some mini-cheetah forks send (its meaning is fork-specific), unscaled.
+    pub extra_raw: Option<u8>,
 }
 
 impl MitReply {
@@ -264,8 +322,8 @@ impl MitReply {
 /// Decodes a reply frame's data in `format` with `ranges`.
 pub fn decode_reply(format: ReplyFormat, ranges: &MitRanges, data: &[u8]) -> Result<MitReply, CodecError> {
     let expected = match format {
-        ReplyFormat::MiniCheetah if data.len() == 6 || data.len() == 7 => None,
-        ReplyFormat::MiniCheetah => Some("6 or 7"),
+        ReplyFormat::MiniCheetah if (6..=8).contains(&data.len()) => None,
+        ReplyFormat::MiniCheetah => Some("6, 7 or 8"),
         ReplyFormat::CubeMars if data.len() == 6 || data.len() == 8 => None,
         ReplyFormat::CubeMars => Some("6 or 8"),
         ReplyFormat::Damiao if data.len() == 8 => None,
@@ -281,11 +339,14 @@ pub fn decode_reply(format: ReplyFormat, ranges: &MitRanges, data: &[u8]) -> Res
         motor_id: data[0] & format.id_mask(),
         position: uint_to_float(p, ranges.position, 16),
         velocity: uint_to_float(v, ranges.velocity, 12),
-        torque: uint_to_float(t, ranges.torque, 12),
+        torque: uint_to_float(t, ranges.reply_torque(), 12),
         ..MitReply::default()
     };
     match format {
-        ReplyFormat::MiniCheetah => reply.vbus_raw = data.get(6).copied(),
+        ReplyFormat::MiniCheetah => {
+            reply.vbus_raw = data.get(6).copied();
+            reply.extra_raw = data.get(7).copied();
+        }
         ReplyFormat::CubeMars if data.len() == 8 => {
             reply.temperature = Some(data[6] as f64);
             reply.error_code = Some(data[7]);
@@ -306,7 +367,7 @@ pub fn decode_reply(format: ReplyFormat, ranges: &MitRanges, data: &[u8]) -> Res
 pub fn encode_reply(format: ReplyFormat, ranges: &MitRanges, reply: &MitReply, long: bool) -> ([u8; 8], usize) {
     let p = float_to_uint_truncating(reply.position, ranges.position, 16);
     let v = float_to_uint_truncating(reply.velocity, ranges.velocity, 12);
-    let t = float_to_uint_truncating(reply.torque, ranges.torque, 12);
+    let t = float_to_uint_truncating(reply.torque, ranges.reply_torque(), 12);
     let byte = |x: Option<f64>| x.unwrap_or(0.0).clamp(0.0, 255.0) as u8;
     let mut data = [0u8; 8];
     data[0] = match format {
@@ -321,10 +382,11 @@ pub fn encode_reply(format: ReplyFormat, ranges: &MitRanges, reply: &MitReply, l
     let len = match format {
         ReplyFormat::MiniCheetah => {
             data[6] = reply.vbus_raw.unwrap_or(0);
-            if long {
-                7
-            } else {
-                6
+            data[7] = reply.extra_raw.unwrap_or(0);
+            match (long, reply.extra_raw) {
+                (false, _) => 6,
+                (true, None) => 7,
+                (true, Some(_)) => 8,
             }
         }
         ReplyFormat::CubeMars if long => {
@@ -461,6 +523,7 @@ mod tests {
             rotor_temperature: Some(75.0),
             error_code: Some(5),
             vbus_raw: Some(0x77),
+            extra_raw: None,
         };
         let cases = [
             (ReplyFormat::MiniCheetah, true, 7),

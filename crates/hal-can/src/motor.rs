@@ -29,6 +29,12 @@ impl Range {
     pub fn clamp(self, x: f64) -> f64 {
         x.max(self.min).min(self.max)
     }
+    /// bgkatz firmware's reply torque range, ±I_MAX·KT·GR, from its setup menu's current
+    /// limit `I_MAX` (A), torque constant `KT` (N·m/A) and gear ratio `GR`.
+    pub fn bgkatz_reply_torque(i_max: f64, kt: f64, gear_ratio: f64) -> Self {
+        Self::symmetric(i_max * kt * gear_ratio)
+    }
+
     /// `true` when `min < max` and both are finite.
     pub fn is_valid(self) -> bool {
         self.min.is_finite() && self.max.is_finite() && self.min < self.max
@@ -42,8 +48,14 @@ pub struct MitRanges {
     pub position: Range,
     /// Velocity in rad/s (12 bits).
     pub velocity: Range,
-    /// Torque in N·m (12 bits), for the feed-forward command and the reply alike.
+    /// Torque in N·m (12 bits) of the feed-forward command, and of the reply unless
+    /// `reply_torque` says otherwise.
     pub torque: Range,
+    /// Torque range of the reply, where the firmware packs it differently from the command:
+    /// bgkatz firmware packs its reply torque over ±I_MAX·KT·GR (`Core/Src/can.c pack_reply`;
+    /// its mbed-era `unpack_cmd` read commands over T_MIN–T_MAX). `None`: `torque`.
+    #[serde(default)]
+    pub reply_torque: Option<Range>,
     /// Position gain in N·m/rad (12 bits).
     pub kp: Range,
     /// Velocity gain in N·m·s/rad (12 bits).
@@ -57,9 +69,15 @@ impl MitRanges {
             position: Range::symmetric(position),
             velocity: Range::symmetric(velocity),
             torque: Range::symmetric(torque),
+            reply_torque: None,
             kp: Range::new(0.0, 500.0),
             kd: Range::new(0.0, 5.0),
         }
+    }
+
+    /// The torque range replies are packed over.
+    pub fn reply_torque(&self) -> Range {
+        self.reply_torque.unwrap_or(self.torque)
     }
 
     /// These ranges with every bound that `overrides` sets replaced.
@@ -72,6 +90,9 @@ impl MitRanges {
         apply(&mut self.position, &overrides.position);
         apply(&mut self.velocity, &overrides.velocity);
         apply(&mut self.torque, &overrides.torque);
+        if let Some(r) = overrides.reply_torque {
+            self.reply_torque = Some(r);
+        }
         apply(&mut self.kp, &overrides.kp);
         apply(&mut self.kd, &overrides.kd);
         self
@@ -83,6 +104,7 @@ impl MitRanges {
             ("position", self.position),
             ("velocity", self.velocity),
             ("torque", self.torque),
+            ("reply_torque", self.reply_torque()),
             ("kp", self.kp),
             ("kd", self.kd),
         ]
@@ -109,6 +131,10 @@ pub struct RangeOverrides {
     /// Torque range in N·m.
     #[serde(default)]
     pub torque: Option<Range>,
+    /// Reply torque range in N·m, where it differs from the command's (bgkatz firmware:
+    /// ±I_MAX·KT·GR, see [`Range::bgkatz_reply_torque`]).
+    #[serde(default)]
+    pub reply_torque: Option<Range>,
     /// Kp range in N·m/rad.
     #[serde(default)]
     pub kp: Option<Range>,
@@ -122,7 +148,7 @@ pub struct RangeOverrides {
 #[serde(rename_all = "kebab-case")]
 pub enum ReplyFormat {
     /// bgkatz / mini-cheetah firmware: `[id, p16, v12, t12, vbus8]`, 7 bytes (6 without vbus
-    /// in older firmware), sent on the master id (0 by default).
+    /// in older firmware, 8 in some forks), sent on the master id (0 by default).
     MiniCheetah,
     /// CubeMars AK in MIT mode: `[id, p16, v12, t12]` (6 bytes) or with `temp °C, error code`
     /// (8 bytes), sent on the master id (0 by default).
@@ -136,8 +162,7 @@ impl ReplyFormat {
     /// The largest reply this format sends, in bytes (for the bus-time budget).
     pub const fn max_len(self) -> usize {
         match self {
-            ReplyFormat::MiniCheetah => 7,
-            ReplyFormat::CubeMars | ReplyFormat::Damiao => 8,
+            ReplyFormat::MiniCheetah | ReplyFormat::CubeMars | ReplyFormat::Damiao => 8,
         }
     }
 

@@ -1,6 +1,7 @@
 //! slcan (Lawicel ASCII) over a serial port: CANable-style USB adapters and the emulator.
 //!
-//! Commands end with CR; the adapter answers CR for OK and BEL (0x07) for an error. Frames
+//! Commands end with CR; a Lawicel adapter answers CR for OK and BEL (0x07) for an error, the
+//! stock CANable firmware answers nothing (see [`AckMode`]). Frames
 //! travel as `tIIIL<data>` (standard), `TIIIIIIIIL<data>` (extended), `rIIIL` / `RIIIIIIIIL`
 //! (remote), with an optional 4-hex-digit millisecond timestamp on received frames after `Z1`.
 //!
@@ -119,11 +120,16 @@ fn put_hex(out: &mut [u8], value: u32, digits: usize) {
 /// Writes `frame` as an slcan line (with `timestamp` in ms if given, and the closing CR)
 /// into `out`; returns its length.
 pub fn encode_frame(frame: &CanFrame, timestamp: Option<u16>, out: &mut [u8; 32]) -> usize {
-    let (kind, id_digits) = match (frame.is_extended(), frame.is_remote()) {
-        (false, false) => (b't', 3),
-        (true, false) => (b'T', 8),
-        (false, true) => (b'r', 3),
-        (true, true) => (b'R', 8),
+    let (kind, id_digits) = match (frame.is_extended(), frame.is_remote(), frame.is_fd(), frame.is_brs()) {
+        (false, false, false, _) => (b't', 3),
+        (true, false, false, _) => (b'T', 8),
+        (false, true, _, _) => (b'r', 3),
+        (true, true, _, _) => (b'R', 8),
+        // CAN FD (CANable 2.0 firmware): d/D without, b/B with the bit-rate switch.
+        (false, false, true, false) => (b'd', 3),
+        (true, false, true, false) => (b'D', 8),
+        (false, false, true, true) => (b'b', 3),
+        (true, false, true, true) => (b'B', 8),
     };
     out[0] = kind;
     let mut n = 1;
@@ -146,8 +152,8 @@ pub fn encode_frame(frame: &CanFrame, timestamp: Option<u16>, out: &mut [u8; 32]
 /// Why a line is not an slcan frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum FrameParseError {
-    /// The first byte is not `t`, `T`, `r` or `R`.
-    #[error("slcan line does not start with t/T/r/R")]
+    /// The first byte is not `t`, `T`, `r`, `R` or (CAN FD) `d`, `D`, `b`, `B`.
+    #[error("slcan line does not start with t/T/r/R/d/D/b/B")]
     NotAFrame,
     /// A hex digit was expected at this byte offset.
     #[error("slcan frame: bad hex digit at byte {0}")]
@@ -183,12 +189,18 @@ fn hex_value(line: &[u8], at: usize, digits: usize) -> Result<u32, FrameParseErr
 }
 
 /// Parses one slcan frame line (without its CR): the frame and its timestamp in ms, if any.
+/// CAN FD lines (`d`/`D`, `b`/`B` with the bit-rate switch) parse up to DLC 8; a longer FD
+/// frame is refused with [`FrameParseError::BadLength`].
 pub fn parse_frame(line: &[u8]) -> Result<(CanFrame, Option<u16>), FrameParseError> {
-    let (extended, remote) = match line.first() {
-        Some(b't') => (false, false),
-        Some(b'T') => (true, false),
-        Some(b'r') => (false, true),
-        Some(b'R') => (true, true),
+    let (extended, remote, fd, brs) = match line.first() {
+        Some(b't') => (false, false, false, false),
+        Some(b'T') => (true, false, false, false),
+        Some(b'r') => (false, true, false, false),
+        Some(b'R') => (true, true, false, false),
+        Some(b'd') => (false, false, true, false),
+        Some(b'D') => (true, false, true, false),
+        Some(b'b') => (false, false, true, true),
+        Some(b'B') => (true, false, true, true),
         _ => return Err(FrameParseError::NotAFrame),
     };
     let id_digits = if extended { 8 } else { 3 };
@@ -217,7 +229,7 @@ pub fn parse_frame(line: &[u8]) -> Result<(CanFrame, Option<u16>), FrameParseErr
     } else {
         CanFrame::new(id, extended, false, &data[..len as usize])
     };
-    frame.map(|f| (f, timestamp)).ok_or(FrameParseError::BadId(id))
+    frame.map(|f| (f.with_format(fd, brs), timestamp)).ok_or(FrameParseError::BadId(id))
 }
 
 /// A serial port an slcan adapter sits on: a byte stream with a settable read timeout.
@@ -226,75 +238,86 @@ pub trait SlcanPort: Read + Write {
     fn set_read_timeout(&mut self, timeout: Duration) -> std::io::Result<()>;
 }
 
-/// A serial port opened and configured by `serialport`, read and written with `poll(2)`,
-/// `read(2)` and `write(2)` directly: `serialport`'s own `Read` builds a boxed error on every
-/// timeout, which would allocate in the control loop.
+/// A serial port opened, set to raw 8N1 at its baud rate and read and written with `rustix`
+/// (`open`, `termios`, `poll`, `read`, `write`): no `unsafe`, and no allocation per call
+/// (`serialport`'s own `Read` builds a boxed error on every timeout, which would allocate in
+/// the control loop).
 pub struct SerialLine {
-    port: serialport::TTYPort,
+    fd: rustix::fd::OwnedFd,
     timeout: Duration,
 }
 
 impl SerialLine {
-    /// Opens `path` at `baud` in raw mode (8N1, no flow control).
+    /// Opens `path` at `baud` in raw mode (8N1, no flow control), for this process only
+    /// (`TIOCEXCL`, as `serialport` does).
     pub fn open(path: &str, baud: u32) -> Result<Self, TransportError> {
-        let port = serialport::new(path, baud)
-            .timeout(Duration::from_millis(10))
-            .open_native()
-            .map_err(|e| TransportError::Open { interface: path.into(), source: e.into() })?;
-        Ok(Self { port, timeout: Duration::from_millis(10) })
-    }
-
-    fn fd(&self) -> std::os::fd::RawFd {
-        std::os::fd::AsRawFd::as_raw_fd(&self.port)
+        use rustix::fs::{Mode, OFlags};
+        use rustix::termios::{self, ControlModes, InputModes, OptionalActions, SpecialCodeIndex};
+        let fail = |e: rustix::io::Errno| TransportError::Open { interface: path.into(), source: e.into() };
+        let flags = OFlags::RDWR | OFlags::NOCTTY | OFlags::NONBLOCK | OFlags::CLOEXEC;
+        let fd = rustix::fs::open(path, flags, Mode::empty()).map_err(fail)?;
+        termios::ioctl_tiocexcl(&fd).map_err(fail)?;
+        let mut tio = termios::tcgetattr(&fd).map_err(fail)?;
+        tio.make_raw();
+        tio.control_modes |= ControlModes::CLOCAL | ControlModes::CREAD;
+        tio.control_modes -= ControlModes::CRTSCTS | ControlModes::CSTOPB | ControlModes::PARENB;
+        tio.input_modes -= InputModes::IXON | InputModes::IXOFF | InputModes::IXANY;
+        tio.special_codes[SpecialCodeIndex::VMIN] = 0;
+        tio.special_codes[SpecialCodeIndex::VTIME] = 0;
+        tio.set_speed(baud).map_err(fail)?;
+        termios::tcsetattr(&fd, OptionalActions::Now, &tio).map_err(fail)?;
+        // Whatever the adapter sent before we opened it is not an answer to us.
+        let _ = termios::tcflush(&fd, termios::QueueSelector::IFlush);
+        Ok(Self { fd, timeout: Duration::from_millis(10) })
     }
 
     /// Waits until the port is ready for `events`; `false` on timeout.
-    fn wait(&self, events: libc::c_short, timeout: Duration) -> std::io::Result<bool> {
-        let mut pollfd = libc::pollfd { fd: self.fd(), events, revents: 0 };
-        let spec = libc::timespec {
-            tv_sec: timeout.as_secs().min(i32::MAX as u64) as libc::time_t,
-            tv_nsec: timeout.subsec_nanos() as libc::c_long,
-        };
-        // SAFETY: one valid pollfd, a valid timespec, no signal mask.
-        match unsafe { libc::ppoll(&mut pollfd, 1, &spec, std::ptr::null()) } {
-            n if n < 0 => Err(std::io::Error::last_os_error()),
-            0 => Ok(false),
-            _ if pollfd.revents & (libc::POLLHUP | libc::POLLERR | libc::POLLNVAL) != 0
-                && pollfd.revents & events == 0 =>
-            {
-                Err(std::io::ErrorKind::BrokenPipe.into())
+    fn wait(&self, events: rustix::event::PollFlags, timeout: Duration) -> std::io::Result<bool> {
+        use rustix::event::{PollFd, PollFlags, Timespec};
+        let spec =
+            Timespec { tv_sec: timeout.as_secs().min(i32::MAX as u64) as _, tv_nsec: timeout.subsec_nanos() as _ };
+        let mut fds = [PollFd::new(&self.fd, events)];
+        match rustix::event::poll(&mut fds, Some(&spec)) {
+            Err(rustix::io::Errno::INTR) => Ok(false),
+            Err(e) => Err(e.into()),
+            Ok(0) => Ok(false),
+            Ok(_) => {
+                let revents = fds[0].revents();
+                if revents.intersects(PollFlags::HUP | PollFlags::ERR | PollFlags::NVAL) && !revents.intersects(events)
+                {
+                    Err(std::io::ErrorKind::BrokenPipe.into())
+                } else {
+                    Ok(true)
+                }
             }
-            _ => Ok(true),
         }
     }
 }
 
 impl Read for SerialLine {
     fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
-        if !self.wait(libc::POLLIN, self.timeout)? {
+        if !self.wait(rustix::event::PollFlags::IN, self.timeout)? {
             return Err(std::io::ErrorKind::TimedOut.into());
         }
-        // SAFETY: buf is writable for its length.
-        let n = unsafe { libc::read(self.fd(), buf.as_mut_ptr().cast(), buf.len()) };
-        if n < 0 {
-            Err(std::io::Error::last_os_error())
-        } else {
-            Ok(n as usize)
+        match rustix::io::read(&self.fd, buf) {
+            Err(rustix::io::Errno::AGAIN) => Err(std::io::ErrorKind::WouldBlock.into()),
+            other => other.map_err(Into::into),
         }
     }
 }
 
 impl Write for SerialLine {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        if !self.wait(libc::POLLOUT, Duration::from_millis(100))? {
-            return Err(std::io::ErrorKind::TimedOut.into());
-        }
-        // SAFETY: buf is readable for its length.
-        let n = unsafe { libc::write(self.fd(), buf.as_ptr().cast(), buf.len()) };
-        if n < 0 {
-            Err(std::io::Error::last_os_error())
-        } else {
-            Ok(n as usize)
+        let deadline = Instant::now() + Duration::from_millis(100);
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if !self.wait(rustix::event::PollFlags::OUT, left)? {
+                return Err(std::io::ErrorKind::TimedOut.into());
+            }
+            match rustix::io::write(&self.fd, buf) {
+                Err(rustix::io::Errno::AGAIN | rustix::io::Errno::INTR) => continue,
+                other => return other.map_err(Into::into),
+            }
         }
     }
     fn flush(&mut self) -> std::io::Result<()> {
@@ -320,6 +343,22 @@ pub struct SlcanStats {
     pub garbage: u64,
 }
 
+/// Whether the adapter answers its commands.
+///
+/// Lawicel adapters (and Nakakiyo092's CANable 2 firmware) answer every command with CR (OK) or
+/// BEL (error). The stock CANable 2.0 firmware (normaldotcom/canable2-fw, `src/usbd_cdc_if.c`,
+/// the `CDC_Transmit_FS("\n", 1)` / `("\a", 1)` lines are commented out) answers nothing
+/// but `V`, and neither does python-can wait for an answer. aplomb finds out at start-up and
+/// never depends on the answer afterwards: frames are sent without waiting for one.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AckMode {
+    /// The adapter answered `C` with CR or BEL: every set-up command must answer CR.
+    Acknowledging,
+    /// Nothing answered `C` within the set-up timeout: commands are sent and not waited for
+    /// (a refused bitrate then shows as motors that do not answer).
+    Silent,
+}
+
 /// An open slcan adapter.
 pub struct SlcanTransport<P: SlcanPort = SerialLine> {
     port: P,
@@ -328,6 +367,8 @@ pub struct SlcanTransport<P: SlcanPort = SerialLine> {
     end: usize,
     stats: SlcanStats,
     last_timestamp: Option<u16>,
+    ack_mode: AckMode,
+    firmware: Option<String>,
 }
 
 /// One unit the adapter sent: a line ended by CR, or a BEL.
@@ -337,7 +378,8 @@ enum Token {
 }
 
 impl SlcanTransport<SerialLine> {
-    /// Opens the port, sets the bitrate and opens the CAN channel (`C`, `Sn`, `Z1` if asked for, `O`).
+    /// Opens the port, finds out whether the adapter acknowledges (`C`), asks its firmware
+    /// version (`V`), sets the bitrate and opens the CAN channel (`Sn`, `Z1` if asked for, `O`).
     pub fn open(config: &SlcanConfig) -> Result<Self, TransportError> {
         let command = bitrate_command(config.bitrate, config.s7_bitrate)?;
         let port = SerialLine::open(&config.port, config.serial_baud)?;
@@ -353,10 +395,26 @@ impl<P: SlcanPort> SlcanTransport<P> {
     }
 
     fn start(port: P, bitrate: &'static str, config: &SlcanConfig) -> Result<Self, TransportError> {
-        let mut t = Self { port, rx: [0; 256], start: 0, end: 0, stats: SlcanStats::default(), last_timestamp: None };
+        let mut t = Self {
+            port,
+            rx: [0; 256],
+            start: 0,
+            end: 0,
+            stats: SlcanStats::default(),
+            last_timestamp: None,
+            ack_mode: AckMode::Silent,
+            firmware: None,
+        };
         let timeout = Duration::from_secs_f64(config.setup_timeout.max(0.001));
-        // Close first: an adapter left open refuses a bitrate change. BEL here is normal.
-        let _ = t.command("C", timeout);
+        // Close first: an adapter left open refuses a bitrate change. CR or BEL both say that
+        // the adapter answers (BEL is normal for a channel already closed); silence says it
+        // does not.
+        t.send_command("C")?;
+        t.ack_mode = match t.answer(timeout)? {
+            Some(_) => AckMode::Acknowledging,
+            None => AckMode::Silent,
+        };
+        t.firmware = t.version(timeout)?;
         t.command(bitrate, timeout)?;
         if config.timestamps {
             t.command("Z1", timeout)?;
@@ -366,20 +424,67 @@ impl<P: SlcanPort> SlcanTransport<P> {
         Ok(t)
     }
 
-    /// Sends one set-up command and waits for CR (Ok) or BEL (refused).
-    fn command(&mut self, command: &'static str, timeout: Duration) -> Result<(), TransportError> {
+    /// Whether the adapter acknowledges its commands, as found at start-up.
+    pub fn ack_mode(&self) -> AckMode {
+        self.ack_mode
+    }
+
+    /// The adapter's answer to `V` (Lawicel `Vhhff`; the CANable firmwares answer their git
+    /// version and remote), if it gave one.
+    pub fn firmware(&self) -> Option<&str> {
+        self.firmware.as_deref()
+    }
+
+    fn send_command(&mut self, command: &str) -> Result<(), TransportError> {
         let mut line = [0u8; 8];
         line[..command.len()].copy_from_slice(command.as_bytes());
         line[command.len()] = b'\r';
-        self.write_all(&line[..command.len() + 1])?;
+        self.write_all(&line[..command.len() + 1])
+    }
+
+    /// The next CR (`Some(true)`) or BEL (`Some(false)`) within `timeout`, skipping frames and
+    /// other lines.
+    fn answer(&mut self, timeout: Duration) -> Result<Option<bool>, TransportError> {
         let deadline = Instant::now() + timeout;
         loop {
             match self.next_token(deadline)? {
-                Some(Token::Bell) => return Err(TransportError::Refused { command, reason: "BEL" }),
-                Some(Token::Line(a, b)) if a == b => return Ok(()),
+                Some(Token::Bell) => return Ok(Some(false)),
+                Some(Token::Line(a, b)) if a == b => return Ok(Some(true)),
                 Some(Token::Line(..)) => {} // a frame or another answer: not ours
-                None => return Err(TransportError::Refused { command, reason: "no answer" }),
+                None => return Ok(None),
             }
+        }
+    }
+
+    /// Sends `V` and returns the first line that is not a frame nor an empty answer.
+    fn version(&mut self, timeout: Duration) -> Result<Option<String>, TransportError> {
+        self.send_command("V")?;
+        let deadline = Instant::now() + timeout;
+        loop {
+            match self.next_token(deadline)? {
+                Some(Token::Bell) | None => return Ok(None),
+                Some(Token::Line(a, b)) => {
+                    let line = &self.rx[a..b];
+                    if line.is_empty() || parse_frame(line).is_ok() {
+                        continue;
+                    }
+                    return Ok(Some(String::from_utf8_lossy(line).trim().to_string()));
+                }
+            }
+        }
+    }
+
+    /// Sends one set-up command; an acknowledging adapter must answer CR (BEL or silence is
+    /// an error), a silent one is not waited for.
+    fn command(&mut self, command: &'static str, timeout: Duration) -> Result<(), TransportError> {
+        self.send_command(command)?;
+        if self.ack_mode == AckMode::Silent {
+            return Ok(());
+        }
+        match self.answer(timeout)? {
+            Some(true) => Ok(()),
+            Some(false) => Err(TransportError::Refused { command, reason: "BEL" }),
+            None => Err(TransportError::Refused { command, reason: "no answer" }),
         }
     }
 

@@ -48,9 +48,38 @@ pub enum TransportError {
     /// The frame cannot be sent on this transport (e.g. the interface rejects its id).
     #[error("frame {0:?} cannot be sent on this transport")]
     Unsendable(CanFrame),
+    /// The CAN controller is bus-off and no restart has brought it back yet.
+    #[error("{}", bus_off_message(interface, *automatic_restart))]
+    BusOff {
+        /// The interface name.
+        interface: std::sync::Arc<str>,
+        /// Whether the interface has `restart-ms` set.
+        automatic_restart: bool,
+    },
+    /// The interface's transmit queue stayed full (`ENOBUFS`).
+    #[error(
+        "CAN interface {interface}: transmit queue full (ENOBUFS) for 5 ms; raise it with \
+         `ip link set {interface} txqueuelen 1000`, or check that the bus is acknowledging frames"
+    )]
+    QueueFull {
+        /// The interface name.
+        interface: std::sync::Arc<str>,
+    },
 }
 
-/// Sends and receives classic CAN frames.
+fn bus_off_message(interface: &str, automatic_restart: bool) -> String {
+    if automatic_restart {
+        format!("CAN interface {interface} is bus-off; the kernel restarts it after its restart-ms")
+    } else {
+        format!(
+            "CAN interface {interface} is bus-off and could not be restarted from here (that needs \
+             CAP_NET_ADMIN): let the kernel restart it with `ip link set {interface} type can restart-ms 100`, \
+             and check the wiring, the termination and the bitrate"
+        )
+    }
+}
+
+/// Sends and receives CAN frames.
 ///
 /// Neither method allocates. `receive` returns `Ok(None)` when no frame arrived within
 /// `timeout` (a zero timeout polls).

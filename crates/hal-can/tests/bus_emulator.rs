@@ -131,18 +131,18 @@ fn six_motors_for_1000_cycles_report_injected_faults_per_motor_and_track_the_pla
 
 #[test]
 fn a_bus_too_slow_for_its_motors_is_refused_at_start_up_with_the_figures() {
-    // 6 motors × (command + reply) at worst-case stuffing = 1610 bits = 1.61 ms at 1 Mbit/s;
-    // 500 Hz at 80 % leaves 1.6 ms.
+    // 6 motors × (command + reply of up to 8 bytes) at worst-case stuffing = 1620 bits =
+    // 1.62 ms at 1 Mbit/s; 500 Hz at 80 % leaves 1.6 ms.
     let config = bus_config("/nonexistent", six_motors(), 500.0);
     let err = aplomb_hal_can::bus::check(&config).unwrap_err();
     let text = err.to_string();
     assert!(matches!(err, CanError::Budget { motors: 6, .. }), "{text}");
-    assert!(text.contains("1610 µs") && text.contains("1600 µs") && text.contains("\"test\""), "{text}");
+    assert!(text.contains("1620 µs") && text.contains("1600 µs") && text.contains("\"test\""), "{text}");
     // Opening checks before touching the port.
     assert!(matches!(CanBus::open(&config), Err(CanError::Budget { .. })));
     let budget = aplomb_hal_can::bus::check(&bus_config("/nonexistent", six_motors(), 400.0)).unwrap();
-    assert!((budget.worst_case - 1610e-6).abs() < 1e-12);
-    assert!((budget.nominal - (5.0 * 222.0 + 111.0 + 103.0) * 1e-6).abs() < 1e-12);
+    assert!((budget.worst_case - 1620e-6).abs() < 1e-12);
+    assert!((budget.nominal - 6.0 * 222.0 * 1e-6).abs() < 1e-12);
 }
 
 #[test]
@@ -168,11 +168,13 @@ fn ping_queries_without_enabling_and_scan_finds_the_configured_motors() {
     let motors = six_motors();
     let emulator = six_motor_emulator(&motors);
     let mut bus = CanBus::open(&bus_config(emulator.pty_path(), motors, 400.0)).unwrap();
+    // Opening read the Damiao's registers and wrote its TIMEOUT: 5 frames, then the ping.
+    assert_eq!(emulator.motor(1).unwrap().frames, 5);
     let info = bus.ping(1).unwrap();
     assert_eq!((info.id, info.model), (1, MotorModel::DmJ4310.code()));
     let damiao = emulator.motor(1).unwrap();
     assert!(!damiao.enabled);
-    assert_eq!(damiao.frames, 1);
+    assert_eq!(damiao.frames, 6);
     // CubeMars has no status request: a zero-gain frame while torque is off.
     bus.ping(3).unwrap();
     let ak = emulator.motor(3).unwrap();

@@ -6,8 +6,8 @@ use std::time::Duration;
 
 use aplomb_hal_can::mit::{self, MitCommand, MitFrame};
 use aplomb_hal_can::motor::{MotorModel, ReplyFormat};
-use aplomb_hal_can::slcan::{self, SlcanConfig, SlcanPort, SlcanTransport};
-use aplomb_hal_can::{CanFrame, CanTransport};
+use aplomb_hal_can::slcan::{self, AckMode, SlcanConfig, SlcanPort, SlcanTransport};
+use aplomb_hal_can::{CanFrame, CanTransport, TransportError};
 use proptest::prelude::*;
 
 fn model() -> impl Strategy<Value = MotorModel> {
@@ -18,16 +18,34 @@ fn format() -> impl Strategy<Value = ReplyFormat> {
     proptest::sample::select(vec![ReplyFormat::MiniCheetah, ReplyFormat::CubeMars, ReplyFormat::Damiao])
 }
 
-/// An in-memory serial port: set-up answers, then `input`; reads time out when it runs dry.
+/// An in-memory slcan adapter: it answers the set-up commands (CR, or nothing when `acks` is
+/// false, as the stock CANable firmware; `V` either way), and once opened with `O` delivers
+/// `input`; reads time out when it runs dry.
 struct MemoryPort {
+    acks: bool,
+    answers: Vec<u8>,
+    line: Vec<u8>,
+    open: bool,
     input: Vec<u8>,
     at: usize,
     chunk: usize,
 }
 
+impl MemoryPort {
+    fn new(acks: bool, input: Vec<u8>, chunk: usize) -> Self {
+        Self { acks, answers: Vec::new(), line: Vec::new(), open: false, input, at: 0, chunk }
+    }
+}
+
 impl Read for MemoryPort {
     fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
-        if self.at == self.input.len() {
+        if !self.answers.is_empty() {
+            let n = buf.len().min(self.chunk).min(self.answers.len());
+            buf[..n].copy_from_slice(&self.answers[..n]);
+            self.answers.drain(..n);
+            return Ok(n);
+        }
+        if !self.open || self.at == self.input.len() {
             return Err(std::io::ErrorKind::TimedOut.into());
         }
         let n = buf.len().min(self.chunk).min(self.input.len() - self.at);
@@ -39,6 +57,21 @@ impl Read for MemoryPort {
 
 impl Write for MemoryPort {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        for &b in buf {
+            if b != b'\r' {
+                self.line.push(b);
+                continue;
+            }
+            let command = std::mem::take(&mut self.line);
+            match (command.as_slice(), self.acks) {
+                (b"V", true) => self.answers.extend_from_slice(b"V1013\r"),
+                (b"V", false) => self.answers.extend_from_slice(b"3f1c0a2e github.com/normaldotcom/canable2-fw.git\r"),
+                (b"S9", true) => self.answers.push(0x07),
+                (_, true) => self.answers.push(b'\r'),
+                (_, false) => {}
+            }
+            self.open |= command == b"O";
+        }
         Ok(buf.len())
     }
     fn flush(&mut self) -> std::io::Result<()> {
@@ -50,6 +83,29 @@ impl SlcanPort for MemoryPort {
     fn set_read_timeout(&mut self, _: Duration) -> std::io::Result<()> {
         Ok(())
     }
+}
+
+#[test]
+fn the_set_up_finds_out_whether_the_adapter_acknowledges_and_reads_its_version() {
+    let config = SlcanConfig { setup_timeout: 0.05, ..SlcanConfig::new("memory", 1_000_000) };
+    let frame = b"t0123ABCDEF\r".to_vec();
+    for acks in [true, false] {
+        let mut t = SlcanTransport::with_port(MemoryPort::new(acks, frame.clone(), 7), &config).unwrap();
+        let (mode, version) = if acks {
+            (AckMode::Acknowledging, "V1013")
+        } else {
+            (AckMode::Silent, "3f1c0a2e github.com/normaldotcom/canable2-fw.git")
+        };
+        assert_eq!((t.ack_mode(), t.firmware()), (mode, Some(version)));
+        let got = t.receive(Duration::ZERO).unwrap().expect("the frame after O");
+        assert_eq!((got.id(), got.data()), (0x012, &[0xAB, 0xCD, 0xEF][..]));
+    }
+    // An acknowledging adapter's BEL is an error; S9 is 83.3 kbit/s.
+    let config = SlcanConfig { bitrate: 83_333, ..config };
+    let err = SlcanTransport::with_port(MemoryPort::new(true, Vec::new(), 7), &config).err().expect("refused");
+    assert!(matches!(err, TransportError::Refused { command: "S9", reason: "BEL" }), "{err}");
+    // A silent one cannot refuse: the set-up goes on (the motors would not answer).
+    assert!(SlcanTransport::with_port(MemoryPort::new(false, Vec::new(), 7), &config).is_ok());
 }
 
 proptest! {
@@ -118,11 +174,10 @@ proptest! {
     fn the_slcan_receive_path_survives_any_byte_stream(
         noise in proptest::collection::vec(any::<u8>(), 0..600), chunk in 1usize..64,
     ) {
-        // Answers to C, S8, O, then noise with a valid frame at the end.
-        let mut input = b"\r\r\r".to_vec();
-        input.extend_from_slice(&noise);
+        // After the set-up: noise with a valid frame at the end.
+        let mut input = noise.clone();
         input.extend_from_slice(b"\rt0123ABCDEF\r");
-        let port = MemoryPort { input, at: 0, chunk };
+        let port = MemoryPort::new(true, input, chunk);
         let mut t = SlcanTransport::with_port(port, &SlcanConfig::new("memory", 1_000_000)).unwrap();
         let mut frames = 0;
         while let Some(frame) = t.receive(Duration::ZERO).unwrap() {

@@ -44,6 +44,23 @@ impl Scripted {
 
 impl CanTransport for Scripted {
     fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
+        // A Damiao register request (the bus opening): answered at once, as a DM-J in MIT mode.
+        if frame.id() == mit::DAMIAO_PARAMETER_ID as u32 {
+            let d = frame.data();
+            let id = u16::from_le_bytes([d[0], d[1]]);
+            let motor = self.motors.iter().find(|m| m.id == id).expect("a configured motor");
+            let ranges = motor.ranges();
+            let value = match d[3] {
+                mit::damiao::CTRL_MODE => mit::damiao::MIT_MODE.to_le_bytes(),
+                mit::damiao::PMAX => (ranges.position.max as f32).to_le_bytes(),
+                mit::damiao::VMAX => (ranges.velocity.max as f32).to_le_bytes(),
+                mit::damiao::TMAX => (ranges.torque.max as f32).to_le_bytes(),
+                _ => [d[4], d[5], d[6], d[7]],
+            };
+            let data = mit::damiao_register_request(id, d[2], d[3], value);
+            self.queue.push_back(CanFrame::standard(motor.reply_id(), &data).unwrap());
+            return Ok(());
+        }
         if !self.batch_open {
             self.batch_open = true;
             self.transaction += 1;
@@ -122,8 +139,9 @@ fn replies_land_in_their_own_slot_whatever_the_order_and_stale_values_never_reap
     }
     let stats = bus.stats();
     // Per transaction: one foreign frame and one duplicate; one late reply drained before
-    // each transaction after the first; one malformed reply.
-    assert_eq!(stats.transactions, 6);
+    // each transaction after the first; one malformed reply. Opening read four registers of
+    // the Damiao and wrote one: five transactions more.
+    assert_eq!(stats.transactions, 6 + 5);
     assert_eq!(stats.unexpected, 12, "{stats:?}");
     assert_eq!(stats.late, 5, "{stats:?}");
     assert_eq!(stats.malformed, 6, "{stats:?}");

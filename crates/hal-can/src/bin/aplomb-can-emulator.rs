@@ -1,6 +1,6 @@
 //! `aplomb-can-emulator`: an slcan adapter with MIT-mode motors on a pseudo-terminal.
 //!
-//! Prints one JSON line first — `{"pty": "/dev/pts/N", "bitrate": 1000000, "s7_bitrate":
+//! Prints one JSON line first — `{"pty": "/dev/pts/N", "adapter": "lawicel", "bitrate": 1000000, "s7_bitrate":
 //! 800000, "motors": [{"id": 1, "model": "dm-j4310", "reply_id": 17, "reply_format":
 //! "damiao"}, …]}` — then, on stdout, one JSON line per slcan command the adapter receives
 //! (`{"slcan": "S8"}`; frames are not echoed). Reads JSON lines on stdin:
@@ -12,7 +12,7 @@ use std::io::{BufRead, Write};
 use std::time::Duration;
 
 use aplomb_hal_can::config::MotorConfig;
-use aplomb_hal_can::emulator::{EmulatedMotorConfig, Emulator, EmulatorConfig, Fault};
+use aplomb_hal_can::emulator::{AdapterFirmware, EmulatedMotorConfig, Emulator, EmulatorConfig, Fault};
 use aplomb_hal_can::motor::MotorModel;
 use clap::Parser;
 use serde::Deserialize;
@@ -30,9 +30,19 @@ struct Args {
     /// Bitrate the motors run at, in bit/s.
     #[arg(long, default_value_t = 1_000_000)]
     bitrate: u32,
-    /// What this adapter's S7 means: 800000 (Lawicel) or 750000 (CANable 2, python-can).
-    #[arg(long, default_value_t = 800_000)]
-    s7_bitrate: u32,
+    /// What this adapter's S7 means: 800000 (Lawicel) or 750000 (CANable 2, python-can);
+    /// default: 750000 with `--adapter canable-stock`, else 800000.
+    #[arg(long)]
+    s7_bitrate: Option<u32>,
+    /// The adapter's firmware: `lawicel` (answers every command with CR or BEL) or
+    /// `canable-stock` (the stock CANable 2.0 firmware: answers nothing but `V`).
+    #[arg(long, default_value = "lawicel", value_parser = parse_adapter)]
+    adapter: AdapterFirmware,
+}
+
+fn parse_adapter(name: &str) -> Result<AdapterFirmware, String> {
+    serde_json::from_value(serde_json::Value::String(name.into()))
+        .map_err(|_| format!("unknown adapter firmware {name:?}; known: lawicel, canable-stock"))
 }
 
 #[derive(Deserialize)]
@@ -74,8 +84,12 @@ fn run(args: Args) -> Result<(), String> {
             serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?
         }
         None => EmulatorConfig {
+            adapter: args.adapter,
             bitrate: args.bitrate,
-            s7_bitrate: args.s7_bitrate,
+            s7_bitrate: args.s7_bitrate.unwrap_or(match args.adapter {
+                AdapterFirmware::CanableStock => 750_000,
+                _ => 800_000,
+            }),
             motors: args.motors.iter().map(|s| parse_motor(s)).collect::<Result<_, _>>()?,
         },
     };
@@ -90,10 +104,10 @@ fn run(args: Args) -> Result<(), String> {
             serde_json::json!({"id": m.id, "model": m.model, "reply_id": bus.reply_id(), "reply_format": bus.reply_format()})
         })
         .collect();
-    let (bitrate, s7) = (config.bitrate, config.s7_bitrate);
+    let (bitrate, s7, adapter) = (config.bitrate, config.s7_bitrate, config.adapter);
     let emulator = Emulator::spawn(config).map_err(|e| e.to_string())?;
-    let header =
-        serde_json::json!({"pty": emulator.pty_path(), "bitrate": bitrate, "s7_bitrate": s7, "motors": motors});
+    let header = serde_json::json!({"pty": emulator.pty_path(), "adapter": adapter, "bitrate": bitrate,
+        "s7_bitrate": s7, "motors": motors});
     let stdout = std::sync::Mutex::new(std::io::stdout());
     let print = |value: serde_json::Value| {
         let mut out = stdout.lock().unwrap_or_else(|e| e.into_inner());
