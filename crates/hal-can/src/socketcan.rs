@@ -534,3 +534,276 @@ mod tests {
         }
     }
 }
+
+/// A SocketCAN interface in memory, for tests (feature `emulator`): a transmit queue of
+/// `txqueuelen` frames that drains at the wire rate, MIT-mode motors that answer what reaches
+/// the bus, and the kernel's fault handling — error frames, bus-off (the queue stops), the
+/// automatic restart after `restart-ms` and the manual one (refused without `CAP_NET_ADMIN`,
+/// and when `restart-ms` is set, as `drivers/net/can/dev/dev.c` does).
+#[cfg(feature = "emulator")]
+pub mod simulated {
+    use std::collections::VecDeque;
+    use std::io;
+    use std::sync::{Arc, Mutex, MutexGuard};
+    use std::time::{Duration, Instant};
+
+    use super::{error_class, BusState, CanSocketIo, ErrorFrame, SocketFrame};
+    use crate::config::MotorConfig;
+    use crate::frame::{CanFrame, Stuffing};
+    use crate::mit::{self, MitFrame, MitReply};
+    use crate::motor::ReplyFormat;
+
+    struct Motor {
+        config: MotorConfig,
+        enabled: bool,
+        position: f64,
+    }
+
+    struct Sim {
+        bitrate: u32,
+        data_bitrate: u32,
+        txqueuelen: usize,
+        /// Frames queued, each with the time it leaves (once the bus is up).
+        queue: VecDeque<CanFrame>,
+        /// When the frame at the head of the queue has left.
+        head_leaves: Option<Instant>,
+        rx: VecDeque<SocketFrame>,
+        motors: Vec<Motor>,
+        state: BusState,
+        bus_off_at: Option<Instant>,
+        restart_ms: Option<u32>,
+        may_restart: bool,
+        /// Frames that reached the bus, and of them those queued before a bus-off.
+        delivered: u64,
+        stale: u64,
+        queued_at_bus_off: u64,
+    }
+
+    impl Sim {
+        fn frame_time(&self, frame: &CanFrame) -> Duration {
+            Duration::from_secs_f64(frame.wire_time(self.bitrate, self.data_bitrate, Stuffing::None))
+        }
+
+        /// Moves time to `now`: the queue drains while the controller is on the bus, the
+        /// kernel restarts a bus-off controller after `restart-ms`.
+        fn run(&mut self, now: Instant) {
+            if let (BusState::BusOff, Some(at), Some(ms)) = (self.state, self.bus_off_at, self.restart_ms) {
+                if ms > 0 && now >= at + Duration::from_millis(ms as u64) {
+                    self.restarted();
+                }
+            }
+            if self.state == BusState::BusOff {
+                return;
+            }
+            while let Some(frame) = self.queue.front().copied() {
+                let leaves = *self.head_leaves.get_or_insert(now + self.frame_time(&frame));
+                if leaves > now {
+                    break;
+                }
+                self.queue.pop_front();
+                self.head_leaves = self.queue.front().map(|f| leaves + self.frame_time(f));
+                self.delivered += 1;
+                if self.queued_at_bus_off > 0 {
+                    self.queued_at_bus_off -= 1;
+                    self.stale += 1;
+                }
+                self.answer(&frame);
+            }
+        }
+
+        fn restarted(&mut self) {
+            self.state = BusState::ErrorActive;
+            self.bus_off_at = None;
+            self.head_leaves = None;
+            self.rx.push_back(SocketFrame::Error(ErrorFrame { class: error_class::RESTARTED, data: [0; 8] }));
+        }
+
+        /// The addressed motor acts on a frame and answers it.
+        fn answer(&mut self, frame: &CanFrame) {
+            let data = frame.data();
+            if frame.id() == mit::DAMIAO_PARAMETER_ID as u32 && data.len() == 8 {
+                let id = u16::from_le_bytes([data[0], data[1]]);
+                let Some(m) = self.motors.iter().find(|m| m.config.id == id) else { return };
+                let r = m.config.ranges();
+                let value = match data[3] {
+                    mit::damiao::CTRL_MODE => mit::damiao::MIT_MODE.to_le_bytes(),
+                    mit::damiao::PMAX => (r.position.max as f32).to_le_bytes(),
+                    mit::damiao::VMAX => (r.velocity.max as f32).to_le_bytes(),
+                    mit::damiao::TMAX => (r.torque.max as f32).to_le_bytes(),
+                    _ => [data[4], data[5], data[6], data[7]],
+                };
+                let reply = mit::damiao_register_request(id, data[2], data[3], value);
+                let reply = CanFrame::standard(m.config.reply_id(), &reply).expect("a standard id");
+                self.rx.push_back(SocketFrame::Frame(reply.with_format(frame.is_fd(), frame.is_brs())));
+                return;
+            }
+            let Some(m) = self.motors.iter_mut().find(|m| m.config.id as u32 == frame.id()) else { return };
+            let ranges = m.config.ranges();
+            match mit::decode_command(data, &ranges) {
+                Ok(MitFrame::Enable) => m.enabled = true,
+                Ok(MitFrame::Disable) => m.enabled = false,
+                Ok(MitFrame::Command(c)) if m.enabled && c.kp > 0.0 => m.position = c.position,
+                Ok(_) => {}
+                Err(_) => return,
+            }
+            let reply = MitReply {
+                motor_id: m.config.id as u8,
+                state: Some(m.enabled as u8),
+                position: m.position,
+                temperature: Some(30.0),
+                rotor_temperature: Some(30.0),
+                error_code: Some(0),
+                vbus_raw: Some(24),
+                ..MitReply::default()
+            };
+            let format = m.config.reply_format();
+            let (bytes, len) = mit::encode_reply(format, &ranges, &reply, format != ReplyFormat::MiniCheetah);
+            let reply = CanFrame::standard(m.config.reply_id(), &bytes[..len]).expect("a standard id");
+            self.rx.push_back(SocketFrame::Frame(reply.with_format(frame.is_fd(), frame.is_brs())));
+        }
+    }
+
+    /// The socket side, handed to [`SocketCanTransport::with_socket`](super::SocketCanTransport::with_socket).
+    pub struct SimulatedInterface(Arc<Mutex<Sim>>);
+
+    /// The test's side: faults in, figures out.
+    #[derive(Clone)]
+    pub struct SimulatedHandle(Arc<Mutex<Sim>>);
+
+    /// What happened on the simulated interface.
+    #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+    pub struct SimulatedFigures {
+        /// Frames that reached the bus.
+        pub delivered: u64,
+        /// Of them, frames queued before a bus-off and sent after the restart (stale commands).
+        pub stale: u64,
+        /// Frames in the queue now.
+        pub queued: usize,
+    }
+
+    fn lock(sim: &Mutex<Sim>) -> MutexGuard<'_, Sim> {
+        sim.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    impl SimulatedInterface {
+        /// An interface at `bitrate` (data phase `data_bitrate`) with a queue of `txqueuelen`
+        /// frames and `motors` on the bus; `restart_ms` as `ip link … restart-ms`, `may_restart`
+        /// whether this process may restart it by netlink (`CAP_NET_ADMIN`).
+        pub fn new(
+            bitrate: u32,
+            data_bitrate: u32,
+            txqueuelen: usize,
+            motors: &[MotorConfig],
+            restart_ms: Option<u32>,
+            may_restart: bool,
+        ) -> (Self, SimulatedHandle) {
+            let sim = Arc::new(Mutex::new(Sim {
+                bitrate,
+                data_bitrate,
+                txqueuelen,
+                queue: VecDeque::new(),
+                head_leaves: None,
+                rx: VecDeque::new(),
+                motors: motors.iter().map(|m| Motor { config: m.clone(), enabled: false, position: 0.0 }).collect(),
+                state: BusState::ErrorActive,
+                bus_off_at: None,
+                restart_ms,
+                may_restart,
+                delivered: 0,
+                stale: 0,
+                queued_at_bus_off: 0,
+            }));
+            (Self(sim.clone()), SimulatedHandle(sim))
+        }
+    }
+
+    impl SimulatedHandle {
+        /// The controller reports an error counter at `tx_errors` (≥ 96 warning, ≥ 128 passive).
+        pub fn error_counters(&self, tx_errors: u8, rx_errors: u8) {
+            use super::controller_status as cs;
+            let mut sim = lock(&self.0);
+            let status = match tx_errors.max(rx_errors) {
+                128.. => cs::TX_PASSIVE,
+                96.. => cs::TX_WARNING,
+                _ => cs::ACTIVE,
+            };
+            let data = [0, status, 0, 0, 0, 0, tx_errors, rx_errors];
+            sim.rx.push_back(SocketFrame::Error(ErrorFrame { class: error_class::CRTL | error_class::CNT, data }));
+            if sim.state != BusState::BusOff {
+                sim.state = match status {
+                    cs::TX_PASSIVE => BusState::ErrorPassive,
+                    cs::TX_WARNING => BusState::ErrorWarning,
+                    _ => BusState::ErrorActive,
+                };
+            }
+        }
+
+        /// The controller goes bus-off now: the queue stops until a restart.
+        pub fn bus_off(&self) {
+            let mut sim = lock(&self.0);
+            sim.run(Instant::now());
+            sim.state = BusState::BusOff;
+            sim.bus_off_at = Some(Instant::now());
+            sim.queued_at_bus_off = sim.queue.len() as u64;
+            let data = [0, 0, 0, 0, 0, 0, 255, 0];
+            let class = error_class::BUSOFF | error_class::CNT;
+            sim.rx.push_back(SocketFrame::Error(ErrorFrame { class, data }));
+        }
+
+        /// What happened so far.
+        pub fn figures(&self) -> SimulatedFigures {
+            let mut sim = lock(&self.0);
+            sim.run(Instant::now());
+            SimulatedFigures { delivered: sim.delivered, stale: sim.stale, queued: sim.queue.len() }
+        }
+    }
+
+    impl CanSocketIo for SimulatedInterface {
+        fn write(&mut self, frame: &CanFrame) -> io::Result<()> {
+            let mut sim = lock(&self.0);
+            sim.run(Instant::now());
+            if sim.queue.len() >= sim.txqueuelen {
+                return Err(io::Error::from_raw_os_error(rustix::io::Errno::NOBUFS.raw_os_error()));
+            }
+            sim.queue.push_back(*frame);
+            Ok(())
+        }
+
+        fn read(&mut self, timeout: Duration) -> io::Result<Option<SocketFrame>> {
+            let deadline = Instant::now() + timeout;
+            loop {
+                {
+                    let mut sim = lock(&self.0);
+                    sim.run(Instant::now());
+                    if let Some(frame) = sim.rx.pop_front() {
+                        return Ok(Some(frame));
+                    }
+                }
+                let now = Instant::now();
+                if now >= deadline {
+                    return Ok(None);
+                }
+                std::thread::sleep((deadline - now).min(Duration::from_micros(50)));
+            }
+        }
+
+        fn restart(&mut self) -> io::Result<()> {
+            let mut sim = lock(&self.0);
+            if sim.restart_ms.is_some_and(|ms| ms > 0) {
+                return Err(io::Error::from_raw_os_error(rustix::io::Errno::INVAL.raw_os_error()));
+            }
+            if !sim.may_restart {
+                return Err(io::Error::from_raw_os_error(rustix::io::Errno::PERM.raw_os_error()));
+            }
+            if sim.state != BusState::BusOff {
+                return Err(io::Error::from_raw_os_error(rustix::io::Errno::BUSY.raw_os_error()));
+            }
+            sim.restarted();
+            Ok(())
+        }
+
+        fn restart_ms(&mut self) -> io::Result<Option<u32>> {
+            Ok(lock(&self.0).restart_ms)
+        }
+    }
+}
