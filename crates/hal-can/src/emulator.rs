@@ -335,8 +335,22 @@ impl EmulatedMotor {
             return 0.0;
         }
         let c = &self.command;
-        let tau = c.kp * (c.position - self.position()) + c.kd * (c.velocity - self.plant.velocity()) + c.torque;
+        let tau =
+            c.kp * (c.position - self.reported_position()) + c.kd * (c.velocity - self.plant.velocity()) + c.torque;
         self.ranges.torque.clamp(tau)
+    }
+
+    /// The position the motor reports, and (assumed) acts on: CubeMars wraps it into
+    /// [P_MIN, P_MAX) — TMotorCANControl `mit_can.py` `update`: "The TMotor will wrap around to
+    /// -max at the limits for all values it returns" (it unwraps the readings only, so its
+    /// commands live in the same wrapped frame); the others report the true position.
+    fn reported_position(&self) -> f64 {
+        let position = self.position();
+        if self.format != ReplyFormat::CubeMars {
+            return position;
+        }
+        let (min, span) = (self.ranges.position.min, self.ranges.position.max - self.ranges.position.min);
+        min + (position - min).rem_euclid(span)
     }
 
     /// Damiao: TIMEOUT counts of 50 µs without a frame disable the motor, which then reports
@@ -350,7 +364,8 @@ impl EmulatedMotor {
         }
     }
 
-    /// Advances the plant from emulator time `t0` by `dt` s (at most 50 ms at a time).
+    /// Advances the plant from emulator time `t0` by `dt` s (at most 50 ms of it: an idle
+    /// emulator does not burn CPU); the watchdog sees the whole of `dt`.
     fn advance(&mut self, t0: f64, dt: f64) {
         const STEP: f64 = 2e-4;
         let mut t = t0;
@@ -362,8 +377,8 @@ impl EmulatedMotor {
             self.plant.step(self.applied_torque, h);
             t += h;
         }
-        self.watchdog(t);
-        self.applied_torque = self.torque(t);
+        self.watchdog(t0 + dt);
+        self.applied_torque = self.torque(t0 + dt);
     }
 
     /// The reply frame, or `None` when a drop is injected.
@@ -375,14 +390,8 @@ impl EmulatedMotor {
             return None;
         }
         let temperature = self.fault.temperature.unwrap_or(self.temperature);
-        let mut position = self.position();
-        self.last_reported_position = position;
-        if self.format == ReplyFormat::CubeMars {
-            // TMotorCANControl `mit_can.py` `update`: "The TMotor will wrap around to -max at the
-            // limits for all values it returns".
-            let (min, span) = (self.ranges.position.min, self.ranges.position.max - self.ranges.position.min);
-            position = min + (position - min).rem_euclid(span);
-        }
+        self.last_reported_position = self.position();
+        let position = self.reported_position();
         let reply = MitReply {
             motor_id: self.id as u8,
             state: Some(self.error().unwrap_or(self.enabled as u8)),
