@@ -39,7 +39,7 @@ use aplomb_hal::{
 };
 
 use crate::config::{CanBusConfig, InterfaceConfig};
-use crate::frame::{frame_bits, CanFrame, Stuffing};
+use crate::frame::{CanFrame, Stuffing};
 use crate::mit::{self, MitCommand, MitReply};
 use crate::motor::{MitRanges, MotorModel, ReplyFormat};
 use crate::transport::{AnyTransport, CanTransport, TransportError};
@@ -341,6 +341,9 @@ pub struct CanBus<T: CanTransport> {
     budget: BusBudget,
     stats: BusStats,
     last_write: Option<Instant>,
+    /// CAN FD: frames go out in FD format (`fd`), with the bit-rate switch (`brs`).
+    fd: bool,
+    brs: bool,
 }
 
 /// The least a set-up exchange (a Damiao register) waits for its answer.
@@ -374,8 +377,14 @@ fn compile(config: &CanBusConfig) -> Result<(Vec<Motor>, BusBudget), CanError> {
     // A cycle that waits out its reply timeout; the Damiao watchdog must outlast a few.
     let slowest_cycle = config.reply_timeout.unwrap_or(0.01) + 1.0 / config.cycle_rate;
     let default_timeout = crate::config::DEFAULT_DAMIAO_TIMEOUT.max(4.0 * slowest_cycle);
+    let fd = config.interface.fd();
+    if let Some((data_bitrate, _)) = fd {
+        if data_bitrate < config.bitrate {
+            return Err(fail(format!("data_bitrate {data_bitrate} bit/s is below the bitrate {}", config.bitrate)));
+        }
+    }
     let mut motors = Vec::with_capacity(config.motors.len());
-    let (mut nominal_bits, mut worst_bits) = (0u64, 0u64);
+    let (mut nominal, mut worst) = (0.0f64, 0.0f64);
     for (k, m) in config.motors.iter().enumerate() {
         let what = format!("motor {} (slot {k}, {})", m.id, m.model.name());
         let ranges = m.ranges();
@@ -432,10 +441,19 @@ fn compile(config: &CanBusConfig) -> Result<(Vec<Motor>, BusBudget), CanError> {
         if let Some(j) = config.motors.iter().position(|o| o.id == reply_id) {
             return Err(fail(format!("{what}: reply_id {reply_id:#X} is the command id of slot {j}")));
         }
-        nominal_bits +=
-            (frame_bits(false, 8, Stuffing::None) + frame_bits(false, format.max_len(), Stuffing::None)) as u64;
-        worst_bits += (frame_bits(false, 8, Stuffing::WorstCase)
-            + frame_bits(false, format.max_len(), Stuffing::WorstCase)) as u64;
+        if fd.is_some() && format != ReplyFormat::Damiao {
+            return Err(fail(format!(
+                "{what}: CubeMars AK and bgkatz drivers are classic CAN controllers; an FD frame on their bus is \
+                 an error to them: put them on a classic bus"
+            )));
+        }
+        let (data_bitrate, brs) = fd.unwrap_or((config.bitrate, false));
+        let time = |len: usize, stuffing| {
+            let frame = CanFrame::standard(0, &[0; 8][..len]).expect("8 bytes").with_format(fd.is_some(), brs);
+            frame.wire_time(config.bitrate, data_bitrate, stuffing)
+        };
+        nominal += time(8, Stuffing::None) + time(format.max_len(), Stuffing::None);
+        worst += time(8, Stuffing::WorstCase) + time(format.max_len(), Stuffing::WorstCase);
         motors.push(Motor {
             id: m.id,
             model: m.model,
@@ -456,12 +474,7 @@ fn compile(config: &CanBusConfig) -> Result<(Vec<Motor>, BusBudget), CanError> {
             last_raw: None,
         });
     }
-    let bitrate = config.bitrate as f64;
-    let budget = BusBudget {
-        nominal: nominal_bits as f64 / bitrate,
-        worst_case: worst_bits as f64 / bitrate,
-        allowed: config.max_bus_load / config.cycle_rate,
-    };
+    let budget = BusBudget { nominal, worst_case: worst, allowed: config.max_bus_load / config.cycle_rate };
     if budget.worst_case > budget.allowed {
         return Err(CanError::Budget {
             bus: config.name.clone(),
@@ -481,16 +494,21 @@ impl CanBus<AnyTransport> {
     pub fn open(config: &CanBusConfig) -> Result<Self, CanError> {
         check(config)?;
         let transport = match &config.interface {
-            InterfaceConfig::Slcan { .. } => {
+            InterfaceConfig::Slcan { .. } | InterfaceConfig::SlcanFd { .. } => {
                 let slcan = config.interface.slcan(config.bitrate).expect("an slcan interface");
                 AnyTransport::Slcan(crate::slcan::SlcanTransport::open(&slcan)?)
             }
             #[cfg(all(feature = "socketcan", target_os = "linux"))]
-            InterfaceConfig::Socketcan { interface } => AnyTransport::SocketCan(
-                crate::socketcan::SocketCanTransport::open(interface, config.bitrate, config.bitrate)?,
-            ),
+            InterfaceConfig::Socketcan { interface } | InterfaceConfig::SocketcanFd { interface, .. } => {
+                let (data_bitrate, _) = config.interface.fd().unwrap_or((config.bitrate, false));
+                AnyTransport::SocketCan(crate::socketcan::SocketCanTransport::open(
+                    interface,
+                    config.bitrate,
+                    data_bitrate,
+                )?)
+            }
             #[cfg(not(all(feature = "socketcan", target_os = "linux")))]
-            InterfaceConfig::Socketcan { interface } => {
+            InterfaceConfig::Socketcan { interface } | InterfaceConfig::SocketcanFd { interface, .. } => {
                 return Err(CanError::Config {
                     bus: config.name.clone(),
                     message: format!(
@@ -522,6 +540,8 @@ impl<T: CanTransport> CanBus<T> {
             budget,
             stats: BusStats::default(),
             last_write: None,
+            fd: config.interface.fd().is_some(),
+            brs: config.interface.fd().is_some_and(|(_, brs)| brs),
         };
         for k in 0..bus.motors.len() {
             if bus.motors[k].format == ReplyFormat::Damiao {
@@ -584,7 +604,7 @@ impl<T: CanTransport> CanBus<T> {
         let (id, reply_id) = (motor.id, motor.reply_id);
         let data = mit::damiao_register_request(id, command, rid, value);
         let frame = CanFrame::standard(mit::DAMIAO_PARAMETER_ID, &data).expect("0x7FF is a standard id");
-        self.transport.send(&frame)?;
+        self.transport.send(&frame.with_format(self.fd, self.brs))?;
         self.stats.transactions += 1;
         // Set-up, not the control loop: one late answer on a loaded host must not abort it.
         let deadline = Instant::now() + self.reply_timeout.max(SETUP_REPLY_TIMEOUT);
@@ -707,7 +727,7 @@ impl<T: CanTransport> CanBus<T> {
                 Request::ClearError => motor.frame(&mit::CLEAR_ERROR),
             };
             self.outcome[k] = Outcome::Waiting;
-            self.transport.send(&frame)?;
+            self.transport.send(&frame.with_format(self.fd, self.brs))?;
         }
         self.stats.transactions += 1;
         let mut waiting = slots.len();

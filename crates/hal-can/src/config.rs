@@ -48,6 +48,40 @@ pub enum InterfaceConfig {
         #[serde(default)]
         timestamps: bool,
     },
+    /// A Linux SocketCAN interface run as CAN FD (`ip link set can0 type can bitrate 1000000
+    /// dbitrate 5000000 fd on`): every frame goes out in FD format, with the bit-rate switch
+    /// unless `brs` is false. For Damiao motors on a CAN-FD bus; CubeMars AK and bgkatz
+    /// drivers are classic CAN controllers and are refused on it.
+    SocketcanFd {
+        /// Interface name (`can0`).
+        interface: String,
+        /// Data-phase bitrate in bit/s, as set with `dbitrate`.
+        data_bitrate: u32,
+        /// Switch to the data bitrate for the data phase (default true).
+        #[serde(default = "default_true")]
+        brs: bool,
+    },
+    /// An slcan adapter that speaks CAN FD (the CANable 2.0 firmware: `Yn` sets the data
+    /// bitrate, `b` / `d` lines carry FD frames with / without the bit-rate switch).
+    SlcanFd {
+        /// Serial device path.
+        port: String,
+        /// What the adapter's `S7` means (see [`InterfaceConfig::Slcan`]).
+        #[serde(default = "default_s7")]
+        s7_bitrate: u32,
+        /// Serial line rate in baud (ignored by USB CDC adapters).
+        #[serde(default = "default_serial_baud")]
+        serial_baud: u32,
+        /// Data-phase bitrate in bit/s (a `Yn` rate: 500 k, 1, 2, 4, 5 or 8 M).
+        data_bitrate: u32,
+        /// Switch to the data bitrate for the data phase (default true).
+        #[serde(default = "default_true")]
+        brs: bool,
+    },
+}
+
+fn default_true() -> bool {
+    true
 }
 
 fn default_s7() -> u32 {
@@ -73,7 +107,22 @@ impl InterfaceConfig {
                 timestamps: *timestamps,
                 ..SlcanConfig::new(port.clone(), bitrate)
             }),
-            InterfaceConfig::Socketcan { .. } => None,
+            InterfaceConfig::SlcanFd { port, s7_bitrate, serial_baud, data_bitrate, .. } => Some(SlcanConfig {
+                s7_bitrate: *s7_bitrate,
+                serial_baud: *serial_baud,
+                data_bitrate: Some(*data_bitrate),
+                ..SlcanConfig::new(port.clone(), bitrate)
+            }),
+            InterfaceConfig::Socketcan { .. } | InterfaceConfig::SocketcanFd { .. } => None,
+        }
+    }
+
+    /// CAN FD: the data bitrate and whether frames switch to it, or `None` for classic CAN.
+    pub fn fd(&self) -> Option<(u32, bool)> {
+        match self {
+            InterfaceConfig::SocketcanFd { data_bitrate, brs, .. }
+            | InterfaceConfig::SlcanFd { data_bitrate, brs, .. } => Some((*data_bitrate, *brs)),
+            _ => None,
         }
     }
 }

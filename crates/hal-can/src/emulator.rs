@@ -212,6 +212,9 @@ pub struct EmulatorConfig {
     /// CANable firmware.
     #[serde(default = "default_s7")]
     pub s7_bitrate: u32,
+    /// The CAN-FD data bitrate the motors run at; `None` (default): whatever `Yn` set.
+    #[serde(default)]
+    pub data_bitrate: Option<u32>,
     /// The motors.
     pub motors: Vec<EmulatedMotorConfig>,
 }
@@ -224,6 +227,7 @@ impl EmulatorConfig {
             adapter: AdapterFirmware::Lawicel,
             bitrate: default_bitrate(),
             s7_bitrate: default_s7(),
+            data_bitrate: None,
             motors: motors
                 .iter()
                 .map(|m| EmulatedMotorConfig {
@@ -455,6 +459,8 @@ struct State {
     adapter_bitrate: Option<u32>,
     /// The CAN-FD data-phase bitrate set with `Y` (stock CANable firmware only).
     data_bitrate: Option<u32>,
+    /// The motors' data bitrate, if fixed.
+    bus_data_bitrate: Option<u32>,
     open: bool,
     listen_only: bool,
     timestamps: bool,
@@ -545,7 +551,7 @@ impl State {
 
     /// The stock CANable 2.0 firmware (normaldotcom/canable2-fw `src/slcan.c`
     /// `slcan_parse_str`): `O`, `C`, `S0`–`S8` with S7 = 750 kbit/s (`inc/can.h`, no S9),
-    /// `Y2`/`Y5` data bitrates, `M1` silent mode, `A` auto-retransmit, `V` answers
+    /// `Y1`/`Y2`/`Y4`/`Y5` data bitrates, `M1` silent mode, `A` auto-retransmit, `V` answers
     /// `GIT_VERSION GIT_REMOTE` (the hash here is made up), classic and FD frames
     /// (`t T r R d D b B`); anything else (`Z`, `L`, `F`, `N`, an empty line) is ignored.
     fn canable_command(&mut self, first: u8, line: &[u8], out: &mut Vec<u8>) -> Option<bool> {
@@ -563,8 +569,10 @@ impl State {
                 self.adapter_bitrate = slcan::bitrate_of_code(line[1], 750_000);
                 true
             }
-            b'Y' if line.len() == 2 && matches!(line[1], b'2' | b'5') => {
-                self.data_bitrate = Some(if line[1] == b'2' { 2_000_000 } else { 5_000_000 });
+            // The README's data rates Y1, Y2, Y4, Y5 (`slcan_parse_str` of one release only
+            // keeps Y2 and Y5).
+            b'Y' if line.len() == 2 && matches!(line[1], b'1' | b'2' | b'4' | b'5') => {
+                self.data_bitrate = Some((line[1] - b'0') as u32 * 1_000_000);
                 true
             }
             b'M' => {
@@ -590,7 +598,9 @@ impl State {
         match parsed {
             Ok((frame, _)) if self.open && !self.listen_only && frame.is_fd() == fd => {
                 self.acknowledge(Some(true), out);
-                if self.adapter_bitrate == Some(self.bus_bitrate) && (!fd || self.data_bitrate.is_some()) {
+                let data_rate_ok =
+                    self.data_bitrate.is_some() && self.bus_data_bitrate.is_none_or(|r| self.data_bitrate == Some(r));
+                if self.adapter_bitrate == Some(self.bus_bitrate) && (!fd || data_rate_ok) {
                     self.deliver(&frame, out);
                 }
                 None
@@ -634,6 +644,11 @@ impl State {
             }
         } else {
             let Some(motor) = self.motors.iter_mut().find(|m| m.id as u32 == frame.id()) else { return };
+            // CubeMars and bgkatz drivers run classic CAN controllers (STM32F4 bxCAN): an FD
+            // frame is not theirs.
+            if frame.is_fd() && motor.format != ReplyFormat::Damiao {
+                return;
+            }
             // TMotorCANControl `mit_can.py` `zero`: zeroing "will shut off communication with
             // the motor for about a second".
             if now < motor.stalled_until {
@@ -777,6 +792,7 @@ impl Emulator {
             s7_bitrate: config.s7_bitrate,
             adapter_bitrate: None,
             data_bitrate: None,
+            bus_data_bitrate: config.data_bitrate,
             open: false,
             listen_only: false,
             timestamps: false,

@@ -40,6 +40,10 @@ pub struct SlcanConfig {
     /// How long to wait for the adapter's answer to a set-up command, in s.
     #[serde(default = "default_setup_timeout")]
     pub setup_timeout: f64,
+    /// CAN FD: the data-phase bitrate, set with `Yn` (CANable 2.0 firmware); `None` for
+    /// classic CAN.
+    #[serde(default)]
+    pub data_bitrate: Option<u32>,
 }
 
 fn default_s7() -> u32 {
@@ -62,8 +66,32 @@ impl SlcanConfig {
             serial_baud: default_serial_baud(),
             timestamps: false,
             setup_timeout: default_setup_timeout(),
+            data_bitrate: None,
         }
     }
+}
+
+fn check_data_bitrate(config: &SlcanConfig) -> Result<(), TransportError> {
+    match config.data_bitrate {
+        Some(rate) if data_bitrate_command(rate).is_none() => {
+            Err(TransportError::Bitrate { bitrate: rate, s7: config.s7_bitrate })
+        }
+        _ => Ok(()),
+    }
+}
+
+/// The `Yn` command for a CAN-FD data bitrate (normaldotcom canable2-fw README: Y1 1 M, Y2 2 M,
+/// Y4 4 M, Y5 5 M; Nakakiyo092's fork adds Y0 500 k and Y8 8 M).
+pub fn data_bitrate_command(data_bitrate: u32) -> Option<&'static str> {
+    Some(match data_bitrate {
+        500_000 => "Y0",
+        1_000_000 => "Y1",
+        2_000_000 => "Y2",
+        4_000_000 => "Y4",
+        5_000_000 => "Y5",
+        8_000_000 => "Y8",
+        _ => return None,
+    })
 }
 
 /// The `Sn` command for `bitrate`, given what `S7` means on this adapter.
@@ -382,6 +410,7 @@ impl SlcanTransport<SerialLine> {
     /// version (`V`), sets the bitrate and opens the CAN channel (`Sn`, `Z1` if asked for, `O`).
     pub fn open(config: &SlcanConfig) -> Result<Self, TransportError> {
         let command = bitrate_command(config.bitrate, config.s7_bitrate)?;
+        check_data_bitrate(config)?;
         let port = SerialLine::open(&config.port, config.serial_baud)?;
         Self::start(port, command, config)
     }
@@ -391,6 +420,7 @@ impl<P: SlcanPort> SlcanTransport<P> {
     /// Takes an already opened port and runs the set-up sequence of [`SlcanTransport::open`].
     pub fn with_port(port: P, config: &SlcanConfig) -> Result<Self, TransportError> {
         let command = bitrate_command(config.bitrate, config.s7_bitrate)?;
+        check_data_bitrate(config)?;
         Self::start(port, command, config)
     }
 
@@ -416,6 +446,9 @@ impl<P: SlcanPort> SlcanTransport<P> {
         };
         t.firmware = t.version(timeout)?;
         t.command(bitrate, timeout)?;
+        if let Some(command) = config.data_bitrate.and_then(data_bitrate_command) {
+            t.command(command, timeout)?;
+        }
         if config.timestamps {
             t.command("Z1", timeout)?;
         }

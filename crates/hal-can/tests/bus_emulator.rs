@@ -325,3 +325,44 @@ fn a_motor_that_misses_the_enable_reads_no_response_and_the_others_carry_on() {
     bus.read_states(&mut readings).unwrap();
     assert!(readings.iter().all(|r| r.as_ref().is_ok_and(|s| s.torque_enabled)), "{readings:?}");
 }
+
+#[test]
+fn damiao_motors_run_on_can_fd_through_a_canable_and_classic_controllers_are_kept_off_it() {
+    use aplomb_hal_can::emulator::AdapterFirmware;
+    let motors: Vec<MotorConfig> = (1..=6).map(|id| MotorConfig::new(id, MotorModel::DmJ4310, 20.0, 0.5)).collect();
+    let mut emulated = EmulatorConfig::for_motors(&motors);
+    (emulated.adapter, emulated.s7_bitrate, emulated.data_bitrate) =
+        (AdapterFirmware::CanableStock, 750_000, Some(5_000_000));
+    let emulator = Emulator::spawn(emulated).unwrap();
+    let fd = |data_bitrate| InterfaceConfig::SlcanFd {
+        port: emulator.pty_path().into(),
+        s7_bitrate: 750_000,
+        serial_baud: 115_200,
+        data_bitrate,
+        brs: true,
+    };
+    let mut config = bus_config(emulator.pty_path(), motors.clone(), 400.0);
+    config.interface = fd(5_000_000);
+    let classic_budget = aplomb_hal_can::bus::check(&bus_config("/nonexistent", motors.clone(), 400.0)).unwrap();
+    let mut bus = CanBus::open(&config).unwrap();
+    // FD with the bit-rate switch to 5 Mbit/s: the data phase is 5× shorter.
+    assert!(bus.budget().worst_case < 0.6 * classic_budget.worst_case, "{:?} vs {classic_budget:?}", bus.budget());
+    bus.set_torque(true).unwrap();
+    let mut readings = none();
+    for _ in 0..50 {
+        bus.write_targets(&[ServoCommand::position(0.2); 6]).unwrap();
+        bus.read_states(&mut readings).unwrap();
+        assert!(readings.iter().all(|r| r.as_ref().is_ok_and(|s| s.torque_enabled)), "{readings:?}");
+    }
+    assert!(emulator.take_commands().iter().any(|c| c == "Y5"));
+    drop(bus);
+    // The motors run at 5 Mbit/s data phase: at 2 Mbit/s nobody hears (the Damiao set-up fails).
+    config.interface = fd(2_000_000);
+    assert!(matches!(CanBus::open(&config), Err(CanError::NoReply { id: 1 })));
+    // A CubeMars on an FD bus is refused before anything is sent.
+    let mut mixed = motors;
+    mixed[5] = MotorConfig::new(6, MotorModel::Ak80_9, 20.0, 0.5);
+    config.motors = mixed;
+    let err = aplomb_hal_can::bus::check(&config).unwrap_err();
+    assert!(err.to_string().contains("classic CAN controllers"), "{err}");
+}

@@ -84,6 +84,7 @@ fn run(args: Args) -> Result<(), String> {
             serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?
         }
         None => EmulatorConfig {
+            data_bitrate: None,
             adapter: args.adapter,
             bitrate: args.bitrate,
             s7_bitrate: args.s7_bitrate.unwrap_or(match args.adapter {
