@@ -8,6 +8,10 @@
 //!
 //! Without `--port`, every USB serial port found is scanned (other ports are only listed:
 //! pinging a modem or a console is not harmless).
+//!
+//! `--can slcan:PATH` or `--can socketcan:IFACE` scans a CAN bus for MIT-mode motors instead
+//! (`aplomb_hal_can::scan`): ids, the family and models where the protocol tells, error state.
+//! CubeMars and bgkatz drivers are asked with "exit motor mode": they end torque-off.
 
 use std::path::Path;
 use std::time::Duration;
@@ -32,13 +36,23 @@ pub struct Args {
     /// Lowest id pinged.
     #[arg(long, default_value_t = 0)]
     first_id: u16,
-    /// Highest id pinged (at most 252).
+    /// Highest id pinged (at most 252; CAN: at most 0x7FF).
     #[arg(long, default_value_t = 252)]
     last_id: u16,
+    /// Scan a CAN bus for MIT-mode motors instead: `slcan:PATH` or `socketcan:IFACE`. Motors
+    /// other than Damiao are asked with "exit motor mode" and end torque-off.
+    #[arg(long, value_name = "slcan:PATH|socketcan:IFACE")]
+    can: Option<String>,
+    /// Bitrate of the CAN bus, bit/s (an slcan adapter is set to it).
+    #[arg(long, default_value_t = 1_000_000)]
+    can_bitrate: u32,
 }
 
 /// Runs the command.
 pub fn run(args: Args) -> Result<()> {
+    if let Some(spec) = &args.can {
+        return scan_can(spec, &args);
+    }
     let bauds: Vec<u32> = if args.baud.eq_ignore_ascii_case("all") {
         BAUD_RATES.to_vec()
     } else {
@@ -76,6 +90,58 @@ pub fn run(args: Args) -> Result<()> {
     }
     if args.port.is_some() && total == 0 {
         println!("no servo answered: check power, wiring, baud rate (--baud all) and ids");
+    }
+    Ok(())
+}
+
+/// The CAN interface of `--can`: `slcan:PATH` (or a bare `/dev/…` path), `socketcan:IFACE`.
+fn can_interface(spec: &str) -> Result<aplomb_hal_can::config::InterfaceConfig> {
+    use aplomb_hal_can::config::InterfaceConfig;
+    let slcan = |port: &str| InterfaceConfig::Slcan {
+        port: port.into(),
+        s7_bitrate: 800_000,
+        serial_baud: 115_200,
+        timestamps: false,
+    };
+    match spec.split_once(':') {
+        Some(("slcan", path)) if !path.is_empty() => Ok(slcan(path)),
+        Some(("socketcan", iface)) if !iface.is_empty() => Ok(InterfaceConfig::Socketcan { interface: iface.into() }),
+        None if spec.starts_with('/') => Ok(slcan(spec)),
+        _ => anyhow::bail!("--can {spec}: expected slcan:PATH or socketcan:IFACE"),
+    }
+}
+
+/// `--can`: the MIT-mode motors that answer on the bus.
+fn scan_can(spec: &str, args: &Args) -> Result<()> {
+    use aplomb_hal_can::transport::AnyTransport;
+    let interface = can_interface(spec)?;
+    let mut transport =
+        AnyTransport::open(&interface, args.can_bitrate).with_context(|| format!("--can {spec}: cannot open"))?;
+    if let AnyTransport::Slcan(t) = &transport {
+        let acks = match t.ack_mode() {
+            aplomb_hal_can::slcan::AckMode::Acknowledging => "acknowledges commands",
+            aplomb_hal_can::slcan::AckMode::Silent => "acknowledges nothing (stock CANable firmware)",
+        };
+        println!("{spec}: slcan adapter {acks}, firmware {:?}", t.firmware().unwrap_or("(no answer to V)"));
+    }
+    let ids = args.first_id.max(1)..=args.last_id.min(0x7FF);
+    let found = aplomb_hal_can::scan::scan(&mut transport, ids, Duration::from_millis(args.timeout_ms))?;
+    println!("{spec} @ {} bit/s: {} motor(s)", args.can_bitrate, found.len());
+    for motor in &found {
+        let temperature = motor.temperature.map(|t| format!("  {t:.0} °C")).unwrap_or_default();
+        let fault = if motor.fault.is_empty() { "no fault".to_string() } else { format!("fault {}", motor.fault) };
+        println!("  id {:4}  reply id {:#05x}  {}  {fault}{temperature}", motor.id, motor.reply_id, motor.describe());
+    }
+    #[cfg(target_os = "linux")]
+    if let AnyTransport::SocketCan(t) = &transport {
+        let stats = t.stats();
+        println!(
+            "  bus {:?}, {} error frame(s), TX/RX error counters {}/{}",
+            stats.state, stats.error_frames, stats.tx_errors, stats.rx_errors
+        );
+    }
+    if found.is_empty() {
+        println!("no motor answered: check power, wiring, termination, bitrate (--can-bitrate) and ids");
     }
     Ok(())
 }
@@ -145,6 +211,19 @@ fn latency_warning(sysfs: &Path, port: &str) -> Option<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn can_specs_name_an_slcan_port_or_a_socketcan_interface() {
+        use aplomb_hal_can::config::InterfaceConfig;
+        assert!(
+            matches!(can_interface("slcan:/dev/ttyACM0").unwrap(), InterfaceConfig::Slcan { port, .. } if port == "/dev/ttyACM0")
+        );
+        assert!(matches!(can_interface("/dev/ttyACM1").unwrap(), InterfaceConfig::Slcan { .. }));
+        assert_eq!(can_interface("socketcan:can0").unwrap(), InterfaceConfig::Socketcan { interface: "can0".into() });
+        for bad in ["can0", "slcan:", "usb:/dev/x"] {
+            assert!(can_interface(bad).unwrap_err().to_string().contains("slcan:PATH or socketcan:IFACE"), "{bad}");
+        }
+    }
 
     #[test]
     fn the_latency_timer_is_read_from_sysfs_and_warned_about_above_1_ms() {

@@ -38,7 +38,7 @@ use aplomb_hal::{
     ErrorKind, ErrorType, FaultFlags, ServoBus, ServoCommand, ServoId, ServoInfo, ServoReading, ServoState,
 };
 
-use crate::config::{CanBusConfig, InterfaceConfig};
+use crate::config::CanBusConfig;
 use crate::frame::{CanFrame, Stuffing};
 use crate::mit::{self, MitCommand, MitReply};
 use crate::motor::{MitRanges, MotorModel, ReplyFormat};
@@ -493,30 +493,7 @@ impl CanBus<AnyTransport> {
     /// Checks the configuration (see [`check`]), then opens its interface.
     pub fn open(config: &CanBusConfig) -> Result<Self, CanError> {
         check(config)?;
-        let transport = match &config.interface {
-            InterfaceConfig::Slcan { .. } | InterfaceConfig::SlcanFd { .. } => {
-                let slcan = config.interface.slcan(config.bitrate).expect("an slcan interface");
-                AnyTransport::Slcan(crate::slcan::SlcanTransport::open(&slcan)?)
-            }
-            #[cfg(all(feature = "socketcan", target_os = "linux"))]
-            InterfaceConfig::Socketcan { interface } | InterfaceConfig::SocketcanFd { interface, .. } => {
-                let (data_bitrate, _) = config.interface.fd().unwrap_or((config.bitrate, false));
-                AnyTransport::SocketCan(crate::socketcan::SocketCanTransport::open(
-                    interface,
-                    config.bitrate,
-                    data_bitrate,
-                )?)
-            }
-            #[cfg(not(all(feature = "socketcan", target_os = "linux")))]
-            InterfaceConfig::Socketcan { interface } | InterfaceConfig::SocketcanFd { interface, .. } => {
-                return Err(CanError::Config {
-                    bus: config.name.clone(),
-                    message: format!(
-                        "interface {interface}: SocketCAN needs Linux and the `socketcan` feature of aplomb-hal-can"
-                    ),
-                })
-            }
-        };
+        let transport = AnyTransport::open(&config.interface, config.bitrate)?;
         Self::new(transport, config)
     }
 }

@@ -87,6 +87,7 @@ pub mod emulator;
 pub mod frame;
 pub mod mit;
 pub mod motor;
+pub mod scan;
 pub mod slcan;
 #[cfg(all(feature = "socketcan", target_os = "linux"))]
 pub mod socketcan;

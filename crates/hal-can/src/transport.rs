@@ -121,6 +121,34 @@ pub enum AnyTransport {
     SocketCan(crate::socketcan::SocketCanTransport),
 }
 
+impl AnyTransport {
+    /// Opens the interface `interface` describes, at `bitrate` (the slcan set-up sets it; a
+    /// SocketCAN interface must already run at it).
+    pub fn open(interface: &crate::config::InterfaceConfig, bitrate: u32) -> Result<Self, TransportError> {
+        use crate::config::InterfaceConfig;
+        match interface {
+            InterfaceConfig::Slcan { .. } | InterfaceConfig::SlcanFd { .. } => {
+                let slcan = interface.slcan(bitrate).expect("an slcan interface");
+                Ok(AnyTransport::Slcan(crate::slcan::SlcanTransport::open(&slcan)?))
+            }
+            #[cfg(all(feature = "socketcan", target_os = "linux"))]
+            InterfaceConfig::Socketcan { interface: name } | InterfaceConfig::SocketcanFd { interface: name, .. } => {
+                let (data_bitrate, _) = interface.fd().unwrap_or((bitrate, false));
+                Ok(AnyTransport::SocketCan(crate::socketcan::SocketCanTransport::open(name, bitrate, data_bitrate)?))
+            }
+            #[cfg(not(all(feature = "socketcan", target_os = "linux")))]
+            InterfaceConfig::Socketcan { interface: name } | InterfaceConfig::SocketcanFd { interface: name, .. } => {
+                Err(TransportError::Open {
+                    interface: name.clone(),
+                    source: std::io::Error::other(
+                        "SocketCAN needs Linux and the `socketcan` feature of aplomb-hal-can",
+                    ),
+                })
+            }
+        }
+    }
+}
+
 impl CanTransport for AnyTransport {
     fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
         match self {
