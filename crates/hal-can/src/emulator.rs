@@ -7,10 +7,20 @@
 //! replies packed with the firmware's truncating `float_to_uint` — and drives a [`Plant`]
 //! with `τ = kp·(p* − p) + kd·(v* − v) + τ_ff`, clamped to the torque range.
 //!
-//! The adapter side: `C`, `O`, `L`, `Sn` (refused while open), `s`, `Z0`/`Z1` (receive
-//! timestamps), `V`, `N`, `F`, `M`/`m` answer as the Lawicel protocol describes; an empty line, `Y` (CAN-FD)
-//! and anything unknown answer BEL. Frames are only heard by the motors when the adapter's
+//! The adapter side runs one of two firmwares ([`AdapterFirmware`]): Lawicel / CanHacker —
+//! `C`, `O`, `L`, `Sn` (refused while open), `s`, `Z0`/`Z1` (receive timestamps), `V`, `N`,
+//! `F`, `M`/`m`, each answered CR, an empty line, `Y` and anything unknown answered BEL — or
+//! the stock CANable 2.0 firmware, which answers nothing but `V`, has S7 = 750 kbit/s and
+//! carries CAN-FD frames after `Yn`. Frames are only heard by the motors when the adapter's
 //! bitrate equals [`EmulatorConfig::bitrate`], as on a real bus.
+//!
+//! Each motor family does what its firmware does (cited where it is done): a CubeMars AK's
+//! replies wrap at ±P_MAX and its CAN stalls for [`CUBEMARS_ZERO_STALL`] after a set-zero; a
+//! bgkatz driver zeroes only with torque off, replies over its own torque range, goes limp
+//! after its `CAN_TIMEOUT` and (forks) replies 8 bytes; a Damiao answers register reads and
+//! writes on 0x7FF (CTRL_MODE, TIMEOUT, PMAX / VMAX / TMAX) and disables itself with state 0xD
+//! after TIMEOUT without a frame; CubeMars and bgkatz drivers, classic CAN controllers, do
+//! not hear FD frames.
 //!
 //! Faults are injected per motor with [`Emulator::set_fault`]: dropped replies, an error state
 //! (Damiao state nibble, CubeMars error code; the motor then applies no torque, as a real

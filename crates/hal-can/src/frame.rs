@@ -202,7 +202,7 @@ mod tests {
 
     #[test]
     fn frame_bit_counts_match_the_can_2_0_layout() {
-        // servo-buses.md 3.4: 111 bits unstuffed, ≈ 135 worst case for 8 bytes.
+        // The CAN 2.0A layout: 111 bits unstuffed, 135 worst case for 8 bytes.
         assert_eq!(frame_bits(false, 8, Stuffing::None), 111);
         assert_eq!(frame_bits(false, 8, Stuffing::WorstCase), 135);
         assert_eq!(frame_bits(false, 0, Stuffing::None), 47);

@@ -1,6 +1,7 @@
 //! The MIT-mode codec: command frames, special frames and the reply variants.
 //!
-//! Bit packing (big-endian, `reference/servo-buses.md` 3.1): position 16 bits, velocity,
+//! Bit packing (big-endian; bgkatz/motorcontrol `Core/Src/can.c` `unpack_cmd` / `pack_reply`,
+//! TMotorCANControl `mit_can.py`, DM_Control_Python `DM_CAN.py`): position 16 bits, velocity,
 //! Kp, Kd and torque 12 bits each, every field linear over its [`Range`].
 //!
 //! # Quantisation
@@ -441,7 +442,7 @@ mod tests {
 
     #[test]
     fn the_reference_frame_from_python_can_is_reproduced() {
-        // servo-buses.md 3.4: Damiao MIT q = 1.0 rad, kp = 5, kd = 1 → 8A3C7FF0283337FF,
+        // python-can sending a Damiao MIT q = 1.0 rad, kp = 5, kd = 1 → 8A3C7FF0283337FF,
         // produced by a truncating client; ours rounds, so compare decoded values instead.
         let ranges = MotorModel::DmJ4310.ranges();
         let theirs = [0x8A, 0x3C, 0x7F, 0xF0, 0x28, 0x33, 0x37, 0xFF];

@@ -2,7 +2,8 @@
 //!
 //! The ranges are firmware settings, not physics: every driver lets its user change them, and
 //! public sources disagree for several models. The table here is a set of defaults
-//! (`reference/servo-buses.md` 3.1); a configuration overrides any bound with
+//! (TMotorCANControl `mit_can.py` `MIT_Params`, LeRobot `damiao/tables.py`
+//! `MOTOR_LIMIT_PARAMS`); a configuration overrides any bound with
 //! [`RangeOverrides`].
 
 use serde::{Deserialize, Serialize};
@@ -183,7 +184,7 @@ impl ReplyFormat {
     }
 }
 
-/// The motor models with default ranges (`reference/servo-buses.md` 3.1).
+/// The motor models with default ranges (see the module docs for the sources).
 ///
 /// Serde names are kebab-case: `ak80-9`, `dm-j4310`, `dm-j4310-48v`, `mini-cheetah`, …
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]

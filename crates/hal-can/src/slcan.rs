@@ -633,7 +633,7 @@ mod tests {
 
     #[test]
     fn frames_encode_to_the_documented_syntax_and_parse_back() {
-        // servo-buses.md 3.4: python-can's enable frame for motor 1.
+        // python-can's enable frame for motor 1, as an slcan adapter receives it.
         let enable = CanFrame::standard(0x001, &crate::mit::ENABLE).unwrap();
         let mut out = [0u8; 32];
         let n = encode_frame(&enable, None, &mut out);

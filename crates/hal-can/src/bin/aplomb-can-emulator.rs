@@ -1,8 +1,12 @@
-//! `aplomb-can-emulator`: an slcan adapter with MIT-mode motors on a pseudo-terminal.
+//! `aplomb-can-emulator`: an slcan adapter with MIT-mode motors on a pseudo-terminal (feature
+//! `emulator`: `cargo run -p aplomb-hal-can --features emulator --bin aplomb-can-emulator --
+//! --adapter canable-stock --motor 1:dm-j4310`).
 //!
-//! Prints one JSON line first — `{"pty": "/dev/pts/N", "adapter": "lawicel", "bitrate": 1000000, "s7_bitrate":
-//! 800000, "motors": [{"id": 1, "model": "dm-j4310", "reply_id": 17, "reply_format":
-//! "damiao"}, …]}` — then, on stdout, one JSON line per slcan command the adapter receives
+//! `--adapter lawicel` (default) acknowledges every command, `--adapter canable-stock` is the
+//! stock CANable 2.0 firmware, which acknowledges none. Prints one JSON line first —
+//! `{"pty": "/dev/pts/N", "adapter": "lawicel", "bitrate": 1000000, "s7_bitrate": 800000,
+//! "motors": [{"id": 1, "model": "dm-j4310", "reply_id": 17, "reply_format": "damiao"}, …]}` —
+//! then, on stdout, one JSON line per slcan command the adapter receives
 //! (`{"slcan": "S8"}`; frames are not echoed). Reads JSON lines on stdin:
 //! `{"fault": {"id": 1, "drop_replies": 5, "error": 11, "temperature": 90.0}}` injects faults,
 //! `{"state": 1}` prints `{"state": {"id": 1, "position": …, "velocity": …, "enabled": …}}`.
