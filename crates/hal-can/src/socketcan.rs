@@ -188,6 +188,8 @@ pub struct SocketCanTransport<S: CanSocketIo = KernelSocket> {
     held_len: usize,
     /// Whether a restart was asked for in the current bus-off.
     restart_asked: bool,
+    /// Whether the interface restarts by itself (`restart-ms`), read once per bus-off.
+    automatic_restart: Option<bool>,
 }
 
 impl SocketCanTransport<KernelSocket> {
@@ -213,6 +215,7 @@ impl<S: CanSocketIo> SocketCanTransport<S> {
             held_start: 0,
             held_len: 0,
             restart_asked: false,
+            automatic_restart: None,
         }
     }
 
@@ -274,6 +277,7 @@ impl<S: CanSocketIo> SocketCanTransport<S> {
                 BusState::BusOff => {
                     s.bus_off += 1;
                     self.restart_asked = false;
+                    self.automatic_restart = None;
                 }
                 BusState::ErrorActive => {}
             }
@@ -324,7 +328,13 @@ impl<S: CanSocketIo> SocketCanTransport<S> {
         if self.stats.state != BusState::BusOff {
             return Ok(());
         }
-        let automatic = matches!(self.socket.restart_ms(), Ok(Some(ms)) if ms > 0);
+        let automatic = match self.automatic_restart {
+            Some(automatic) => automatic,
+            None => {
+                let automatic = matches!(self.socket.restart_ms(), Ok(Some(ms)) if ms > 0);
+                *self.automatic_restart.insert(automatic)
+            }
+        };
         if !automatic && !self.restart_asked {
             self.restart_asked = true;
             self.stats.restart_requests += 1;
@@ -701,9 +711,10 @@ pub mod simulated {
                 bitrate,
                 data_bitrate,
                 txqueuelen,
-                queue: VecDeque::new(),
+                // Sized once: a test counting allocations on its thread sees none from here.
+                queue: VecDeque::with_capacity(txqueuelen.max(1)),
                 head_leaves: None,
-                rx: VecDeque::new(),
+                rx: VecDeque::with_capacity(1024),
                 motors: motors.iter().map(|m| Motor { config: m.clone(), enabled: false, position: 0.0 }).collect(),
                 state: BusState::ErrorActive,
                 bus_off_at: None,

@@ -74,3 +74,47 @@ fn a_cycle_allocates_nothing_even_with_missing_replies() {
     assert!(readings.iter().all(|r| r.is_ok()), "{readings:?}");
     assert_eq!(bus.stats().missing, 5);
 }
+
+/// The SocketCAN path over the in-memory interface (which runs on this thread): error frames
+/// read, the controller state tracked, sends paced — nothing allocated.
+#[cfg(all(feature = "socketcan", target_os = "linux"))]
+#[test]
+fn a_socketcan_cycle_allocates_nothing_even_with_error_frames() {
+    use aplomb_hal_can::socketcan::simulated::SimulatedInterface;
+    use aplomb_hal_can::socketcan::SocketCanTransport;
+    let motors: Vec<MotorConfig> = [MotorModel::DmJ4310, MotorModel::Ak80_9, MotorModel::MiniCheetah]
+        .into_iter()
+        .enumerate()
+        .map(|(k, model)| MotorConfig::new(k as u16 + 1, model, 20.0, 0.5))
+        .collect();
+    let (socket, handle) = SimulatedInterface::new(1_000_000, 1_000_000, 10, &motors, Some(100), false);
+    let transport = SocketCanTransport::with_socket(socket, "can0", 1_000_000, 1_000_000);
+    let config = CanBusConfig {
+        name: "alloc".into(),
+        interface: InterfaceConfig::Socketcan { interface: "can0".into() },
+        bitrate: 1_000_000,
+        cycle_rate: 500.0,
+        max_bus_load: 0.8,
+        reply_timeout: Some(0.02),
+        max_temperature: 80.0,
+        motors,
+    };
+    let mut bus = CanBus::new(transport, &config).unwrap();
+    bus.set_torque(true).unwrap();
+    let mut readings: [ServoReading; 3] = [Err(ErrorKind::Other); 3];
+    let targets = [ServoCommand::position(0.2); 3];
+    bus.write_targets(&targets).unwrap();
+    COUNTING.with(|c| c.set(true));
+    for k in 0..200 {
+        if k % 50 == 10 {
+            handle.error_counters(100 + k as u8 / 4, 0);
+        }
+        bus.write_targets(&targets).unwrap();
+        bus.read_states(&mut readings).unwrap();
+        bus.read_states(&mut readings).unwrap();
+    }
+    COUNTING.with(|c| c.set(false));
+    assert_eq!(ALLOCATIONS.load(Ordering::Relaxed), 0);
+    assert!(readings.iter().all(|r| r.is_ok()), "{readings:?}");
+    assert_eq!(bus.transport().stats().error_frames, 4);
+}
