@@ -585,6 +585,7 @@ pub mod simulated {
         may_restart: bool,
         /// Frames that reached the bus, and of them those queued before a bus-off.
         delivered: u64,
+        fd_delivered: u64,
         stale: u64,
         queued_at_bus_off: u64,
     }
@@ -613,6 +614,7 @@ pub mod simulated {
                 self.queue.pop_front();
                 self.head_leaves = self.queue.front().map(|f| leaves + self.frame_time(f));
                 self.delivered += 1;
+                self.fd_delivered += frame.is_fd() as u64;
                 if self.queued_at_bus_off > 0 {
                     self.queued_at_bus_off -= 1;
                     self.stale += 1;
@@ -685,6 +687,8 @@ pub mod simulated {
     pub struct SimulatedFigures {
         /// Frames that reached the bus.
         pub delivered: u64,
+        /// Of them, CAN FD frames.
+        pub fd_delivered: u64,
         /// Of them, frames queued before a bus-off and sent after the restart (stale commands).
         pub stale: u64,
         /// Frames in the queue now.
@@ -721,6 +725,7 @@ pub mod simulated {
                 restart_ms,
                 may_restart,
                 delivered: 0,
+                fd_delivered: 0,
                 stale: 0,
                 queued_at_bus_off: 0,
             }));
@@ -765,7 +770,12 @@ pub mod simulated {
         pub fn figures(&self) -> SimulatedFigures {
             let mut sim = lock(&self.0);
             sim.run(Instant::now());
-            SimulatedFigures { delivered: sim.delivered, stale: sim.stale, queued: sim.queue.len() }
+            SimulatedFigures {
+                delivered: sim.delivered,
+                fd_delivered: sim.fd_delivered,
+                stale: sim.stale,
+                queued: sim.queue.len(),
+            }
         }
     }
 

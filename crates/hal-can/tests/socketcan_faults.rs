@@ -191,6 +191,25 @@ fn a_queue_that_never_drains_fails_the_send_naming_txqueuelen() {
     }
 }
 
+#[test]
+fn damiao_motors_on_a_can_fd_interface_get_fd_frames_and_answer() {
+    let motors: Vec<MotorConfig> = (1..=6).map(|id| MotorConfig::new(id, MotorModel::DmJ4310, 20.0, 0.5)).collect();
+    let (socket, handle) = SimulatedInterface::new(1_000_000, 5_000_000, 10, &motors, Some(100), false);
+    let transport = SocketCanTransport::with_socket(socket, "can0", 1_000_000, 5_000_000);
+    let mut config = config(motors);
+    config.interface = InterfaceConfig::SocketcanFd { interface: "can0".into(), data_bitrate: 5_000_000, brs: true };
+    let mut bus = CanBus::new(transport, &config).unwrap();
+    bus.set_torque(true).unwrap();
+    let mut readings: [ServoReading; 6] = [Err(ErrorKind::Other); 6];
+    for _ in 0..20 {
+        cycle(&mut bus, &mut readings).unwrap();
+        assert!(readings.iter().all(|r| r.as_ref().is_ok_and(|s| s.torque_enabled)), "{readings:?}");
+    }
+    let figures = handle.figures();
+    // Set-up (5 register frames per motor), enable, 20 cycles: every frame in FD format.
+    assert_eq!((figures.delivered, figures.fd_delivered), (6 * (5 + 1 + 20), 6 * (5 + 1 + 20)));
+}
+
 /// Needs a virtual CAN interface, which this machine's kernel does not offer:
 /// `sudo modprobe vcan && sudo ip link add dev vcan0 type vcan && sudo ip link set up vcan0`,
 /// then `cargo test -p aplomb-hal-can --all-features --test socketcan_faults -- --ignored`.
