@@ -512,6 +512,46 @@ mod tests {
     }
 
     #[test]
+    fn every_damiao_state_and_cubemars_error_code_maps_onto_the_fault_flags() {
+        // Damiao state nibble: 0 disabled, 1 enabled, 8 over-voltage, 9 under-voltage (one source
+        // swaps them: both are INPUT_VOLTAGE), A over-current, B MOS / C coil over-temperature,
+        // D lost communication (the watchdog), E overload; others are unknown.
+        let damiao = |state| MitReply { state: Some(state), ..MitReply::default() }.fault();
+        let expected = [
+            (0x0, FaultFlags::NONE),
+            (0x1, FaultFlags::NONE),
+            (0x8, FaultFlags::INPUT_VOLTAGE),
+            (0x9, FaultFlags::INPUT_VOLTAGE),
+            (0xA, FaultFlags::ELECTRICAL),
+            (0xB, FaultFlags::OVERHEAT),
+            (0xC, FaultFlags::OVERHEAT),
+            (0xD, FaultFlags::COMM_LOST),
+            (0xE, FaultFlags::OVERLOAD),
+        ];
+        for state in 0..=0xFu8 {
+            let want = expected.iter().find(|(s, _)| *s == state).map_or(FaultFlags::OTHER, |(_, f)| *f);
+            assert_eq!(damiao(state), want, "Damiao state {state:#X}");
+        }
+        // CubeMars (TMotorCANControl `MIT_Params['ERROR_CODES']`): 1 over-temperature, 2 over-
+        // current, 3 over-voltage, 4 under-voltage, 5 encoder, 6 phase-current unbalance.
+        let cubemars = |code| MitReply { error_code: Some(code), ..MitReply::default() }.fault();
+        let expected = [
+            FaultFlags::NONE,
+            FaultFlags::OVERHEAT,
+            FaultFlags::ELECTRICAL,
+            FaultFlags::INPUT_VOLTAGE,
+            FaultFlags::INPUT_VOLTAGE,
+            FaultFlags::ENCODER,
+            FaultFlags::ELECTRICAL,
+        ];
+        for (code, want) in expected.into_iter().enumerate() {
+            assert_eq!(cubemars(code as u8), want, "CubeMars error {code}");
+        }
+        assert_eq!(cubemars(7), FaultFlags::OTHER);
+        assert!(MitReply { state: Some(0xD), ..MitReply::default() }.enabled() == Some(false));
+    }
+
+    #[test]
     fn replies_of_every_format_round_trip_with_their_extra_bytes() {
         let ranges = MotorModel::DmJ4310.ranges();
         let reply = MitReply {

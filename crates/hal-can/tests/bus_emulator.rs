@@ -343,6 +343,7 @@ fn damiao_motors_run_on_can_fd_through_a_canable_and_classic_controllers_are_kep
     };
     let mut config = bus_config(emulator.pty_path(), motors.clone(), 400.0);
     config.interface = fd(5_000_000);
+    config.reply_timeout = Some(0.25); // 50 cycles must not lose a reply to a stalled host
     let classic_budget = aplomb_hal_can::bus::check(&bus_config("/nonexistent", motors.clone(), 400.0)).unwrap();
     let mut bus = CanBus::open(&config).unwrap();
     // FD with the bit-rate switch to 5 Mbit/s: the data phase is 5× shorter.

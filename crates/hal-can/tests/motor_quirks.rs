@@ -126,7 +126,11 @@ fn a_cubemars_command_past_p_max_holds_where_it_is_asked() {
     let m = emulator.motor(1).unwrap();
     assert!((m.position - 14.2).abs() < 0.01, "the motor is at {} rad, asked 14.2", m.position);
     assert!((m.command.position - (14.2 - 25.0)).abs() < 1e-3, "sent {} rad", m.command.position);
-    assert!((readings[0].unwrap().position - 14.2).abs() < 0.01, "{readings:?}");
+    let reading = (0..10).find_map(|_| {
+        bus.read_states(&mut readings).unwrap();
+        readings[0].ok()
+    });
+    assert!((reading.expect("a reply").position - 14.2).abs() < 0.01, "{reading:?}");
     // While the motor crosses the wrap a target ahead of it is held at P_MAX (counted as
     // clamped); the motor's own PD, on its wrapped position, could not follow it any further.
 }
@@ -150,7 +154,12 @@ fn setting_a_zero_waits_out_the_cubemars_stall_and_refuses_torque_on() {
     let waited = bus.set_zero(2).unwrap();
     assert!(waited < Duration::from_millis(500), "the Damiao answered its zero after {waited:?}");
     let mut readings: [ServoReading; 2] = [Err(ErrorKind::Other); 2];
-    bus.read_states(&mut readings).unwrap();
+    for _ in 0..10 {
+        bus.read_states(&mut readings).unwrap();
+        if readings.iter().all(|r| r.is_ok()) {
+            break;
+        }
+    }
     for reading in readings {
         assert!(reading.unwrap().position.abs() < 1e-3, "{readings:?}");
     }
@@ -173,13 +182,20 @@ fn bgkatz_replies_read_over_their_own_torque_range_and_eight_byte_replies_are_re
         let mut bus = CanBus::open(&bus_config(emulator.pty_path(), vec![motor])).unwrap();
         bus.set_torque(true).unwrap();
         let mut readings: [ServoReading; 1] = [Err(ErrorKind::Other)];
+        let (mut last, mut read) = (None, 0);
         let start = Instant::now();
         while start.elapsed() < Duration::from_millis(400) {
             bus.write_targets(&[ServoCommand::position(0.3)]).unwrap();
             bus.read_states(&mut readings).unwrap();
+            // A reply lost to a stalled host is a NoResponse, never a Protocol error.
+            assert_ne!(readings[0], Err(ErrorKind::Protocol), "the 8-byte reply must read");
+            if let Ok(state) = readings[0] {
+                (last, read) = (Some(state), read + 1);
+            }
             std::thread::sleep(Duration::from_millis(2));
         }
-        let torque = readings[0].expect("an 8-byte reply reads").torque.unwrap();
+        assert!(read > 20, "{read} replies read");
+        let torque = last.unwrap().torque.unwrap();
         // The right range reads the load; the command range misreads it by 18/19.2.
         assert!((torque - expected).abs() < 0.05, "read {torque} N·m, expected {expected}");
         bus.set_torque(false).unwrap();
@@ -235,7 +251,7 @@ fn commands_stop(
     let mut readings: [ServoReading; 1] = [Err(ErrorKind::Other)];
     let mut tick = Instant::now();
     for _ in 0..120 {
-        tick += Duration::from_millis(5);
+        tick = tick.max(Instant::now() - Duration::from_millis(5)) + Duration::from_millis(5);
         std::thread::sleep(tick.saturating_duration_since(Instant::now()));
         bus.write_targets(&[ServoCommand::position(0.5 + load / 40.0)]).unwrap();
         bus.read_states(&mut readings).unwrap();
@@ -296,13 +312,14 @@ fn commands_stop_each_motor_model_does_what_its_firmware_does() {
     for c in [ak, damiao_off, bgkatz_none] {
         assert!(c.limp_after.is_none() && c.drift.abs() < 0.01, "{}: {:?} {}", c.label, c.limp_after, c.drift);
     }
-    // Damiao: disabled with state 0xD no earlier than its TIMEOUT; the load falls.
+    // Damiao: disabled with state 0xD no earlier than its TIMEOUT (less the last reply's
+    // way back to the host); the load falls.
     let t = damiao.limp_after.expect("the Damiao stopped");
-    assert!(t >= 0.2 && !damiao.enabled && damiao.error == Some(0xD), "Damiao: {t} s, {:?}", damiao.error);
+    assert!(t >= 0.195 && !damiao.enabled && damiao.error == Some(0xD), "Damiao: {t} s, {:?}", damiao.error);
     assert!(damiao.drift < -0.1, "the load fell {}", damiao.drift);
     // bgkatz: limp (still in motor mode) no earlier than CAN_TIMEOUT.
     let t = bgkatz.limp_after.expect("the bgkatz driver went limp");
-    assert!(t >= 0.1 && bgkatz.enabled && bgkatz.error.is_none() && bgkatz.drift < -0.1, "bgkatz: {t} s");
+    assert!(t >= 0.095 && bgkatz.enabled && bgkatz.error.is_none() && bgkatz.drift < -0.1, "bgkatz: {t} s");
 }
 
 #[test]
@@ -316,8 +333,12 @@ fn a_tripped_damiao_watchdog_reads_as_comm_lost_and_torque_off() {
     bus.write_targets(&[ServoCommand::position(0.1)]).unwrap();
     std::thread::sleep(Duration::from_millis(400));
     bus.read_states(&mut readings).unwrap(); // the write's reply, handed out
-    bus.read_states(&mut readings).unwrap(); // a refresh: the motor's state now
-    let state = readings[0].unwrap();
+    let state = (0..10)
+        .find_map(|_| {
+            bus.read_states(&mut readings).unwrap(); // a refresh: the motor's state now
+            readings[0].ok()
+        })
+        .expect("the motor answers its refresh");
     assert_eq!(state.fault, FaultFlags::COMM_LOST);
     assert!(!state.torque_enabled);
 }

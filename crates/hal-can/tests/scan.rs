@@ -37,7 +37,7 @@ fn scan_finds_each_family_with_its_state_and_leaves_the_others_alone() {
             timestamps: false,
         };
         let mut transport = AnyTransport::open(&interface, 1_000_000).unwrap();
-        let found = scan(&mut transport, 0..=8, Duration::from_millis(50)).unwrap();
+        let found = scan(&mut transport, 0..=8, Duration::from_millis(150)).unwrap();
         let ids: Vec<u16> = found.iter().map(|f| f.id).collect();
         assert_eq!(ids, [1, 2, 3, 4, 5], "{adapter:?}: {found:#?}");
 

@@ -86,7 +86,8 @@ fn bus_off_run(bus: &mut SimBus, handle: &SimulatedHandle, cycles: usize) -> (us
     let mut bus_off_at = None;
     let mut tick = Instant::now();
     for k in 0..cycles {
-        tick += Duration::from_millis(5);
+        // Paced at 200 Hz; a late tick is skipped, not made up in a burst.
+        tick = tick.max(Instant::now() - Duration::from_millis(5)) + Duration::from_millis(5);
         std::thread::sleep(tick.saturating_duration_since(Instant::now()));
         if k == 20 {
             handle.bus_off();
