@@ -18,6 +18,16 @@
 //! enable / disable frames, and after enabling each motor holds the position it reported
 //! (with the configured gains) until the first write.
 //!
+//! # Set-up
+//! [`CanBus::new`] reads each Damiao motor's CTRL_MODE (MIT required) and PMAX / VMAX / TMAX
+//! (the configured ranges required), and writes its TIMEOUT, the motor's own watchdog
+//! ([`MotorConfig::command_timeout`](crate::config::MotorConfig::command_timeout)); a motor
+//! that does not answer, or answers otherwise, stops the set-up with an error naming it.
+//!
+//! # Positions
+//! A CubeMars AK's reported position wraps from +P_MAX to −P_MAX: the bus counts the wraps
+//! and reports multi-turn positions, and sends its targets in the motor's wrapped frame.
+//!
 //! # Faults per motor
 //! A motor that did not answer reads `Err(NoResponse)`; a reply of the wrong length
 //! `Err(Protocol)`. A reply with an error state (Damiao state 8–E, CubeMars error code) or a
