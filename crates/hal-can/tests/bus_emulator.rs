@@ -131,18 +131,18 @@ fn six_motors_for_1000_cycles_report_injected_faults_per_motor_and_track_the_pla
 
 #[test]
 fn a_bus_too_slow_for_its_motors_is_refused_at_start_up_with_the_figures() {
-    // 6 motors × (command + reply) at worst-case stuffing = 1610 bits = 1.61 ms at 1 Mbit/s;
-    // 500 Hz at 80 % leaves 1.6 ms.
+    // 6 motors × (command + reply of up to 8 bytes) at worst-case stuffing = 1620 bits =
+    // 1.62 ms at 1 Mbit/s; 500 Hz at 80 % leaves 1.6 ms.
     let config = bus_config("/nonexistent", six_motors(), 500.0);
     let err = aplomb_hal_can::bus::check(&config).unwrap_err();
     let text = err.to_string();
     assert!(matches!(err, CanError::Budget { motors: 6, .. }), "{text}");
-    assert!(text.contains("1610 µs") && text.contains("1600 µs") && text.contains("\"test\""), "{text}");
+    assert!(text.contains("1620 µs") && text.contains("1600 µs") && text.contains("\"test\""), "{text}");
     // Opening checks before touching the port.
     assert!(matches!(CanBus::open(&config), Err(CanError::Budget { .. })));
     let budget = aplomb_hal_can::bus::check(&bus_config("/nonexistent", six_motors(), 400.0)).unwrap();
-    assert!((budget.worst_case - 1610e-6).abs() < 1e-12);
-    assert!((budget.nominal - (5.0 * 222.0 + 111.0 + 103.0) * 1e-6).abs() < 1e-12);
+    assert!((budget.worst_case - 1620e-6).abs() < 1e-12);
+    assert!((budget.nominal - 6.0 * 222.0 * 1e-6).abs() < 1e-12);
 }
 
 #[test]
@@ -168,11 +168,13 @@ fn ping_queries_without_enabling_and_scan_finds_the_configured_motors() {
     let motors = six_motors();
     let emulator = six_motor_emulator(&motors);
     let mut bus = CanBus::open(&bus_config(emulator.pty_path(), motors, 400.0)).unwrap();
+    // Opening read the Damiao's registers and wrote its TIMEOUT: 5 frames, then the ping.
+    assert_eq!(emulator.motor(1).unwrap().frames, 5);
     let info = bus.ping(1).unwrap();
     assert_eq!((info.id, info.model), (1, MotorModel::DmJ4310.code()));
     let damiao = emulator.motor(1).unwrap();
     assert!(!damiao.enabled);
-    assert_eq!(damiao.frames, 1);
+    assert_eq!(damiao.frames, 6);
     // CubeMars has no status request: a zero-gain frame while torque is off.
     bus.ping(3).unwrap();
     let ak = emulator.motor(3).unwrap();
@@ -322,4 +324,46 @@ fn a_motor_that_misses_the_enable_reads_no_response_and_the_others_carry_on() {
     bus.write_targets(&[ServoCommand::position(0.05); 6]).unwrap();
     bus.read_states(&mut readings).unwrap();
     assert!(readings.iter().all(|r| r.as_ref().is_ok_and(|s| s.torque_enabled)), "{readings:?}");
+}
+
+#[test]
+fn damiao_motors_run_on_can_fd_through_a_canable_and_classic_controllers_are_kept_off_it() {
+    use aplomb_hal_can::emulator::AdapterFirmware;
+    let motors: Vec<MotorConfig> = (1..=6).map(|id| MotorConfig::new(id, MotorModel::DmJ4310, 20.0, 0.5)).collect();
+    let mut emulated = EmulatorConfig::for_motors(&motors);
+    (emulated.adapter, emulated.s7_bitrate, emulated.data_bitrate) =
+        (AdapterFirmware::CanableStock, 750_000, Some(5_000_000));
+    let emulator = Emulator::spawn(emulated).unwrap();
+    let fd = |data_bitrate| InterfaceConfig::SlcanFd {
+        port: emulator.pty_path().into(),
+        s7_bitrate: 750_000,
+        serial_baud: 115_200,
+        data_bitrate,
+        brs: true,
+    };
+    let mut config = bus_config(emulator.pty_path(), motors.clone(), 400.0);
+    config.interface = fd(5_000_000);
+    config.reply_timeout = Some(0.25); // 50 cycles must not lose a reply to a stalled host
+    let classic_budget = aplomb_hal_can::bus::check(&bus_config("/nonexistent", motors.clone(), 400.0)).unwrap();
+    let mut bus = CanBus::open(&config).unwrap();
+    // FD with the bit-rate switch to 5 Mbit/s: the data phase is 5× shorter.
+    assert!(bus.budget().worst_case < 0.6 * classic_budget.worst_case, "{:?} vs {classic_budget:?}", bus.budget());
+    bus.set_torque(true).unwrap();
+    let mut readings = none();
+    for _ in 0..50 {
+        bus.write_targets(&[ServoCommand::position(0.2); 6]).unwrap();
+        bus.read_states(&mut readings).unwrap();
+        assert!(readings.iter().all(|r| r.as_ref().is_ok_and(|s| s.torque_enabled)), "{readings:?}");
+    }
+    assert!(emulator.take_commands().iter().any(|c| c == "Y5"));
+    drop(bus);
+    // The motors run at 5 Mbit/s data phase: at 2 Mbit/s nobody hears (the Damiao set-up fails).
+    config.interface = fd(2_000_000);
+    assert!(matches!(CanBus::open(&config), Err(CanError::NoReply { id: 1 })));
+    // A CubeMars on an FD bus is refused before anything is sent.
+    let mut mixed = motors;
+    mixed[5] = MotorConfig::new(6, MotorModel::Ak80_9, 20.0, 0.5);
+    config.motors = mixed;
+    let err = aplomb_hal_can::bus::check(&config).unwrap_err();
+    assert!(err.to_string().contains("classic CAN controllers"), "{err}");
 }
