@@ -64,12 +64,37 @@
 //!   `world`; named sites of `<worldbody>` become frames of the root. Joint `range` counts only
 //!   when `limited="true"`, or when `limited` is absent and `autolimits` is on (the default).
 //!   A body without `<inertial>` takes its mass from its geoms (`inertiafromgeom="auto"`, the
-//!   default; `"true"` and `"false"` are honoured): sphere, box, ellipsoid, cylinder and
-//!   capsule, with `size` or `fromto`, `mass` or `density` (default 1000 kg/m³), geom groups
-//!   0–5. `<position>` actuators on joints give the servos: kp (default 1), kv, torque limit from
-//!   `forcerange` (when limited) or the joint's `actuatorfrcrange`, `gear` as the gear ratio,
-//!   id = 1 + the actuator's index, bus `main`, backend `sim`. A joint's `actuatorfrcrange`
-//!   (else its position actuator's `forcerange`) gives its effort limit.
+//!   default; `"true"` and `"false"` are honoured) as MuJoCo's compiler does: sphere, box,
+//!   ellipsoid, cylinder and capsule (with `size` or `fromto`, solid or `shellinertia`),
+//!   meshes (STL or OBJ files, or inline `vertex`/`face`, with the asset's `scale`, `refpos`,
+//!   `refquat` and `inertia` = `legacy` (the default), `exact` or `shell`; `meshdir`,
+//!   `assetdir` and `strippath` honoured), and primitives fitted to a mesh (`type="capsule"
+//!   mesh="…"`, by the equivalent inertia box or, with `fitaabb`, the bounding box, scaled by
+//!   `fitscale`); `mass` or `density` (default 1000 kg/m³), the geoms of
+//!   `inertiagrouprange` (default 0–5). The mesh algorithm is described in the `mesh` module
+//!   (volume and inertia of the pyramids on the face centroid, MuJoCo's principal axes); a
+//!   body with several geoms gets the principal moments and axes MuJoCo's 3 × 3 Jacobi
+//!   iteration finds, so that the result is MuJoCo's compiled inertia (agreement 1e-12
+//!   relative on the shared SO-ARM100 and OpenManipulator-X). Then `boundmass` and
+//!   `boundinertia`, and last `settotalmass` (every mass and inertia scaled; a warning says
+//!   by how much).
+//!   Actuators on joints give the servos when they are position servos: `<position>` (kp,
+//!   default 1; kv or `dampratio`), or `<general>` with `gaintype="fixed"`,
+//!   `biastype="affine"`, `gainprm="kp"`, `biasprm="0 -kp -kv"`. Actuator defaults are one
+//!   set per class, shared by every actuator kind, as in MuJoCo (a `<general>` default gives
+//!   a `<position>` its kp). `dampratio` becomes kv = 2 ζ √(kp m), m = 1 / (gear² (M⁻¹)ⱼⱼ)
+//!   the reflected inertia at q = 0 (M the joint-space inertia with armature, with the
+//!   6 dofs of a free root). The torque limit comes from `forcerange` (when limited) or the
+//!   joint's `actuatorfrcrange`, `gear` is the gear ratio, `ctrlrange` (when limited) or
+//!   `inheritrange` × the joint range the servo's control range; id = 1 + the actuator's
+//!   index, bus `main`, backend `sim`. A joint's `actuatorfrcrange` (else its position
+//!   actuator's `forcerange`) gives its effort limit. Geoms are kept as
+//!   [`Robot::geoms`] for the export (meshes by file, fitted primitives as primitives).
+//!   What changes the physics and is not imported is listed in [`Robot::warnings`] with file
+//!   and line (`aplomb check` prints them): other actuators (motor, velocity, …, actuators on
+//!   tendons or sites), `<equality>`, `<tendon>`, a non-default `gravity`, joint `stiffness`
+//!   and `springref`, body `gravcomp` and `mocap`, `<composite>`, `<flexcomp>`,
+//!   `<replicate>`, `<attach>`, actuator dynamics (`timeconst`), `balanceinertia`.
 //!
 //! # Limitations
 //! Ignored by the URDF importer: `<visual>`, `<collision>`, `<material>`, `<gazebo>`,
@@ -80,22 +105,17 @@
 //! refused ([`ErrorKind::Unsupported`]). Positions: URDF errors point at the element (or the
 //! attribute value, for numbers); urdf-rs's own errors, after those checks, carry no line.
 //!
-//! Ignored by the MJCF importer: `<asset>` (meshes, textures, materials, height fields),
-//! `<option>`, `<size>`, `<visual>`, `<statistic>`, `<extension>`, `<custom>`,
-//! `<keyframe>`, `<contact>` (pairs and excludes), `<equality>`, `<tendon>`, `<sensor>`,
-//! `<light>`, `<camera>`, `<replicate>`, `<attach>`, `<composite>`, `<flexcomp>`, `<skin>`;
-//! geoms except for mass properties (their collision shape, friction, `solref`, `solimp`,
-//! `contype`… are dropped, and `shellinertia` is not applied); unnamed sites; joint
-//! `stiffness`, `springref`, `margin`, `solreflimit`, `solimplimit`, `solreffriction`,
-//! `solimpfriction`; body `mocap` and `gravcomp`; every actuator but `<position>` (motor,
-//! velocity, general, intvelocity, damper, cylinder, muscle, adhesion), position actuators
-//! on tendons or sites, and the position attributes `dampratio`, `timeconst`, `ctrlrange`,
-//! `inheritrange`; compiler `boundmass`, `boundinertia`, `balanceinertia`, `settotalmass`,
-//! `inertiagrouprange` (taken as 0–5), `fusestatic`, `discardvisual`, `meshdir`, `texturedir`.
-//! Actuator defaults are looked up under the element's own tag (`<position>` in a
-//! `<default>`), not shared among actuator kinds as MuJoCo does. Refused with an error: `ball`
-//! joints, a joint `ref` other than 0, a free joint on a nested body, and mesh (or other
-//! non-primitive) geoms that would carry mass in a body without `<inertial>`.
+//! Ignored by the MJCF importer: `<option>` (but `gravity`, warned), `<size>`, `<visual>`,
+//! `<statistic>`, `<extension>`, `<custom>`, `<keyframe>`, `<contact>` (pairs and excludes),
+//! `<sensor>`, `<light>`, `<camera>`, `<skin>`, textures, materials and height fields; geom
+//! contact parameters (friction, `solref`, `solimp`, `margin`…); unnamed sites; joint
+//! `margin`, `solreflimit`, `solimplimit`, `solreffriction`, `solimpfriction`; and, with a
+//! warning each, the physics listed under Conventions. `fusestatic` and `discardvisual` change
+//! nothing that is imported. Refused with an error: `ball` joints, a joint `ref` other than
+//! 0, a free joint on a nested body, mesh inertia `convex` (the hull is not computed) and
+//! meshes MuJoCo itself refuses (too small a volume, moments violating A + B ≥ C), a
+//! `shellinertia` mesh geom (MuJoCo wants it on the `<mesh>`), and an XML tree nested deeper
+//! than [`MAX_DEPTH`] elements.
 //!
 //! Not written by the MJCF exporter: velocity limits (MJCF has none), servo bus, id, model,
 //! direction, zero offset and gear ratio (hardware mapping, not physics), and any collision
@@ -109,6 +129,7 @@ mod error;
 mod export;
 pub mod format;
 mod locate;
+mod mesh;
 mod mjcf;
 mod robot;
 mod rotation;
@@ -116,5 +137,36 @@ mod urdf;
 mod yaml;
 
 pub use error::{DescriptionError, ErrorKind};
+
+/// The deepest nesting of XML elements a URDF or MJCF file may have (a `<body>` in a `<body>`
+/// … or `<frame>`s in `<frame>`s count one level each). Real robots stay far below (a
+/// 40-link chain nests about 45 deep); a deeper file is refused before it is walked, so that
+/// no input can exhaust the stack.
+pub const MAX_DEPTH: usize = 200;
+
+/// Refuses a document nested deeper than [`MAX_DEPTH`], naming the first element too deep.
+pub(crate) fn check_depth(doc: &roxmltree::Document, file: &str) -> Result<(), DescriptionError> {
+    // the ends of the open elements, innermost last: an element is inside every one that
+    // ends after it starts (document order, no recursion)
+    let mut open: Vec<usize> = Vec::new();
+    for node in doc.descendants().filter(|n| n.is_element()) {
+        let range = node.range();
+        while open.last().is_some_and(|&end| end <= range.start) {
+            open.pop();
+        }
+        open.push(range.end);
+        if open.len() > MAX_DEPTH {
+            let p = doc.text_pos_at(range.start);
+            return Err(DescriptionError::new(
+                ErrorKind::Invalid,
+                file,
+                Some(aplomb_model::SourceSpan { line: p.row as usize, column: p.col as usize }),
+                node.tag_name().name(),
+                format!("expected elements nested at most {MAX_DEPTH} deep, found deeper"),
+            ));
+        }
+    }
+    Ok(())
+}
 pub use export::{to_mjcf, write_mjcf, MjcfOptions};
-pub use robot::{load_robot, Backend, ContactSensor, Effector, Robot, Servo, Sole};
+pub use robot::{load_robot, Backend, ContactSensor, Effector, Geom, Robot, Servo, Shape, Sole, Warning};

@@ -1,14 +1,19 @@
 //! MJCF import: the kinematic and inertial subset of a MuJoCo model.
 
+use std::cell::RefCell;
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
-use aplomb_model::{BodySpec, FrameSpec, Inertial, JointKind, JointSpec, ModelSpec, SourceSpan};
-use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
+use aplomb_model::{
+    forward_kinematics, point_jacobian, BodySpec, Data, FrameSpec, Inertial, JointKind, JointSpec, ModelSpec,
+    SourceSpan,
+};
+use nalgebra::{DMatrix, Isometry3, Matrix3, Matrix6xX, Translation3, UnitQuaternion, Vector3};
 use roxmltree::{Document, Node};
 
 use crate::error::{DescriptionError, ErrorKind};
-use crate::robot::{Robot, Servo};
+use crate::mesh::{MeshInertia, MeshProperties, MeshTransform, Triangles};
+use crate::robot::{Geom, Robot, Servo, Shape, Warning};
 use crate::rotation::{from_axis_angle, from_euler_seq, from_wxyz, from_xyaxes, from_zaxis};
 
 /// One file of the model: its display name, its directory and its text.
@@ -69,7 +74,7 @@ fn gather(
 }
 
 fn parse<'a>(text: &'a str, name: &str) -> Result<Document<'a>, DescriptionError> {
-    Document::parse(text).map_err(|e| {
+    let doc = Document::parse(text).map_err(|e| {
         let p = e.pos();
         DescriptionError::new(
             ErrorKind::Syntax,
@@ -78,7 +83,9 @@ fn parse<'a>(text: &'a str, name: &str) -> Result<Document<'a>, DescriptionError
             "",
             format!("malformed XML: {e}"),
         )
-    })
+    })?;
+    crate::check_depth(&doc, name)?;
+    Ok(doc)
 }
 
 fn pos_span(doc: &Document, pos: usize) -> Option<SourceSpan> {
@@ -105,9 +112,23 @@ pub(crate) fn load_str(text: &str, file: &str, base: &Path) -> Result<Robot, Des
         autolimits: true,
         inertia_from_geom: GeomInertia::Auto,
         defaults: HashMap::new(),
+        actuator_defaults: HashMap::new(),
         spec: ModelSpec { source_file: Some(file.to_owned()), ..Default::default() },
         origins: Vec::new(),
         unnamed: 0,
+        meshdir: String::new(),
+        strippath: false,
+        fitaabb: false,
+        inertia_groups: [0.0, 5.0],
+        settotalmass: None,
+        boundmass: 0.0,
+        boundinertia: 0.0,
+        meshes: HashMap::new(),
+        mesh_cache: RefCell::new(HashMap::new()),
+        warnings: RefCell::new(Vec::new()),
+        geoms: Vec::new(),
+        floating_root: false,
+        carriers: Default::default(),
     };
     mj.run()
 }
@@ -162,10 +183,192 @@ struct Mj<'a> {
     autolimits: bool,
     inertia_from_geom: GeomInertia,
     defaults: HashMap<String, ClassDefaults<'a>>,
+    actuator_defaults: HashMap<String, ActuatorParams>,
     spec: ModelSpec,
     origins: Vec<Origin<'a>>,
     unnamed: usize,
+    meshdir: String,
+    strippath: bool,
+    fitaabb: bool,
+    inertia_groups: [f64; 2],
+    settotalmass: Option<(f64, Attr<'a>)>,
+    boundmass: f64,
+    boundinertia: f64,
+    meshes: HashMap<String, MeshAsset<'a>>,
+    mesh_cache: RefCell<HashMap<String, Result<MeshProperties, String>>>,
+    warnings: RefCell<Vec<Warning>>,
+    geoms: Vec<Geom>,
+    /// the root of the tree had a free joint (for the reflected inertia of `dampratio`)
+    floating_root: bool,
+    /// the massless joint carriers made of a body with several joints (not MJCF bodies)
+    carriers: std::collections::HashSet<String>,
 }
+
+/// A `<mesh>` asset.
+struct MeshAsset<'a> {
+    el: El<'a>,
+    file: Option<PathBuf>,
+    inline: Option<Triangles>,
+    transform: MeshTransform,
+    inertia: MeshInertia,
+}
+
+/// A geom resolved: its frame in the body frame, its primitive shape (with `shellinertia`) or
+/// its mesh, and its volume (area for shells) at unit density.
+struct ResolvedGeom {
+    /// the geom frame as written (for a mesh: the frame of the mesh's transformed vertices)
+    placement: Isometry3<f64>,
+    shape: Option<(Shape, bool)>,
+    volume: f64,
+    /// the frame of the mass properties: the primitive's own frame, or the mesh's centre of
+    /// mass and principal axes
+    center: Isometry3<f64>,
+    mesh: Option<MeshProperties>,
+    mesh_file: Option<(Option<PathBuf>, MeshTransform)>,
+}
+
+/// The actuator parameters that MuJoCo keeps per default class and per actuator (the first
+/// three of `gainprm` and `biasprm` are enough for the kinds imported).
+#[derive(Clone, Debug)]
+struct ActuatorParams {
+    gaintype: String,
+    biastype: String,
+    dyntype: String,
+    gainprm: [f64; 3],
+    biasprm: [f64; 3],
+    forcerange: Option<[f64; 2]>,
+    forcelimited: Option<bool>,
+    ctrlrange: Option<[f64; 2]>,
+    ctrllimited: Option<bool>,
+    gear: f64,
+    inheritrange: f64,
+}
+
+impl Default for ActuatorParams {
+    fn default() -> Self {
+        Self {
+            gaintype: "fixed".into(),
+            biastype: "none".into(),
+            dyntype: "none".into(),
+            gainprm: [1.0, 0.0, 0.0],
+            biasprm: [0.0; 3],
+            forcerange: None,
+            forcelimited: None,
+            ctrlrange: None,
+            ctrllimited: None,
+            gear: 1.0,
+            inheritrange: 0.0,
+        }
+    }
+}
+
+const ACTUATOR_TAGS: &[&str] = &[
+    "general",
+    "motor",
+    "position",
+    "velocity",
+    "intvelocity",
+    "damper",
+    "cylinder",
+    "muscle",
+    "adhesion",
+    "pid",
+    "dcmotor",
+    "orientation",
+];
+
+/// `body[b]/geom[name]`, or `geom[line L]` for an unnamed geom.
+fn geom_path(g: El, body_path: &str) -> String {
+    match g.own("name") {
+        Some(a) => format!("{body_path}/geom[{}]", a.value),
+        None => format!("{body_path}/geom"),
+    }
+}
+
+/// Principal moments of a primitive of `mass` about its centre, in its own frame (MuJoCo's
+/// formulas, solid or shell).
+fn primitive_inertia(shape: &Shape, shell: bool, m: f64) -> Matrix3<f64> {
+    let d = match *shape {
+        Shape::Sphere { radius: r } => Vector3::repeat(if shell { 2.0 / 3.0 } else { 0.4 } * m * r * r),
+        Shape::Box { half: h } => {
+            let (x, y, z) = (4.0 * h.x * h.x, 4.0 * h.y * h.y, 4.0 * h.z * h.z);
+            if shell {
+                let (lx, ly, lz) = (2.0 * h.x, 2.0 * h.y, 2.0 * h.z);
+                let (s0, s1, s2) = (h.x * h.x, h.y * h.y, h.z * h.z);
+                let (a0, a1, a2) = (lx * ly, ly * lz, lz * lx);
+                let total = 2.0 * (a0 + a1 + a2);
+                let (m0, m1, m2) = (m * a0 / total, m * a1 / total, m * a2 / total);
+                let ix = m0 * ly * ly / 12.0 + m1 * (ly * ly + lz * lz) / 12.0 + m2 * lz * lz / 12.0;
+                let iy = m0 * lx * lx / 12.0 + m1 * lz * lz / 12.0 + m2 * (lx * lx + lz * lz) / 12.0;
+                let iz = m0 * (lx * lx + ly * ly) / 12.0 + m1 * ly * ly / 12.0 + m2 * lx * lx / 12.0;
+                Vector3::new(
+                    2.0 * (m0 * s2 + m2 * s1) + 2.0 * ix,
+                    2.0 * (m0 * s2 + m1 * s0) + 2.0 * iy,
+                    2.0 * (m1 * s0 + m2 * s1) + 2.0 * iz,
+                )
+            } else {
+                Vector3::new(m * (y + z) / 12.0, m * (x + z) / 12.0, m * (x + y) / 12.0)
+            }
+        }
+        Shape::Ellipsoid { radii: r } if shell => {
+            // MuJoCo's approximation: the difference of two solid ellipsoids 1e-6 m apart
+            let e = Vector3::repeat(1e-6) + r;
+            let (va, vb) = (r.x * r.y * r.z, e.x * e.y * e.z);
+            let density = m / (vb - va);
+            let solid = |v: f64, q: Vector3<f64>| {
+                let mm = v * density;
+                Vector3::new(
+                    mm * (q.y * q.y + q.z * q.z) / 5.0,
+                    mm * (q.x * q.x + q.z * q.z) / 5.0,
+                    mm * (q.x * q.x + q.y * q.y) / 5.0,
+                )
+            };
+            solid(vb, e) - solid(va, r)
+        }
+        Shape::Ellipsoid { radii: r } => Vector3::new(
+            m * (r.y * r.y + r.z * r.z) / 5.0,
+            m * (r.x * r.x + r.z * r.z) / 5.0,
+            m * (r.x * r.x + r.y * r.y) / 5.0,
+        ),
+        Shape::Cylinder { radius: r, half_length: hl } => {
+            let h = 2.0 * hl;
+            if shell {
+                let pi = std::f64::consts::PI;
+                let (disk, side) = (pi * r * r, 2.0 * pi * r * h);
+                let md = m * disk / (2.0 * disk + side);
+                let mc = m - 2.0 * md;
+                let perp = mc * (6.0 * r * r + h * h) / 12.0 + 2.0 * (md * r * r / 4.0 + md * hl * hl);
+                Vector3::new(perp, perp, mc * r * r + 2.0 * md * r * r / 2.0)
+            } else {
+                let perp = m * (3.0 * r * r + h * h) / 12.0;
+                Vector3::new(perp, perp, m * r * r / 2.0)
+            }
+        }
+        Shape::Capsule { radius: r, half_length: hl } => {
+            let h = 2.0 * hl;
+            if shell {
+                let pi = std::f64::consts::PI;
+                let (sphere, side) = (4.0 * pi * r * r, 2.0 * pi * r * h);
+                let ms = m * sphere / (sphere + side);
+                let mc = m - ms;
+                let (com, pos) = (r / 2.0, hl + r / 2.0);
+                let perp = mc * (6.0 * r * r + h * h) / 12.0 + 2.0 * ms * r * r / 3.0 + ms * (pos * pos - com * com);
+                Vector3::new(perp, perp, mc * r * r + 2.0 * ms * r * r / 3.0)
+            } else {
+                let ms = m * 4.0 * r / (4.0 * r + 3.0 * h);
+                let mc = m - ms;
+                let perp =
+                    mc * (3.0 * r * r + h * h) / 12.0 + 2.0 * ms * r * r / 5.0 + ms * h * (3.0 * r + 2.0 * h) / 8.0;
+                Vector3::new(perp, perp, mc * r * r / 2.0 + 2.0 * ms * r * r / 5.0)
+            }
+        }
+        Shape::Mesh { .. } => Vector3::zeros(),
+    };
+    Matrix3::from_diagonal(&d)
+}
+
+/// The mass of a geom: mass, centre, rotation of its principal frame, principal moments.
+type GeomMass = (f64, Vector3<f64>, Matrix3<f64>, Vector3<f64>);
 
 type Res<T> = Result<T, DescriptionError>;
 
@@ -334,9 +537,14 @@ impl<'a> Mj<'a> {
             self.compiler(*el)?;
         }
         self.defaults.insert("main".into(), HashMap::new());
+        self.actuator_defaults.insert("main".into(), ActuatorParams::default());
         for el in top.iter().filter(|e| e.tag() == "default") {
             self.default_class(*el, None)?;
         }
+        for el in top.iter().filter(|e| e.tag() == "asset") {
+            self.assets(*el)?;
+        }
+        self.ignored_sections(&top);
         let worldbodies: Vec<El> = top.iter().copied().filter(|e| e.tag() == "worldbody").collect();
         let mut top_bodies = Vec::new();
         let mut world_sites = Vec::new();
@@ -377,9 +585,149 @@ impl<'a> Mj<'a> {
                 source: span,
             });
         }
+        self.bound_and_scale_masses();
         let servos = self.actuators(&top)?;
         self.check()?;
-        Ok(Robot { spec: std::mem::take(&mut self.spec), servos, ..Default::default() })
+        Ok(Robot {
+            spec: std::mem::take(&mut self.spec),
+            servos,
+            geoms: std::mem::take(&mut self.geoms),
+            warnings: std::mem::take(&mut *self.warnings.borrow_mut()),
+            ..Default::default()
+        })
+    }
+
+    /// The `<mesh>` assets of an `<asset>` section.
+    fn assets(&mut self, el: El<'a>) -> Res<()> {
+        for m in self.children(el).into_iter().filter(|c| c.tag() == "mesh") {
+            let class = self.class_of(m, "main")?;
+            let file = m.own("file").map(|a| a.value.to_owned());
+            let name = match (m.own("name"), &file) {
+                (Some(a), _) => a.value.to_owned(),
+                (None, Some(f)) => Path::new(f).file_stem().map_or(f.clone(), |s| s.to_string_lossy().into_owned()),
+                (None, None) => {
+                    return Err(self.err_el(m, "asset/mesh@name", "expected a `name` or a `file`, found neither"))
+                }
+            };
+            let path = format!("asset/mesh[{name}]");
+            let triple = |attr: &str, default: [f64; 3]| -> Res<[f64; 3]> {
+                match self.get(m, &class, attr) {
+                    Some(a) => self.fixed::<3>(a, &format!("{path}@{attr}")),
+                    None => Ok(default),
+                }
+            };
+            let refquat = match self.get(m, &class, "refquat") {
+                Some(a) => self.fixed::<4>(a, &format!("{path}@refquat"))?,
+                None => [1.0, 0.0, 0.0, 0.0],
+            };
+            let transform =
+                MeshTransform { scale: triple("scale", [1.0; 3])?, refpos: triple("refpos", [0.0; 3])?, refquat };
+            let inertia = match self.get(m, &class, "inertia") {
+                None => MeshInertia::Legacy,
+                Some(a) => MeshInertia::parse(a.value).ok_or_else(|| {
+                    self.err_attr(
+                        a,
+                        &format!("{path}@inertia"),
+                        format!("expected `legacy`, `exact`, `shell` or `convex`, found `{}`", a.value),
+                    )
+                })?,
+            };
+            let inline = match m.own("vertex") {
+                None => None,
+                Some(v) => {
+                    let coords = self.numbers(v, &format!("{path}@vertex"))?;
+                    let face: Vec<f64> = match m.own("face") {
+                        Some(f) => self.numbers(f, &format!("{path}@face"))?,
+                        None => Vec::new(),
+                    };
+                    Some(Triangles {
+                        vertices: coords.chunks_exact(3).map(|c| [c[0] as f32, c[1] as f32, c[2] as f32]).collect(),
+                        faces: face.chunks_exact(3).map(|c| [c[0] as usize, c[1] as usize, c[2] as usize]).collect(),
+                    })
+                }
+            };
+            let file = file.map(|f| {
+                let f = if self.strippath {
+                    Path::new(&f).file_name().map_or(f.clone(), |n| n.to_string_lossy().into_owned())
+                } else {
+                    f
+                };
+                let f = Path::new(&f);
+                if f.is_absolute() {
+                    f.to_owned()
+                } else if Path::new(&self.meshdir).is_absolute() {
+                    Path::new(&self.meshdir).join(f)
+                } else {
+                    self.sources[0].dir.join(&self.meshdir).join(f)
+                }
+            });
+            self.meshes.insert(name, MeshAsset { el: m, file, inline, transform, inertia });
+        }
+        Ok(())
+    }
+
+    /// Warnings for the top-level sections that change the physics and are not imported.
+    fn ignored_sections(&self, top: &[El<'a>]) {
+        for el in top {
+            let what = match el.tag() {
+                "equality" => {
+                    "equality constraints (coupled or welded joints) are ignored: each joint moves on its own"
+                }
+                "tendon" => "tendons are ignored (with their springs, limits and the actuators on them)",
+                "contact" => continue,
+                "option"
+                    if el.own("gravity").is_some_and(|g| {
+                        g.value.split_whitespace().map(|t| t.parse::<f64>().unwrap_or(f64::NAN)).ne([0.0, 0.0, -9.81])
+                    }) =>
+                {
+                    "`gravity` is ignored: aplomb uses (0, 0, −9.81) m/s²"
+                }
+                _ => continue,
+            };
+            for child in self.children(*el) {
+                self.warn(child, &format!("{}/{}", el.tag(), child.tag()), what);
+            }
+            if el.tag() == "option" {
+                self.warn(*el, "option@gravity", what);
+            }
+        }
+    }
+
+    /// MuJoCo's `boundmass` and `boundinertia`, then `settotalmass` (last, as MuJoCo does).
+    fn bound_and_scale_masses(&mut self) {
+        let world =
+            self.spec.bodies.first().filter(|b| b.name == "world" && b.parent.is_none()).map(|b| b.name.clone());
+        let carriers = &self.carriers;
+        let is_world = |b: &BodySpec| Some(&b.name) == world.as_ref() || carriers.contains(&b.name);
+        if self.boundmass > 0.0 || self.boundinertia > 0.0 {
+            for b in self.spec.bodies.iter_mut().filter(|b| !is_world(b)) {
+                b.inertial.mass = b.inertial.mass.max(self.boundmass);
+                if self.boundinertia > 0.0 {
+                    let eig = nalgebra::SymmetricEigen::new(b.inertial.inertia);
+                    let d = eig.eigenvalues.map(|x| x.max(self.boundinertia));
+                    b.inertial.inertia = eig.eigenvectors * Matrix3::from_diagonal(&d) * eig.eigenvectors.transpose();
+                }
+            }
+        }
+        if let Some((total, attr)) = self.settotalmass {
+            let mass: f64 = self.spec.bodies.iter().filter(|b| !is_world(b)).map(|b| b.inertial.mass).sum();
+            if mass > 0.0 {
+                let k = total / mass;
+                for b in self.spec.bodies.iter_mut().filter(|b| !is_world(b)) {
+                    b.inertial.mass *= k;
+                    b.inertial.inertia *= k;
+                }
+            }
+            self.warnings.borrow_mut().push(Warning {
+                file: self.sources[attr.doc].name.clone(),
+                span: self.span_of(attr.doc, attr.pos),
+                path: "compiler@settotalmass".into(),
+                message: format!(
+                    "applied: every mass and inertia scaled by {:.6} to a total of {total} kg (deprecated in MuJoCo)",
+                    if mass > 0.0 { total / mass } else { 1.0 }
+                ),
+            });
+        }
     }
 
     fn compiler(&mut self, el: El<'a>) -> Res<()> {
@@ -408,6 +756,37 @@ impl<'a> Mj<'a> {
         }
         if let Some(a) = el.own("autolimits") {
             self.autolimits = a.value == "true";
+        }
+        if let Some(a) = el.own("assetdir") {
+            self.meshdir = a.value.to_owned();
+        }
+        if let Some(a) = el.own("meshdir") {
+            self.meshdir = a.value.to_owned();
+        }
+        if let Some(f) = self.flag(el, "main", "strippath", "compiler")? {
+            self.strippath = f;
+        }
+        if let Some(f) = self.flag(el, "main", "fitaabb", "compiler")? {
+            self.fitaabb = f;
+        }
+        if let Some(a) = el.own("inertiagrouprange") {
+            let [lo, hi] = self.fixed::<2>(a, "compiler@inertiagrouprange")?;
+            self.inertia_groups = [lo, hi];
+        }
+        if let Some(a) = el.own("settotalmass") {
+            let m = self.fixed::<1>(a, "compiler@settotalmass")?[0];
+            self.settotalmass = (m > 0.0).then_some((m, a));
+        }
+        self.boundmass = self.number(el, "main", "boundmass", "compiler", 0.0)?;
+        self.boundinertia = self.number(el, "main", "boundinertia", "compiler", 0.0)?;
+        for name in ["balanceinertia", "fusestatic"] {
+            if self.flag(el, "main", name, "compiler")? == Some(true) && name == "balanceinertia" {
+                self.warn(
+                    el,
+                    &format!("compiler@{name}"),
+                    "ignored: inertias that violate A + B ≥ C are refused, not averaged",
+                );
+            }
         }
         if let Some(a) = el.own("inertiafromgeom") {
             self.inertia_from_geom = match a.value {
@@ -440,6 +819,7 @@ impl<'a> Mj<'a> {
             }
         };
         let mut classes = parent.and_then(|p| self.defaults.get(p)).cloned().unwrap_or_default();
+        let mut actuator = parent.and_then(|p| self.actuator_defaults.get(p)).cloned().unwrap_or_default();
         if parent.is_some() && self.defaults.contains_key(&name) {
             return Err(self.err_el(el, "default@class", format!("expected unique class names, found `{name}` twice")));
         }
@@ -451,7 +831,11 @@ impl<'a> Mj<'a> {
                     .insert(a.name().to_owned(), Attr { value: a.value(), doc: child.doc, pos: a.range_value().start });
             }
         }
+        for child in kids.iter().filter(|c| ACTUATOR_TAGS.contains(&c.tag())) {
+            self.apply_actuator(*child, &mut actuator, &format!("default[{name}]/{}", child.tag()))?;
+        }
         self.defaults.insert(name.clone(), classes);
+        self.actuator_defaults.insert(name.clone(), actuator);
         for child in kids.iter().filter(|c| c.tag() == "default") {
             self.default_class(*child, Some(&name))?;
         }
@@ -521,6 +905,21 @@ impl<'a> Mj<'a> {
         // joints
         let mut joints: Vec<(JointSpec, El<'a>)> = Vec::new();
         for (j, _, jclass) in items.iter().filter(|(e, _, _)| e.tag() == "joint" || e.tag() == "freejoint") {
+            let free = j.tag() == "freejoint" || self.get(*j, jclass, "type").is_some_and(|t| t.value == "free");
+            if free && (parent.is_none() || parent == Some("world")) && self.spec.bodies.len() <= 1 {
+                self.floating_root = true;
+            }
+            for attr in ["stiffness", "springref"] {
+                if let Some(a) = self.get(*j, jclass, attr) {
+                    if a.value.trim().parse::<f64>().is_ok_and(|v| v != 0.0) {
+                        self.warn(
+                            *j,
+                            &format!("{path}/joint@{attr}"),
+                            format!("ignored: joint {attr} `{}` (the spring is dropped)", a.value),
+                        );
+                    }
+                }
+            }
             if let Some(spec) =
                 self.joint(*j, jclass, &name, parent.is_none() || parent == Some("world"), joints.len())?
             {
@@ -542,6 +941,21 @@ impl<'a> Mj<'a> {
         } else {
             Inertial::default()
         };
+        let geoms = self.body_geoms(&items, &name, &path);
+        self.geoms.extend(geoms);
+        for attr in ["gravcomp", "mocap"] {
+            if let Some(a) = self.get(el, &class, attr) {
+                if !matches!(a.value.trim(), "0" | "false") {
+                    self.warn(el, &format!("{path}@{attr}"), format!("ignored: body {attr} `{}`", a.value));
+                }
+            }
+        }
+        for (c, _, _) in items
+            .iter()
+            .filter(|(e, _, _)| matches!(e.tag(), "composite" | "flexcomp" | "replicate" | "attach" | "plugin"))
+        {
+            self.warn(*c, &format!("{path}/{}", c.tag()), "ignored: its bodies, joints and masses are not imported");
+        }
 
         // the chain: intermediate massless bodies for every joint but the last
         let mut parent_name = parent.map(str::to_owned);
@@ -552,6 +966,7 @@ impl<'a> Mj<'a> {
                 break;
             }
             let mid = format!("{name}/{}", joint.name);
+            self.carriers.insert(mid.clone());
             let mut b = BodySpec::fixed(&mid, parent_name.as_deref(), placement);
             b.joint = joint.clone();
             b.source = span.clone();
@@ -734,17 +1149,231 @@ impl<'a> Mj<'a> {
         Ok(Inertial { mass, com: pose.translation.vector, inertia: r * inertia * r.transpose() })
     }
 
+    /// The shape, placement (in the body frame) and mass properties at unit density of a geom.
+    fn resolve_geom(&self, g: El<'a>, frame: &Isometry3<f64>, class: &str, path: &str) -> Res<ResolvedGeom> {
+        let gtype = self.get(g, class, "type").map_or("sphere", |a| a.value);
+        let shell = self.flag(g, class, "shellinertia", path)?.unwrap_or(false);
+        let size: Vec<f64> = match self.get(g, class, "size") {
+            Some(a) => self.numbers(a, &format!("{path}@size"))?,
+            None => Vec::new(),
+        };
+        let mut size = [size.first().copied(), size.get(1).copied(), size.get(2).copied()];
+        let need = |n: usize, size: &[Option<f64>; 3], gtype: &str| -> Res<()> {
+            if size.iter().take(n).any(|s| s.is_none()) {
+                Err(self.err_el(
+                    g,
+                    &format!("{path}@size"),
+                    format!("expected at least {n} numbers for a {gtype}, found {}", size.iter().flatten().count()),
+                ))
+            } else {
+                Ok(())
+            }
+        };
+        let mesh_attr = self.get(g, class, "mesh");
+        if gtype == "mesh" && mesh_attr.is_none() {
+            return Err(self.err_el(
+                g,
+                &format!("{path}@mesh"),
+                "expected a `mesh` attribute on a mesh geom, found none",
+            ));
+        }
+        // pose: fromto (capsule, cylinder, box, ellipsoid) or pos + orientation
+        let mut pose = match self.get(g, class, "fromto") {
+            Some(a) if matches!(gtype, "capsule" | "cylinder" | "box" | "ellipsoid") && mesh_attr.is_none() => {
+                let v = self.fixed::<6>(a, &format!("{path}@fromto"))?;
+                let (p0, p1) = (Vector3::new(v[0], v[1], v[2]), Vector3::new(v[3], v[4], v[5]));
+                let d = p1 - p0;
+                let half = d.norm() / 2.0;
+                if matches!(gtype, "box" | "ellipsoid") {
+                    size = [size[0], size[0], Some(half)];
+                } else {
+                    size = [size[0], Some(half), None];
+                }
+                let rot = from_zaxis([d.x, d.y, d.z]).ok_or_else(|| {
+                    self.err_attr(
+                        a,
+                        &format!("{path}@fromto"),
+                        "expected two distinct points, found the same point twice",
+                    )
+                })?;
+                Isometry3::from_parts(Translation3::from((p0 + p1) / 2.0), rot)
+            }
+            _ => self.pose(g, class, path)?,
+        };
+        if let Some(m) = mesh_attr {
+            let asset = self.meshes.get(m.value).ok_or_else(|| {
+                self.err_attr(
+                    m,
+                    &format!("{path}@mesh"),
+                    format!("expected the name of a <mesh> asset, found `{}`", m.value),
+                )
+            })?;
+            let props = self.mesh_properties(m.value, asset)?;
+            let mesh_file = Some((asset.file.clone(), asset.transform));
+            let offset = Isometry3::from_parts(
+                Translation3::from(props.com),
+                UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                    props.quat[0],
+                    props.quat[1],
+                    props.quat[2],
+                    props.quat[3],
+                )),
+            );
+            if gtype == "mesh" {
+                if shell {
+                    return Err(self.err_el(
+                        g,
+                        &format!("{path}@shellinertia"),
+                        "expected the inertia of a mesh geom in its <mesh inertia=\"shell\">, found shellinertia on the geom",
+                    ));
+                }
+                let placement = frame * pose;
+                return Ok(ResolvedGeom {
+                    placement,
+                    shape: None,
+                    volume: props.volume,
+                    center: placement * offset,
+                    mesh: Some(props),
+                    mesh_file,
+                });
+            }
+            // a primitive fitted to the mesh (MuJoCo's FitGeom), in the mesh's principal frame
+            let fit_scale = self.number(g, class, "fitscale", path, 1.0)?;
+            let b = props.box_half;
+            let mut center = Vector3::zeros();
+            let fitted: [f64; 3] = if !self.fitaabb {
+                match gtype {
+                    "sphere" => [(b.x + b.y + b.z) / 3.0, 0.0, 0.0],
+                    "capsule" => {
+                        let r = (b.x + b.y) / 2.0;
+                        [r, (b.z - r / 2.0).max(0.0), 0.0]
+                    }
+                    "cylinder" => [(b.x + b.y) / 2.0, b.z, 0.0],
+                    "ellipsoid" | "box" => [b.x, b.y, b.z],
+                    other => {
+                        return Err(self.err_el(
+                            g,
+                            &format!("{path}@type"),
+                            format!(
+                            "expected a sphere, capsule, cylinder, ellipsoid or box to fit to a mesh, found `{other}`"
+                        ),
+                        ))
+                    }
+                }
+            } else {
+                let (lo, hi) = props.aabb;
+                center = (lo + hi) / 2.0;
+                let h = hi - center;
+                match gtype {
+                    "sphere" => [h.x.max(h.y).max(h.z), 0.0, 0.0],
+                    "capsule" => {
+                        let r = h.x.max(h.y);
+                        [r, h.z - r, 0.0]
+                    }
+                    "cylinder" => [h.x.max(h.y), h.z, 0.0],
+                    "ellipsoid" | "box" => [h.x, h.y, h.z],
+                    other => {
+                        return Err(self.err_el(
+                            g,
+                            &format!("{path}@type"),
+                            format!(
+                            "expected a sphere, capsule, cylinder, ellipsoid or box to fit to a mesh, found `{other}`"
+                        ),
+                        ))
+                    }
+                }
+            };
+            size = fitted.map(|x| Some(x * fit_scale));
+            pose = pose * offset * Translation3::from(center);
+        }
+        let placement = frame * pose;
+        let pi = std::f64::consts::PI;
+        let (volume, shape) = match gtype {
+            "sphere" => {
+                need(1, &size, gtype)?;
+                let r = size[0].unwrap_or(0.0);
+                (if shell { 4.0 * pi * r * r } else { 4.0 / 3.0 * pi * r.powi(3) }, Shape::Sphere { radius: r })
+            }
+            "capsule" | "cylinder" => {
+                need(2, &size, gtype)?;
+                let (r, hl) = (size[0].unwrap_or(0.0), size[1].unwrap_or(0.0));
+                let h = 2.0 * hl;
+                if gtype == "capsule" {
+                    let v = if shell {
+                        4.0 * pi * r * r + 2.0 * pi * r * h
+                    } else {
+                        pi * (r * r * h + 4.0 * r * r * r / 3.0)
+                    };
+                    (v, Shape::Capsule { radius: r, half_length: hl })
+                } else {
+                    let v = if shell { 2.0 * pi * r * r + 2.0 * pi * r * h } else { pi * r * r * h };
+                    (v, Shape::Cylinder { radius: r, half_length: hl })
+                }
+            }
+            "box" => {
+                need(3, &size, gtype)?;
+                let h = Vector3::new(size[0].unwrap_or(0.0), size[1].unwrap_or(0.0), size[2].unwrap_or(0.0));
+                let v = if shell { 8.0 * (h.x * h.y + h.y * h.z + h.z * h.x) } else { 8.0 * h.x * h.y * h.z };
+                (v, Shape::Box { half: h })
+            }
+            "ellipsoid" => {
+                need(3, &size, gtype)?;
+                let r = Vector3::new(size[0].unwrap_or(0.0), size[1].unwrap_or(0.0), size[2].unwrap_or(0.0));
+                let v = if shell {
+                    // Thomsen's approximation of the surface area, as MuJoCo
+                    let p = 1.6075;
+                    let t = (r.x * r.y).powf(p) + (r.y * r.z).powf(p) + (r.z * r.x).powf(p);
+                    4.0 * pi * (t / 3.0).powf(1.0 / p)
+                } else {
+                    4.0 / 3.0 * pi * r.x * r.y * r.z
+                };
+                (v, Shape::Ellipsoid { radii: r })
+            }
+            other => {
+                return Err(self.unsupported(
+                    g,
+                    &format!("{path}@type"),
+                    format!("expected a sphere, box, ellipsoid, cylinder, capsule or mesh, found `{other}`"),
+                ))
+            }
+        };
+        Ok(ResolvedGeom {
+            placement,
+            shape: Some((shape, shell)),
+            volume,
+            center: placement,
+            mesh: None,
+            mesh_file: None,
+        })
+    }
+
+    /// The mass properties of mesh asset `name`, computed once.
+    fn mesh_properties(&self, name: &str, asset: &MeshAsset<'a>) -> Res<MeshProperties> {
+        if let Some(done) = self.mesh_cache.borrow().get(name) {
+            return done.clone().map_err(|m| self.err_el(asset.el, &format!("asset/mesh[{name}]"), m));
+        }
+        let result = (|| {
+            let triangles = match (&asset.inline, &asset.file) {
+                (Some(t), _) => t.clone(),
+                (None, Some(f)) => crate::mesh::read(f)?,
+                (None, None) => return Err("expected a `file` or `vertex` attribute, found neither".to_string()),
+            };
+            crate::mesh::properties(&triangles, &asset.transform, asset.inertia)
+        })();
+        self.mesh_cache.borrow_mut().insert(name.to_owned(), result.clone());
+        result.map_err(|m| self.err_el(asset.el, &format!("asset/mesh[{name}]"), m))
+    }
+
     /// Mass properties from the body's geoms (MuJoCo `inertiafromgeom`).
     fn geom_inertial(&self, items: &[(El<'a>, Isometry3<f64>, String)], body_path: &str) -> Res<Inertial> {
-        let mut parts: Vec<(f64, Vector3<f64>, Matrix3<f64>)> = Vec::new();
+        // (mass, centre, rotation of the principal frame, principal moments)
+        let mut parts: Vec<GeomMass> = Vec::new();
         for (g, frame, class) in items.iter().filter(|(e, _, _)| e.tag() == "geom") {
-            let gname = g.own("name").map_or("".to_owned(), |a| a.value.to_owned());
-            let path = format!("{body_path}/geom[{gname}]");
+            let path = geom_path(*g, body_path);
             let group = self.number(*g, class, "group", &path, 0.0)?;
-            if !(0.0..=5.0).contains(&group) {
+            if !(self.inertia_groups[0]..=self.inertia_groups[1]).contains(&group) {
                 continue;
             }
-            let gtype = self.get(*g, class, "type").map_or("sphere", |a| a.value);
             let explicit_mass = match self.get(*g, class, "mass") {
                 Some(a) => Some(self.fixed::<1>(a, &format!("{path}@mass"))?[0]),
                 None => None,
@@ -753,116 +1382,121 @@ impl<'a> Mj<'a> {
             if explicit_mass == Some(0.0) || (explicit_mass.is_none() && density == 0.0) {
                 continue;
             }
-            let size: Vec<f64> = match self.get(*g, class, "size") {
-                Some(a) => self.numbers(a, &format!("{path}@size"))?,
-                None => Vec::new(),
+            let geom = self.resolve_geom(*g, frame, class, &path)?;
+            let mass = explicit_mass.unwrap_or(density * geom.volume);
+            if mass <= 1e-14 {
+                continue;
+            }
+            let diag = match (&geom.mesh, &geom.shape) {
+                (Some(props), _) => props.moments(mass),
+                (None, Some((shape, shell))) => primitive_inertia(shape, *shell, mass).diagonal(),
+                (None, None) => continue,
             };
-            let need = |n: usize| -> Res<()> {
-                if size.len() < n {
-                    Err(self.err_el(
-                        *g,
-                        &format!("{path}@size"),
-                        format!("expected at least {n} numbers for a {gtype}, found {}", size.len()),
-                    ))
-                } else {
-                    Ok(())
-                }
-            };
-            // pose: fromto (capsule, cylinder, box, ellipsoid) or pos + orientation
-            let mut half_length = None;
-            let pose = match self.get(*g, class, "fromto") {
-                Some(a) if matches!(gtype, "capsule" | "cylinder" | "box" | "ellipsoid") => {
-                    let v = self.fixed::<6>(a, &format!("{path}@fromto"))?;
-                    let (p0, p1) = (Vector3::new(v[0], v[1], v[2]), Vector3::new(v[3], v[4], v[5]));
-                    let d = p1 - p0;
-                    half_length = Some(d.norm() / 2.0);
-                    let rot = from_zaxis([d.x, d.y, d.z]).ok_or_else(|| {
-                        self.err_attr(
-                            a,
-                            &format!("{path}@fromto"),
-                            "expected two distinct points, found the same point twice",
-                        )
-                    })?;
-                    Isometry3::from_parts(Translation3::from((p0 + p1) / 2.0), rot)
-                }
-                _ => self.pose(*g, class, &path)?,
-            };
-            // volume and inertia at unit density, about the geom centre in geom axes
-            let (volume, diag) = match gtype {
-                "sphere" => {
-                    need(1)?;
-                    let r = size[0];
-                    let v = 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
-                    (v, Vector3::repeat(0.4 * v * r * r))
-                }
-                "box" => {
-                    need(if half_length.is_some() { 2 } else { 3 })?;
-                    let (a, b, c) = (size[0], size[1], half_length.unwrap_or_else(|| size[2]));
-                    let v = 8.0 * a * b * c;
-                    (v, Vector3::new(v / 3.0 * (b * b + c * c), v / 3.0 * (a * a + c * c), v / 3.0 * (a * a + b * b)))
-                }
-                "ellipsoid" => {
-                    need(3)?;
-                    let (a, b, c) = (size[0], size[1], size[2]);
-                    let v = 4.0 / 3.0 * std::f64::consts::PI * a * b * c;
-                    (v, Vector3::new(v / 5.0 * (b * b + c * c), v / 5.0 * (a * a + c * c), v / 5.0 * (a * a + b * b)))
-                }
-                "cylinder" => {
-                    need(if half_length.is_some() { 1 } else { 2 })?;
-                    let (r, h) = (size[0], half_length.unwrap_or_else(|| size[1]) * 2.0);
-                    let v = std::f64::consts::PI * r * r * h;
-                    let perp = v * (3.0 * r * r + h * h) / 12.0;
-                    (v, Vector3::new(perp, perp, v * r * r / 2.0))
-                }
-                "capsule" => {
-                    need(if half_length.is_some() { 1 } else { 2 })?;
-                    let (r, h) = (size[0], half_length.unwrap_or_else(|| size[1]) * 2.0);
-                    let vs = 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
-                    let vc = std::f64::consts::PI * r * r * h;
-                    let perp = vc * (3.0 * r * r + h * h) / 12.0 + vs * (0.4 * r * r + h * h / 4.0 + 3.0 * r * h / 8.0);
-                    (vs + vc, Vector3::new(perp, perp, vc * r * r / 2.0 + vs * 0.4 * r * r))
-                }
-                other => {
-                    return Err(self.unsupported(
-                        *g,
-                        &format!("{path}@type"),
-                        format!("expected a sphere, box, ellipsoid, cylinder or capsule to compute inertia from, found `{other}`; give the body an <inertial> or the geom mass=\"0\""),
-                    ))
-                }
-            };
-            let mass = explicit_mass.unwrap_or(density * volume);
-            let scale = if volume > 0.0 { mass / volume } else { 0.0 };
-            let pose = frame * pose;
-            let r = pose.rotation.to_rotation_matrix().into_inner();
-            parts.push((mass, pose.translation.vector, r * Matrix3::from_diagonal(&(diag * scale)) * r.transpose()));
+            let r = geom.center.rotation.to_rotation_matrix().into_inner();
+            parts.push((mass, geom.center.translation.vector, r, diag));
+        }
+        // one geom: its frame and moments, as MuJoCo copies them
+        if let [(mass, com, r, diag)] = parts.as_slice() {
+            return Ok(Inertial { mass: *mass, com: *com, inertia: r * Matrix3::from_diagonal(diag) * r.transpose() });
         }
         let mass: f64 = parts.iter().map(|p| p.0).sum();
         if mass <= 0.0 {
             return Ok(Inertial::default());
         }
         let com = parts.iter().map(|p| p.1 * p.0).sum::<Vector3<f64>>() / mass;
-        let mut inertia = Matrix3::zeros();
-        for (m, c, i) in &parts {
+        let mut full = Matrix3::zeros();
+        for (m, c, r, diag) in &parts {
             let d = c - com;
-            inertia += i + (Matrix3::identity() * d.norm_squared() - d * d.transpose()) * *m;
+            full += r * Matrix3::from_diagonal(diag) * r.transpose()
+                + (Matrix3::identity() * d.norm_squared() - d * d.transpose()) * *m;
         }
+        // the principal moments and axes that MuJoCo compiles of the sum
+        let (moments, quat) = crate::mesh::principal_axes(&full);
+        let r = crate::mesh::quat_to_matrix(&quat);
+        let inertia = r * Matrix3::from_diagonal(&moments) * r.transpose();
         Ok(Inertial { mass, com, inertia })
     }
 
-    /// `<position>` actuators on joints → servos.
+    /// The geoms of a body as shapes for the export; what cannot be shown is skipped with a
+    /// warning.
+    fn body_geoms(&self, items: &[(El<'a>, Isometry3<f64>, String)], body: &str, body_path: &str) -> Vec<Geom> {
+        let mut out = Vec::new();
+        for (g, frame, class) in items.iter().filter(|(e, _, _)| e.tag() == "geom") {
+            let path = geom_path(*g, body_path);
+            let geom = match self.resolve_geom(*g, frame, class, &path) {
+                Ok(geom) => geom,
+                Err(e) => {
+                    self.warn(*g, &path, format!("not exported: {}", e.message));
+                    continue;
+                }
+            };
+            let collision = ["contype", "conaffinity"]
+                .iter()
+                .any(|k| self.get(*g, class, k).is_none_or(|a| a.value.trim().parse::<f64>().is_ok_and(|v| v != 0.0)));
+            let rgba = self.get(*g, class, "rgba").and_then(|a| self.fixed::<4>(a, "rgba").ok());
+            let name = g.own("name").map_or(String::new(), |a| a.value.to_owned());
+            let (shape, placement) = match (geom.shape, geom.mesh_file) {
+                (Some((shape, _)), _) => (shape, geom.center),
+                (None, Some((Some(file), t))) => {
+                    // the mesh file's coordinates: p = S·R(refquat)ᵀ·(v − refpos)
+                    let s = Vector3::from(t.scale);
+                    let uniform = (s.x - s.y).abs() <= 1e-12 * s.x.abs() && (s.x - s.z).abs() <= 1e-12 * s.x.abs();
+                    let q = t.refquat;
+                    let identity = q == [1.0, 0.0, 0.0, 0.0];
+                    if !identity && !uniform {
+                        self.warn(*g, &path, "not exported: a mesh with both refquat and a non-uniform scale");
+                        continue;
+                    }
+                    let r = crate::rotation::from_wxyz(q).unwrap_or_else(UnitQuaternion::identity).inverse();
+                    let shift = -(r * Vector3::from(t.refpos)).component_mul(&s);
+                    let inner = Isometry3::from_parts(Translation3::from(shift), r);
+                    (Shape::Mesh { file, scale: t.scale }, geom.placement * inner)
+                }
+                (None, _) => {
+                    self.warn(*g, &path, "not exported: a mesh given inline by its vertices");
+                    continue;
+                }
+            };
+            out.push(Geom { name, body: body.to_owned(), placement, shape, collision, rgba });
+        }
+        out
+    }
+
+    fn warn(&self, el: El, path: &str, message: impl Into<String>) {
+        self.warnings.borrow_mut().push(Warning {
+            file: self.sources[el.doc].name.clone(),
+            span: self.span_of(el.doc, el.node.range().start),
+            path: path.to_owned(),
+            message: message.into(),
+        });
+    }
+
+    /// Actuators on joints → servos; position-like ones (`<position>`, or `<general>` with a
+    /// fixed gain and an affine bias `0, −kp, −kv`) give kp, kv (or kv from `dampratio`),
+    /// the force range, the control range and the gear. Other actuators are listed as
+    /// warnings: the controller cannot drive their joints.
     fn actuators(&mut self, top: &[El<'a>]) -> Res<BTreeMap<String, Servo>> {
         let mut servos = BTreeMap::new();
         let mut index = 0u32;
-        for section in top.iter().filter(|e| e.tag() == "actuator") {
-            for act in self.children(*section) {
+        let sections: Vec<El<'a>> = top.iter().copied().filter(|e| e.tag() == "actuator").collect();
+        let mut dampratio: Vec<(String, f64, f64, El<'a>)> = Vec::new();
+        for section in sections {
+            for act in self.children(section) {
                 index += 1;
-                if act.tag() != "position" {
-                    continue;
-                }
+                let tag = act.tag();
                 let class = self.class_of(act, "main")?;
                 let aname = act.own("name").map_or_else(|| format!("actuator{index}"), |a| a.value.to_owned());
-                let path = format!("actuator/position[{aname}]");
-                let Some(joint) = act.own("joint") else { continue };
+                let path = format!("actuator/{tag}[{aname}]");
+                let mut p = self.actuator_defaults.get(&class).cloned().unwrap_or_default();
+                self.apply_actuator(act, &mut p, &path)?;
+                let Some(joint) = act.own("joint") else {
+                    self.warn(
+                        act,
+                        &path,
+                        "ignored: only actuators on a joint are imported (this one drives a tendon, site or body)",
+                    );
+                    continue;
+                };
                 let Some(b) = self
                     .spec
                     .bodies
@@ -875,13 +1509,41 @@ impl<'a> Mj<'a> {
                         format!("expected the name of a moving joint, found `{}`, which no joint has", joint.value),
                     ));
                 };
-                let kp = self.number(act, &class, "kp", &path, 1.0)?;
-                let kv = self.number(act, &class, "kv", &path, 0.0)?;
+                let position_like = p.gaintype == "fixed"
+                    && p.biastype == "affine"
+                    && p.gainprm[0] > 0.0
+                    && p.biasprm[0] == 0.0
+                    && (p.biasprm[1] + p.gainprm[0]).abs() <= 1e-12 * p.gainprm[0];
+                if !position_like {
+                    self.warn(
+                        act,
+                        &path,
+                        format!(
+                            "ignored: not a position servo (gain {} {:?}, bias {} {:?}); joint `{}` gets no servo",
+                            p.gaintype,
+                            &p.gainprm[..3],
+                            p.biastype,
+                            &p.biasprm[..3],
+                            joint.value
+                        ),
+                    );
+                    continue;
+                }
+                if p.dyntype != "none" {
+                    self.warn(
+                        act,
+                        &path,
+                        format!("actuator dynamics `{}` (timeconst) ignored: the servo acts at once", p.dyntype),
+                    );
+                }
+                let kp = p.gainprm[0];
+                let kv = if p.biasprm[2] <= 0.0 { -p.biasprm[2] } else { 0.0 };
                 let mut servo = Servo { id: index, kp: Some(kp), kv: (kv > 0.0).then_some(kv), ..Default::default() };
-                if let Some(a) = self.get(act, &class, "forcerange") {
-                    let [lo, hi] = self.fixed::<2>(a, &format!("{path}@forcerange"))?;
-                    let on = self.flag(act, &class, "forcelimited", &path)?.unwrap_or(self.autolimits);
-                    if on && lo.abs().max(hi.abs()) > 0.0 {
+                if p.biasprm[2] > 0.0 {
+                    dampratio.push((joint.value.to_owned(), p.biasprm[2], p.gear, act));
+                }
+                if let Some([lo, hi]) = p.forcerange {
+                    if p.forcelimited.unwrap_or(self.autolimits) && lo.abs().max(hi.abs()) > 0.0 {
                         servo.torque_limit = Some(lo.abs().max(hi.abs()));
                     }
                 }
@@ -892,20 +1554,198 @@ impl<'a> Mj<'a> {
                 if joint_spec.effort_limit.is_none() {
                     joint_spec.effort_limit = servo.torque_limit;
                 }
-                if let Some(a) = self.get(act, &class, "gear") {
-                    let g = self.numbers(a, &format!("{path}@gear"))?;
-                    if let Some(&g0) = g.first() {
-                        if g0 > 0.0 {
-                            servo.gear_ratio = g0;
-                        }
+                let limits = joint_spec.limits;
+                if p.gear > 0.0 {
+                    servo.gear_ratio = p.gear;
+                }
+                // the control range: ctrlrange when limited, else inheritrange × the joint range
+                if p.inheritrange > 0.0 {
+                    if let Some([lo, hi]) = limits {
+                        let (mid, half) = ((lo + hi) / 2.0, (hi - lo) / 2.0 * p.inheritrange);
+                        servo.ctrl_range = Some([mid - half, mid + half]);
                     }
+                } else if let Some(range) = p.ctrlrange {
+                    if p.ctrllimited.unwrap_or(self.autolimits) {
+                        servo.ctrl_range = Some(range);
+                    }
+                }
+                if servo.ctrl_range == limits {
+                    servo.ctrl_range = None;
                 }
                 crate::yaml::check_servo(&servo)
                     .map_err(|(field, message)| self.err_el(act, &format!("{path}@{field}"), message))?;
                 servos.insert(joint.value.to_owned(), servo);
             }
         }
+        if !dampratio.is_empty() {
+            let reflected = self.reflected_inertia();
+            for (joint, ratio, gear, act) in dampratio {
+                let servo = servos.get_mut(&joint).expect("a servo for every dampratio");
+                match reflected.as_ref().and_then(|r| r.get(&joint)) {
+                    Some(&inv_m) if inv_m > 0.0 => {
+                        let m = 1.0 / (gear * gear * inv_m);
+                        let kv = ratio * 2.0 * (servo.kp.unwrap_or(0.0) * m).sqrt();
+                        servo.kv = (kv > 0.0).then_some(kv);
+                    }
+                    _ => {
+                        self.warn(act, "dampratio", "ignored: the reflected inertia of its joint could not be computed")
+                    }
+                }
+            }
+        }
         Ok(servos)
+    }
+
+    /// Applies the attributes of an actuator element (or of one in a `<default>`) to `p`, with
+    /// the meaning of its tag: MuJoCo keeps one actuator default per class, which every
+    /// actuator kind reads and writes.
+    fn apply_actuator(&self, el: El<'a>, p: &mut ActuatorParams, path: &str) -> Res<()> {
+        let num = |name: &str| -> Res<Option<f64>> {
+            el.own(name).map(|a| self.fixed::<1>(a, &format!("{path}@{name}")).map(|v| v[0])).transpose()
+        };
+        let pair = |name: &str| -> Res<Option<[f64; 2]>> {
+            el.own(name).map(|a| self.fixed::<2>(a, &format!("{path}@{name}"))).transpose()
+        };
+        let flag = |name: &str| -> Res<Option<Option<bool>>> {
+            match el.own(name) {
+                None => Ok(None),
+                Some(a) => match a.value {
+                    "true" => Ok(Some(Some(true))),
+                    "false" => Ok(Some(Some(false))),
+                    "auto" => Ok(Some(None)),
+                    other => Err(self.err_attr(
+                        a,
+                        &format!("{path}@{name}"),
+                        format!("expected `true`, `false` or `auto`, found `{other}`"),
+                    )),
+                },
+            }
+        };
+        if let Some(r) = pair("forcerange")? {
+            p.forcerange = Some(r);
+        }
+        if let Some(r) = pair("ctrlrange")? {
+            p.ctrlrange = Some(r);
+        }
+        if let Some(f) = flag("forcelimited")? {
+            p.forcelimited = f;
+        }
+        if let Some(f) = flag("ctrllimited")? {
+            p.ctrllimited = f;
+        }
+        if let Some(a) = el.own("gear") {
+            if let Some(&g0) = self.numbers(a, &format!("{path}@gear"))?.first() {
+                p.gear = g0;
+            }
+        }
+        match el.tag() {
+            "general" => {
+                for (name, target) in [("gainprm", &mut p.gainprm), ("biasprm", &mut p.biasprm)] {
+                    if let Some(a) = el.own(name) {
+                        let v = self.numbers(a, &format!("{path}@{name}"))?;
+                        *target = [0.0; 3];
+                        for (t, x) in target.iter_mut().zip(&v) {
+                            *t = *x;
+                        }
+                    }
+                }
+                for (name, target) in
+                    [("gaintype", &mut p.gaintype), ("biastype", &mut p.biastype), ("dyntype", &mut p.dyntype)]
+                {
+                    if let Some(a) = el.own(name) {
+                        *target = a.value.to_owned();
+                    }
+                }
+            }
+            "position" => {
+                let kp = num("kp")?.unwrap_or(p.gainprm[0]);
+                let (kv, ratio) = (num("kv")?, num("dampratio")?);
+                if kv.is_some() && ratio.is_some() {
+                    return Err(self.err_el(
+                        el,
+                        &format!("{path}@kv"),
+                        "expected one of `kv` and `dampratio`, found both",
+                    ));
+                }
+                p.gainprm[0] = kp;
+                p.biasprm[0] = 0.0;
+                p.biasprm[1] = -kp;
+                if let Some(kv) = kv {
+                    p.biasprm[2] = -kv;
+                }
+                if let Some(r) = ratio {
+                    p.biasprm[2] = r;
+                }
+                if let Some(t) = num("timeconst")? {
+                    p.dyntype = if t == 0.0 { "none".into() } else { "filterexact".into() };
+                }
+                if let Some(r) = num("inheritrange")? {
+                    p.inheritrange = r;
+                }
+                p.gaintype = "fixed".into();
+                p.biastype = "affine".into();
+            }
+            "motor" => {
+                p.gainprm = [1.0, 0.0, 0.0];
+                p.biasprm = [0.0; 3];
+                p.gaintype = "fixed".into();
+                p.biastype = "none".into();
+            }
+            "velocity" => {
+                let kv = num("kv")?.unwrap_or(1.0);
+                p.gainprm = [kv, 0.0, 0.0];
+                p.biasprm = [0.0, 0.0, -kv];
+                p.gaintype = "fixed".into();
+                p.biastype = "affine".into();
+            }
+            other => {
+                // intvelocity, damper, cylinder, muscle, adhesion, pid, dcmotor, orientation…
+                p.gaintype = other.to_owned();
+            }
+        }
+        Ok(())
+    }
+
+    /// `(M⁻¹)_jj` at q = 0 for every moving joint, by name: the joint-space inertia of the
+    /// tree (with a free base where the MJCF root had a free joint), armature included.
+    fn reflected_inertia(&self) -> Option<HashMap<String, f64>> {
+        let model = self.spec.compile().ok()?;
+        let mut data = Data::new(&model);
+        forward_kinematics(&model, &mut data, &model.zero_configuration());
+        let root = if self.floating_root { 6 } else { 0 };
+        let n = root + model.nq;
+        let mut m = DMatrix::<f64>::zeros(n, n);
+        let mut jac = Matrix6xX::zeros(model.nq);
+        for b in 0..model.nbody {
+            let mass = model.body_mass[b];
+            if mass == 0.0 && model.body_inertia[b].amax() == 0.0 {
+                continue;
+            }
+            let c = data.point_in_world(b, &model.body_com[b]);
+            point_jacobian(&model, &data, b, &c, &mut jac);
+            let mut j = DMatrix::<f64>::zeros(6, n);
+            if root == 6 {
+                let r = c - data.body_position[0];
+                for k in 0..3 {
+                    j[(k, k)] = 1.0;
+                    j[(3 + k, 3 + k)] = 1.0;
+                }
+                // linear velocity of the point from a base rotation ω: ω × r
+                let skew = nalgebra::Matrix3::new(0.0, r.z, -r.y, -r.z, 0.0, r.x, r.y, -r.x, 0.0);
+                j.view_mut((0, 3), (3, 3)).copy_from(&skew);
+            }
+            j.view_mut((0, root), (6, model.nq)).copy_from(&jac);
+            let rot = data.body_rotation[b];
+            let inertia = rot * model.body_inertia[b] * rot.transpose();
+            let jv = j.rows(0, 3);
+            let jw = j.rows(3, 3);
+            m += jv.transpose() * jv * mass + jw.transpose() * inertia * jw;
+        }
+        for q in 0..model.nq {
+            m[(root + q, root + q)] += model.joint_armature[q];
+        }
+        let inv = m.cholesky()?.inverse();
+        Some((0..model.nq).map(|q| (model.joint_name[q].clone(), inv[(root + q, root + q)])).collect())
     }
 
     /// Compiles the spec once so that its errors name the MJCF element.
@@ -920,7 +1760,11 @@ impl<'a> Mj<'a> {
         let origin = &self.origins[i];
         let name = &self.spec.bodies[i].name;
         let (el, path) = if let Some(field) = rest.strip_prefix("inertial.") {
-            let attr = if field == "inertia" { "diaginertia|fullinertia" } else { field };
+            let attr = match field {
+                "inertia" => "diaginertia|fullinertia",
+                "com" => "pos",
+                other => other,
+            };
             (origin.inertial.unwrap_or(origin.body), format!("body[{name}]/inertial@{attr}"))
         } else if let Some(field) = rest.strip_prefix("joint.") {
             let attr = match field {

@@ -24,6 +24,98 @@ pub struct Robot {
     pub contact_sensors: Vec<ContactSensor>,
     /// The file the robot was loaded from (the YAML file when it points at a URDF or MJCF).
     pub source: Option<PathBuf>,
+    /// Visual and collision shapes read from a URDF or MJCF file, for the MJCF export (YAML
+    /// robots have none).
+    pub geoms: Vec<Geom>,
+    /// What the loader read but did not import although it changes the physics, or could not
+    /// read and skipped (a visual without a mesh file): file, line and what.
+    pub warnings: Vec<Warning>,
+}
+
+/// A note of a loader about its file: something ignored or skipped that the user should know.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Warning {
+    /// The file, as given to the loader.
+    pub file: String,
+    /// 1-based line and column, when known.
+    pub span: Option<aplomb_model::SourceSpan>,
+    /// The element or field, e.g. `actuator/motor[m1]` or `link[hand]/visual`.
+    pub path: String,
+    /// What was ignored and what it means.
+    pub message: String,
+}
+
+impl std::fmt::Display for Warning {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.file)?;
+        if let Some(span) = &self.span {
+            write!(f, ":{}:{}", span.line, span.column)?;
+        }
+        write!(f, ": ")?;
+        if !self.path.is_empty() {
+            write!(f, "{}: ", self.path)?;
+        }
+        write!(f, "{}", self.message)
+    }
+}
+
+/// A visual or collision shape fixed on a body.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Geom {
+    /// Name; empty when the source gave none.
+    pub name: String,
+    /// The body it is fixed on.
+    pub body: String,
+    /// Its frame in the body frame. For a mesh, the frame of the mesh file's coordinates.
+    pub placement: Isometry3<f64>,
+    /// The shape, in that frame.
+    pub shape: Shape,
+    /// `true` for collision geometry (an MJCF geom with a non-zero `contype` or
+    /// `conaffinity`, a URDF `<collision>`), `false` for visual only.
+    pub collision: bool,
+    /// Colour (red, green, blue, alpha in 0–1), when the source gave one.
+    pub rgba: Option<[f64; 4]>,
+}
+
+/// The shape of a [`Geom`] (sizes in m).
+#[derive(Clone, Debug, PartialEq)]
+pub enum Shape {
+    /// A sphere.
+    Sphere {
+        /// Radius.
+        radius: f64,
+    },
+    /// A capsule along the frame's z axis.
+    Capsule {
+        /// Radius.
+        radius: f64,
+        /// Half the length of the cylindrical part.
+        half_length: f64,
+    },
+    /// A cylinder along the frame's z axis.
+    Cylinder {
+        /// Radius.
+        radius: f64,
+        /// Half its length.
+        half_length: f64,
+    },
+    /// A box.
+    Box {
+        /// Half the side lengths.
+        half: Vector3<f64>,
+    },
+    /// An ellipsoid.
+    Ellipsoid {
+        /// The three radii.
+        radii: Vector3<f64>,
+    },
+    /// A triangle mesh from a file (STL or OBJ).
+    Mesh {
+        /// The mesh file, as resolved by the loader.
+        file: PathBuf,
+        /// Scale per axis.
+        scale: [f64; 3],
+    },
 }
 
 /// The contact polygon of a foot, in the plane z = `z` of its body frame.
@@ -111,6 +203,9 @@ pub struct Servo {
     pub direction: i8,
     /// Servo turns per joint turn.
     pub gear_ratio: f64,
+    /// The range of the commanded position in rad (m for a prismatic joint) when it differs
+    /// from the joint limits (an MJCF actuator's `ctrlrange`); `None`: the joint limits.
+    pub ctrl_range: Option<[f64; 2]>,
 }
 
 impl Default for Servo {
@@ -126,6 +221,7 @@ impl Default for Servo {
             zero_offset: 0.0,
             direction: 1,
             gear_ratio: 1.0,
+            ctrl_range: None,
         }
     }
 }

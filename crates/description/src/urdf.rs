@@ -1,13 +1,14 @@
 //! URDF import: links, joints and inertials (urdf-rs for the model, roxmltree for positions).
 
 use std::collections::HashMap;
+use std::path::{Path, PathBuf};
 
 use aplomb_model::{BodySpec, Inertial, JointKind, JointSpec, ModelSpec, SourceSpan};
 use nalgebra::{Isometry3, Matrix3, Translation3, Vector3};
 use roxmltree::{Document, Node};
 
 use crate::error::{DescriptionError, ErrorKind};
-use crate::robot::Robot;
+use crate::robot::{Geom, Robot, Shape, Warning};
 use crate::rotation::from_rpy;
 
 /// The numeric attributes checked before urdf-rs reads the file: (element, attribute, count).
@@ -63,6 +64,7 @@ pub(crate) fn load(text: &str, file: &str) -> Result<Robot, DescriptionError> {
             format!("malformed XML: {e}"),
         )
     })?;
+    crate::check_depth(&doc, file)?;
     let root = doc.root_element();
     if !root.has_tag_name("robot") {
         return Err(DescriptionError::invalid(
@@ -81,8 +83,24 @@ pub(crate) fn load(text: &str, file: &str) -> Result<Robot, DescriptionError> {
             let at = span(&doc, a.range_value().start);
             let words: Vec<&str> = a.value().split_whitespace().collect();
             for w in &words {
-                if w.parse::<f64>().is_err() {
-                    return Err(DescriptionError::invalid(file, at, path, format!("expected a number, found `{w}`")));
+                match w.parse::<f64>() {
+                    Err(_) => {
+                        return Err(DescriptionError::invalid(
+                            file,
+                            at,
+                            path,
+                            format!("expected a number, found `{w}`"),
+                        ))
+                    }
+                    Ok(x) if !x.is_finite() => {
+                        return Err(DescriptionError::invalid(
+                            file,
+                            at,
+                            path,
+                            format!("expected a finite number, found `{w}`"),
+                        ))
+                    }
+                    Ok(_) => {}
                 }
             }
             if words.len() != count {
@@ -178,8 +196,59 @@ pub(crate) fn load(text: &str, file: &str) -> Result<Robot, DescriptionError> {
         }
     }
 
-    // the model itself
-    let urdf = urdf_rs::read_from_string(text)
+    // the model itself; urdf-rs reads the text without what it need not understand
+    // (visuals, collisions, materials: read here, with warnings instead of errors)
+    let mut warnings = Vec::new();
+    let mut geoms = Vec::new();
+    let base = Path::new(file).parent().unwrap_or(Path::new("."));
+    let materials = top_materials(root);
+    for link in root.children().filter(|n| n.has_tag_name("link")) {
+        let name = link.attribute("name").unwrap_or("");
+        let mut has_geometry = false;
+        for g in link.children().filter(|n| n.has_tag_name("visual") || n.has_tag_name("collision")) {
+            has_geometry = true;
+            match geometry(g, name, base, &materials) {
+                Ok(geom) => geoms.push(geom),
+                Err(message) => warnings.push(Warning {
+                    file: file.to_owned(),
+                    span: span(&doc, g.range().start),
+                    path: path_of(g),
+                    message: format!("not exported: {message}"),
+                }),
+            }
+            for t in g.descendants().filter(|n| n.has_tag_name("texture") && n.attribute("filename").is_none()) {
+                warnings.push(Warning {
+                    file: file.to_owned(),
+                    span: span(&doc, t.range().start),
+                    path: path_of(t),
+                    message: "a <texture> without filename: ignored".into(),
+                });
+            }
+        }
+        if has_geometry && !link.children().any(|n| n.has_tag_name("inertial")) {
+            warnings.push(Warning {
+                file: file.to_owned(),
+                span: span(&doc, link.range().start),
+                path: format!("link[{name}]"),
+                message: "no <inertial>: the link is massless (for URDF, mass is never computed from its geometry)"
+                    .into(),
+            });
+        }
+    }
+    let mut stripped = text.to_owned();
+    let ignored = |n: &Node| {
+        let tag = n.tag_name().name();
+        let under_link = n.parent_element().is_some_and(|p| p.has_tag_name("link"));
+        let top = n.parent_element().is_some_and(|p| p == root);
+        (under_link && matches!(tag, "visual" | "collision"))
+            || (top && matches!(tag, "material" | "gazebo" | "transmission"))
+    };
+    for n in root.descendants().filter(|n| n.is_element() && ignored(n)) {
+        let r = n.range();
+        let blank: String = text[r.clone()].chars().map(|c| if c == '\n' { '\n' } else { ' ' }).collect();
+        stripped.replace_range(r, &blank);
+    }
+    let urdf = urdf_rs::read_from_string(&stripped)
         .map_err(|e| DescriptionError::invalid(file, None, "", format!("URDF not understood: {e}")))?;
     let mut spec = ModelSpec { name: urdf.name.clone(), source_file: Some(file.to_owned()), ..Default::default() };
     let joints: HashMap<&str, &urdf_rs::Joint> = urdf.joints.iter().map(|j| (j.child.link.as_str(), j)).collect();
@@ -259,5 +328,110 @@ pub(crate) fn load(text: &str, file: &str) -> Result<Robot, DescriptionError> {
         let at = pos.and_then(|p| span(&doc, p)).or(e.span);
         return Err(DescriptionError::invalid(file, at, path, e.message));
     }
-    Ok(Robot { spec, ..Default::default() })
+    Ok(Robot { spec, geoms, warnings, ..Default::default() })
+}
+
+/// `rgba` of the top-level `<material name>` elements.
+fn top_materials<'a>(root: Node<'a, 'a>) -> HashMap<&'a str, [f64; 4]> {
+    root.children()
+        .filter(|n| n.has_tag_name("material"))
+        .filter_map(|m| Some((m.attribute("name")?, color(m)?)))
+        .collect()
+}
+
+fn color(material: Node) -> Option<[f64; 4]> {
+    let c = material.children().find(|n| n.has_tag_name("color"))?.attribute("rgba")?;
+    let v: Vec<f64> = c.split_whitespace().map(|t| t.parse().ok()).collect::<Option<_>>()?;
+    <[f64; 4]>::try_from(v).ok().filter(|v| v.iter().all(|x| x.is_finite()))
+}
+
+fn numbers(node: Node, attr: &str, count: usize) -> Result<Vec<f64>, String> {
+    let text = node.attribute(attr).ok_or_else(|| format!("<{}> without `{attr}`", node.tag_name().name()))?;
+    let v: Vec<f64> = text
+        .split_whitespace()
+        .map(|t| t.parse::<f64>().ok().filter(|x| x.is_finite()))
+        .collect::<Option<_>>()
+        .ok_or_else(|| format!("<{} {attr}=\"{text}\">: expected numbers", node.tag_name().name()))?;
+    if v.len() != count {
+        return Err(format!("<{} {attr}>: expected {count} numbers, found {}", node.tag_name().name(), v.len()));
+    }
+    Ok(v)
+}
+
+/// A `<visual>` or `<collision>` of link `link` as a geom.
+fn geometry(g: Node, link: &str, base: &Path, materials: &HashMap<&str, [f64; 4]>) -> Result<Geom, String> {
+    let mut placement = Isometry3::identity();
+    if let Some(o) = g.children().find(|n| n.has_tag_name("origin")) {
+        let xyz = if o.attribute("xyz").is_some() { numbers(o, "xyz", 3)? } else { vec![0.0; 3] };
+        let rpy = if o.attribute("rpy").is_some() { numbers(o, "rpy", 3)? } else { vec![0.0; 3] };
+        placement =
+            Isometry3::from_parts(Translation3::new(xyz[0], xyz[1], xyz[2]), from_rpy([rpy[0], rpy[1], rpy[2]]));
+    }
+    let geometry = g.children().find(|n| n.has_tag_name("geometry")).ok_or("no <geometry>")?;
+    let shape = geometry.children().find(|n| n.is_element()).ok_or("an empty <geometry>")?;
+    let shape = match shape.tag_name().name() {
+        "box" => {
+            let s = numbers(shape, "size", 3)?;
+            Shape::Box { half: Vector3::new(s[0], s[1], s[2]) / 2.0 }
+        }
+        "sphere" => Shape::Sphere { radius: numbers(shape, "radius", 1)?[0] },
+        "cylinder" => Shape::Cylinder {
+            radius: numbers(shape, "radius", 1)?[0],
+            half_length: numbers(shape, "length", 1)?[0] / 2.0,
+        },
+        "capsule" => Shape::Capsule {
+            radius: numbers(shape, "radius", 1)?[0],
+            half_length: numbers(shape, "length", 1)?[0] / 2.0,
+        },
+        "mesh" => {
+            let name = shape.attribute("filename").ok_or("a <mesh> without filename")?;
+            let file = resolve_mesh(name, base).ok_or_else(|| format!("mesh file `{name}` not found"))?;
+            let ext = file.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+            if !matches!(ext.as_str(), "stl" | "obj") {
+                return Err(format!("mesh `{name}`: MuJoCo reads STL and OBJ, not `.{ext}`"));
+            }
+            let scale = match shape.attribute("scale").map(|s| s.split_whitespace().count()) {
+                None => [1.0; 3],
+                Some(1) => [numbers(shape, "scale", 1)?[0]; 3],
+                Some(_) => {
+                    let s = numbers(shape, "scale", 3)?;
+                    [s[0], s[1], s[2]]
+                }
+            };
+            Shape::Mesh { file, scale }
+        }
+        other => return Err(format!("unknown geometry <{other}>")),
+    };
+    let rgba = g
+        .children()
+        .find(|n| n.has_tag_name("material"))
+        .and_then(|m| color(m).or_else(|| m.attribute("name").and_then(|n| materials.get(n).copied())));
+    Ok(Geom {
+        name: g.attribute("name").unwrap_or("").to_owned(),
+        body: link.to_owned(),
+        placement,
+        shape,
+        collision: g.has_tag_name("collision"),
+        rgba,
+    })
+}
+
+/// A mesh `filename`: `package://PKG/rest` (PKG an ancestor folder of the URDF, or a folder in
+/// one), `file://path`, or a path relative to the URDF; `None` when no such file exists.
+fn resolve_mesh(name: &str, base: &Path) -> Option<PathBuf> {
+    if let Some(rest) = name.strip_prefix("package://") {
+        let (package, rest) = rest.split_once('/')?;
+        for dir in base.ancestors() {
+            if dir.file_name().is_some_and(|n| n == package) && dir.join(rest).is_file() {
+                return Some(dir.join(rest));
+            }
+            if dir.join(package).join(rest).is_file() {
+                return Some(dir.join(package).join(rest));
+            }
+        }
+        return None;
+    }
+    let path = Path::new(name.strip_prefix("file://").unwrap_or(name));
+    let path = if path.is_absolute() { path.to_owned() } else { base.join(path) };
+    path.is_file().then_some(path)
 }

@@ -168,7 +168,7 @@ const CASES: &[Case] = &[
         "actuator/position[actuator1]@joint",
         &["expected the name of a moving joint", "found `k`"],
     ),
-    (Format::Mjcf, "mesh.xml", "<mujoco>\n  <worldbody>\n    <body name=\"b\">\n      <geom type=\"mesh\" mesh=\"m\"/>\n    </body>\n  </worldbody>\n</mujoco>\n", 4, "body[b]/geom[]@type", &["expected a sphere, box", "found `mesh`"]),
+    (Format::Mjcf, "mesh.xml", "<mujoco>\n  <worldbody>\n    <body name=\"b\">\n      <geom type=\"mesh\" mesh=\"m\"/>\n    </body>\n  </worldbody>\n</mujoco>\n", 4, "body[b]/geom@mesh", &["expected the name of a <mesh> asset", "found `m`"]),
     (Format::Mjcf, "malformed.xml", "<mujoco>\n  <worldbody>\n    <body name=\"b\">\n  </worldbody>\n</mujoco>\n", 4, "", &["malformed XML", "expected"]),
     (
         Format::Mjcf,

@@ -47,7 +47,9 @@ fn round_trip(robot: &Robot, options: &MjcfOptions) -> (String, Robot) {
     let text = to_mjcf(robot, options).unwrap();
     let back = Robot::from_mjcf_str(&text, "exported.xml").unwrap_or_else(|e| panic!("{e}\n{text}"));
     let (a, b) = (robot.spec.compile().unwrap(), back.spec.compile().unwrap());
-    assert!((a.mass - b.mass).abs() < 1e-12, "mass {} vs {}", a.mass, b.mass);
+    // the export's <compiler boundmass="1e-9">, honoured on import, lifts each massless body to 1e-9 kg
+    let raised = b.body_mass.iter().filter(|&&m| m == 1e-9).count() as f64;
+    assert!((a.mass + 1e-9 * raised - b.mass).abs() < 1e-12, "mass {} vs {}", a.mass, b.mass);
     assert_eq!(a.joint_name, b.joint_name);
     for j in 0..a.nq {
         let jb = b.joint(&a.joint_name[j]).unwrap();

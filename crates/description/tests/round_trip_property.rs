@@ -57,7 +57,9 @@ proptest! {
         let text = to_mjcf(&robot, &MjcfOptions::default()).unwrap();
         let back = Robot::from_mjcf_str(&text, "random.xml").unwrap();
         let b = back.spec.compile().unwrap();
-        prop_assert!((a.mass - b.mass).abs() < 1e-12);
+        // the export's boundmass (1e-9 kg), honoured on import, lifts each massless body
+        let raised = b.body_mass.iter().filter(|&&m| m == 1e-9).count() as f64;
+        prop_assert!((a.mass + 1e-9 * raised - b.mass).abs() < 1e-12);
         prop_assert_eq!(a.nq, b.nq);
         let qa = &q[..a.nq];
         // joints in b may be numbered differently: map by name
@@ -72,7 +74,8 @@ proptest! {
             let k = b.body(name).unwrap();
             prop_assert!((da.body_position[i] - db.body_position[k]).norm() < 1e-9, "{}", name);
             prop_assert!((da.body_rotation[i] - db.body_rotation[k]).amax() < 1e-9, "{}", name);
-            prop_assert!((a.body_inertia[i] - b.body_inertia[k]).amax() < 1e-12, "{}", name);
+            // boundinertia (1e-12 kg·m²) lifts the principal moments of point masses
+            prop_assert!((a.body_inertia[i] - b.body_inertia[k]).amax() < 2e-12, "{}", name);
         }
     }
 }

@@ -64,5 +64,5 @@ pub use kinematics::{
     body_jacobian, center_of_mass, com_jacobian, fix_support_here, forward_kinematics, frame_placement,
     gravity_torques, lever_share, point_jacobian, point_jacobian_linear, set_support, share_gravity_torques, GRAVITY,
 };
-pub use model::{BodyId, CompileError, JointId, Model};
+pub use model::{BodyId, CompileError, JointId, Model, MAX_INERTIA, MAX_LENGTH, MAX_MASS};
 pub use spec::{BodySpec, FrameSpec, Inertial, JointKind, JointSpec, ModelSpec, SourceSpan};

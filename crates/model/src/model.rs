@@ -7,6 +7,15 @@ use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
 use crate::spec::{JointKind, ModelSpec, SourceSpan};
 
+/// The largest coordinate (m) of a body placement, centre of mass or joint anchor that
+/// [`ModelSpec::compile`](crate::ModelSpec::compile) accepts: anything farther is a broken
+/// file, not a robot.
+pub const MAX_LENGTH: f64 = 1e3;
+/// The largest body mass (kg) that `compile` accepts.
+pub const MAX_MASS: f64 = 1e5;
+/// The largest entry of a body inertia (kg·m²) that `compile` accepts.
+pub const MAX_INERTIA: f64 = 1e5;
+
 /// Index of a body in a [`Model`] (depth-first order from the root, root = 0).
 pub type BodyId = usize;
 /// Index of a moving joint, which is also its column in every Jacobian and its entry in `q`.
@@ -302,12 +311,40 @@ impl ModelSpec {
             if !finite3(&iso.translation.vector) || !iso.rotation.coords.iter().all(|x| x.is_finite()) {
                 return Err(err(Some(i), p("origin"), "expected finite numbers, found NaN or infinity".into()));
             }
+            let far = |v: &Vector3<f64>| v.amax() > MAX_LENGTH;
+            if far(&iso.translation.vector) {
+                return Err(err(
+                    Some(i),
+                    p("origin"),
+                    format!(
+                        "expected coordinates within ±{MAX_LENGTH} m, found {:?}",
+                        iso.translation.vector.as_slice()
+                    ),
+                ));
+            }
             let m = body.inertial.mass;
             if !m.is_finite() || m < 0.0 {
                 return Err(err(Some(i), p("inertial.mass"), format!("expected a mass ≥ 0 kg, found {m}")));
             }
+            if m > MAX_MASS {
+                return Err(err(Some(i), p("inertial.mass"), format!("expected a mass ≤ {MAX_MASS} kg, found {m}")));
+            }
             if !finite3(&body.inertial.com) {
                 return Err(err(Some(i), p("inertial.com"), "expected finite numbers, found NaN or infinity".into()));
+            }
+            if far(&body.inertial.com) {
+                return Err(err(
+                    Some(i),
+                    p("inertial.com"),
+                    format!("expected coordinates within ±{MAX_LENGTH} m, found {:?}", body.inertial.com.as_slice()),
+                ));
+            }
+            if body.inertial.inertia.amax() > MAX_INERTIA {
+                return Err(err(
+                    Some(i),
+                    p("inertial.inertia"),
+                    format!("expected moments ≤ {MAX_INERTIA} kg·m², found {:e}", body.inertial.inertia.amax()),
+                ));
             }
             check_inertia(&body.inertial.inertia, m).map_err(|message| err(Some(i), p("inertial.inertia"), message))?;
             let joint = &body.joint;
@@ -333,11 +370,14 @@ impl ModelSpec {
                         format!("expected a non-zero axis, found {:?}", joint.axis.as_slice()),
                     ));
                 }
-                if !finite3(&joint.anchor) {
+                if !finite3(&joint.anchor) || joint.anchor.amax() > MAX_LENGTH {
                     return Err(err(
                         Some(i),
                         p("joint.anchor"),
-                        "expected finite numbers, found NaN or infinity".into(),
+                        format!(
+                            "expected finite coordinates within ±{MAX_LENGTH} m, found {:?}",
+                            joint.anchor.as_slice()
+                        ),
                     ));
                 }
                 if let Some([lo, hi]) = joint.limits {
