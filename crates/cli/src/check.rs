@@ -1,5 +1,6 @@
 //! `aplomb check ROBOT…`: validates robot files without touching hardware and prints what a
-//! controller would be built from.
+//! controller would be built from, and a warning (file and line) for each element the loader
+//! ignored although it changes the physics.
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -46,6 +47,10 @@ fn check(path: &PathBuf) -> Result<String> {
     let mut out = String::new();
     let w = &mut out;
     writeln!(w, "{}: robot `{}`", path.display(), model.name)?;
+    // what the loader ignored although it changes the physics, with file and line
+    for warning in &robot.warnings {
+        writeln!(w, "  warning: {warning}")?;
+    }
     writeln!(w, "  {} bodies, {} joints (dof), mass {:.5} kg", model.nbody, model.nq, model.mass)?;
     writeln!(w, "  tree:")?;
     for b in 0..model.nbody {

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use aplomb_description::{load_robot, write_mjcf, MjcfOptions};
+use aplomb_description::{load_robot, write_mjcf, Geometry, MjcfOptions};
 
 /// Arguments of `aplomb export`.
 #[derive(clap::Args)]
@@ -25,6 +25,19 @@ pub struct Args {
     /// Puts each servo's kv into the actuator instead of the joint damping.
     #[arg(long)]
     kv_in_actuator: bool,
+    /// Geometry besides the soles: `floor` (collision geoms collide with the floor only, so a
+    /// fallen robot lands on it while a standing one touches it with its soles alone),
+    /// `visual` (shown, never colliding) or `none`.
+    #[arg(long, value_enum, default_value_t = GeometryArg::Floor)]
+    geometry: GeometryArg,
+}
+
+/// `--geometry`.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum GeometryArg {
+    Floor,
+    Visual,
+    None,
 }
 
 /// Runs the command.
@@ -35,6 +48,11 @@ pub fn run(args: Args) -> Result<()> {
         scene: args.scene,
         sole_thickness: args.sole_thickness,
         kv_as_joint_damping: !args.kv_in_actuator,
+        geometry: match args.geometry {
+            GeometryArg::Floor => Geometry::FloorContact,
+            GeometryArg::Visual => Geometry::Visual,
+            GeometryArg::None => Geometry::None,
+        },
         ..MjcfOptions::default()
     };
     write_mjcf(&robot, &args.output, &options).with_context(|| format!("cannot export {}", args.robot.display()))?;

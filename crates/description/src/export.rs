@@ -7,7 +7,7 @@ use aplomb_model::{JointKind, Model};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector2, Vector3};
 
 use crate::error::{DescriptionError, ErrorKind};
-use crate::robot::{Robot, Sole};
+use crate::robot::{Robot, Shape, Sole};
 use crate::rotation::to_wxyz;
 
 /// Options of [`to_mjcf`].
@@ -27,11 +27,40 @@ pub struct MjcfOptions {
     /// `kv` (damping that the force range does not clip, like a real servo's back-EMF);
     /// `false`: it becomes the actuator's `kv`.
     pub kv_as_joint_damping: bool,
+    /// What geometry besides the soles is written.
+    pub geometry: Geometry,
+}
+
+/// The geometry the export writes besides the sole boxes.
+///
+/// The soles are the robot's contact model (aplomb's support polygon is made of them), so
+/// with [`Geometry::FloorContact`], the default, every other collision geom collides with the
+/// floor only (`contype="2" conaffinity="0"`, the floor `conaffinity="3"`): never with the
+/// robot itself or its soles, and while the robot stands on its soles nothing but the soles
+/// touches the floor, so its contacts are the soles' alone; once it falls, its body lands on
+/// the floor instead of sinking through it. Geoms on a body that carries a sole are written
+/// visual only (the sole is that body's contact model).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Geometry {
+    /// Collision geoms collide with the floor only; visual geoms are visual.
+    #[default]
+    FloorContact,
+    /// Every geom is visual only (`contype="0" conaffinity="0"`): the soles alone collide.
+    Visual,
+    /// No geometry but the soles (the export of earlier versions).
+    None,
 }
 
 impl Default for MjcfOptions {
     fn default() -> Self {
-        Self { floating_base: false, scene: false, sole_thickness: 0.002, default_kp: 10.0, kv_as_joint_damping: true }
+        Self {
+            floating_base: false,
+            scene: false,
+            sole_thickness: 0.002,
+            default_kp: 10.0,
+            kv_as_joint_damping: true,
+            geometry: Geometry::FloorContact,
+        }
     }
 }
 
@@ -45,9 +74,18 @@ pub fn write_mjcf(robot: &Robot, path: impl AsRef<Path>, options: &MjcfOptions) 
 /// The MJCF document of `robot`: bodies with `pos`/`quat`, hinge and slide joints with
 /// `range`, `damping`, `armature`, `frictionloss` and `actuatorfrcrange` (from the effort
 /// limit), inertials (`pos`, `mass`, `fullinertia`), a `<position>` actuator per servo (kp,
-/// forcerange from the torque limit, ctrlrange from the joint limits), a thin box per sole
-/// (the minimum-area rectangle around its polygon), a site per frame, and optionally a
-/// `<freejoint>` on the root and a floor with a light.
+/// forcerange from the torque limit, ctrlrange from the servo's control range or else the
+/// joint limits), a thin box per sole (the minimum-area rectangle around its polygon), a site
+/// per frame, the robot's geometry (see [`Geometry`]: primitives copied, meshes referenced by
+/// their file's absolute path; a robot without any, like a YAML robot, gets capsules from
+/// each body's origin to its children's), and optionally a `<freejoint>` on the root and a
+/// floor with a light.
+///
+/// With `floating_base`, the body that floats is the root, or the one body under an
+/// implicit `world` root that has mass or joints (bodies there without either, like an empty
+/// static top body, stay welded to the world). A floating body that already has joints of
+/// its own (a planar robot's root slides and hinge) keeps them and gets no free joint, which
+/// MuJoCo would refuse beside them.
 ///
 /// Angles are in radian (`<compiler angle="radian">`), masses come from the inertials only
 /// (`inertiafromgeom="false"`), and `boundmass="1e-9" boundinertia="1e-12"` lets MuJoCo
@@ -85,7 +123,18 @@ pub fn to_mjcf(robot: &Robot, options: &MjcfOptions) -> Result<String, Descripti
             ));
         }
     }
-    let mut w = Writer { model: &model, robot, options, out: String::new() };
+    let mut meshes: Vec<(std::path::PathBuf, [f64; 3])> = Vec::new();
+    if options.geometry != Geometry::None {
+        for g in &robot.geoms {
+            if let Shape::Mesh { file, scale } = &g.shape {
+                let file = file.canonicalize().unwrap_or_else(|_| file.clone());
+                if !meshes.iter().any(|(f, s)| *f == file && s == scale) {
+                    meshes.push((file, *scale));
+                }
+            }
+        }
+    }
+    let mut w = Writer { model: &model, robot, options, out: String::new(), meshes };
     w.document()?;
     Ok(w.out)
 }
@@ -95,6 +144,8 @@ struct Writer<'a> {
     robot: &'a Robot,
     options: &'a MjcfOptions,
     out: String,
+    /// the mesh assets: absolute file and scale, written as `mesh{index}`
+    meshes: Vec<(std::path::PathBuf, [f64; 3])>,
 }
 
 fn esc(s: &str) -> String {
@@ -118,15 +169,18 @@ impl Writer<'_> {
         (b + 1..self.model.subtree_end[b]).filter(|&c| self.model.body_parent[c] == b).collect()
     }
 
-    /// `b` is a massless joint carrier that the MJCF importer made (named `<child>/<joint>`)
-    /// and its only child continues the same MJCF body.
+    /// `b` is a massless joint carrier that the MJCF importer made of a body with several
+    /// joints (named `<body>/<joint>`), and its only child continues the same MJCF body
+    /// (the next carrier of the chain, or the body itself).
     fn merges_into_child(&self, b: usize) -> Option<usize> {
         let m = self.model;
         let kids = self.children(b);
         let &[c] = kids.as_slice() else { return None };
-        let made_by_import =
-            m.body_joint[b].is_some_and(|j| m.body_name[b] == format!("{}/{}", m.body_name[c], m.joint_name[j]));
-        let empty = made_by_import
+        let j = m.body_joint[b]?;
+        let owner = m.body_name[b].strip_suffix(&format!("/{}", m.joint_name[j]))?;
+        let continues = m.body_name[c] == owner
+            || m.body_joint[c].is_some_and(|k| m.body_name[c] == format!("{owner}/{}", m.joint_name[k]));
+        let empty = continues
             && m.body_mass[b] == 0.0
             && m.body_joint[c].is_some()
             && is_identity(&m.body_rotation0[c])
@@ -136,34 +190,77 @@ impl Writer<'_> {
         empty.then_some(c)
     }
 
+    /// The body at the end of `b`'s chain of merged carriers and the joints of the chain.
+    fn merged(&self, b: usize) -> (usize, Vec<usize>) {
+        let m = self.model;
+        let mut joints = Vec::new();
+        let mut last = b;
+        while let Some(c) = self.merges_into_child(last) {
+            joints.extend(m.body_joint[last]);
+            last = c;
+        }
+        joints.extend(m.body_joint[last]);
+        (last, joints)
+    }
+
+    /// A subtree with mass or joints (not an empty static body).
+    fn carries_something(&self, b: usize) -> bool {
+        let m = self.model;
+        (b..m.subtree_end[b]).any(|k| m.body_mass[k] > 0.0 || m.body_joint[k].is_some())
+    }
+
     fn document(&mut self) -> Result<(), DescriptionError> {
         let m = self.model;
         let mut o = String::new();
         let _ = writeln!(o, "<mujoco model=\"{}\">", esc(&m.name));
         let _ = writeln!(o, "  <compiler angle=\"radian\" autolimits=\"true\" inertiafromgeom=\"false\" boundmass=\"1e-9\" boundinertia=\"1e-12\"/>");
+        if !self.meshes.is_empty() {
+            let _ = writeln!(o, "  <asset>");
+            for (k, (file, scale)) in self.meshes.iter().enumerate() {
+                // `shell`: the mesh is only shown and collided with here, its mass is in the inertials
+                let _ = writeln!(
+                    o,
+                    "    <mesh name=\"mesh{k}\" file=\"{}\" scale=\"{}\" inertia=\"shell\"/>",
+                    esc(&file.display().to_string()),
+                    nums(scale)
+                );
+            }
+            let _ = writeln!(o, "  </asset>");
+        }
         let _ = writeln!(o, "  <worldbody>");
         if self.options.scene {
             let _ = writeln!(o, "    <light name=\"sun\" pos=\"0 0 3\" dir=\"0 0 -1\" directional=\"true\"/>");
-            let _ = writeln!(o, "    <geom name=\"floor\" type=\"plane\" size=\"0 0 0.05\" rgba=\"0.6 0.6 0.6 1\"/>");
+            let affinity = if self.options.geometry == Geometry::FloorContact { " conaffinity=\"3\"" } else { "" };
+            let _ = writeln!(
+                o,
+                "    <geom name=\"floor\" type=\"plane\" size=\"0 0 0.05\" rgba=\"0.6 0.6 0.6 1\"{affinity}/>"
+            );
         }
         self.out = o;
         let flatten_world = m.body_name[0] == "world" && m.body_mass[0] == 0.0;
         if flatten_world {
             let kids = self.children(0);
-            if self.options.floating_base && kids.len() != 1 {
+            // the body that floats: the one under `world` with mass or joints
+            let moving: Vec<usize> = kids.iter().copied().filter(|&c| self.carries_something(c)).collect();
+            if self.options.floating_base && moving.len() != 1 {
                 return Err(DescriptionError::new(
                     ErrorKind::Unsupported,
                     &self.robot.spec.source_file.clone().unwrap_or_default(),
                     None,
                     "floating_base",
-                    format!("expected one body under the root `world` to float, found {}", kids.len()),
+                    format!(
+                        "expected one body with mass or joints under the root `world` to float, found {} ({})",
+                        moving.len(),
+                        moving.iter().map(|&c| m.body_name[c].as_str()).collect::<Vec<_>>().join(", ")
+                    ),
                 ));
             }
             let (r0, p0) = (m.body_rotation0[0], m.body_translation0[0]);
             self.sites(0, 2, (r0, p0));
             for c in kids {
                 let (r, p) = (r0 * m.body_rotation0[c], r0 * m.body_translation0[c] + p0);
-                self.body(c, 2, Some((r, p)), self.options.floating_base);
+                let free = self.options.floating_base && moving.contains(&c);
+                self.body(c, 2, Some((r, p)), free);
             }
         } else {
             self.body(0, 2, None, self.options.floating_base);
@@ -181,13 +278,9 @@ impl Writer<'_> {
         let pad = "  ".repeat(depth);
         let (r, p) = placement.unwrap_or((m.body_rotation0[b], m.body_translation0[b]));
         // the joints carried by a chain of merged bodies, then the body that ends it
-        let mut joints = Vec::new();
-        let mut last = b;
-        while let Some(c) = self.merges_into_child(last) {
-            joints.extend(m.body_joint[last]);
-            last = c;
-        }
-        joints.extend(m.body_joint[last]);
+        let (last, joints) = self.merged(b);
+        // a body that moves on its own joints already cannot also have a free joint
+        let free = free && joints.is_empty();
         let name = &m.body_name[last];
         let mut line = format!("{pad}<body name=\"{}\" pos=\"{}\"", esc(name), nums(p.as_slice()));
         if !is_identity(&r) {
@@ -221,11 +314,89 @@ impl Writer<'_> {
             let line = sole_box(sole, self.options.sole_thickness);
             let _ = writeln!(self.out, "{inner}{line}");
         }
+        self.geoms(last, &inner);
         self.sites(last, depth + 1, (Matrix3::identity(), Vector3::zeros()));
         for c in self.children(last) {
             self.body(c, depth + 1, None, false);
         }
         let _ = writeln!(self.out, "{pad}</body>");
+    }
+
+    /// The geoms of body `b` (or, for a robot without geometry, capsules to its children).
+    fn geoms(&mut self, b: usize, pad: &str) {
+        let m = self.model;
+        if self.options.geometry == Geometry::None {
+            return;
+        }
+        let name = &m.body_name[b];
+        let on_sole = self.robot.soles.iter().any(|s| s.body == *name);
+        let contact = |collision: bool| {
+            if collision && !on_sole && self.options.geometry == Geometry::FloorContact {
+                " contype=\"2\" conaffinity=\"0\" group=\"3\""
+            } else {
+                " contype=\"0\" conaffinity=\"0\" group=\"2\""
+            }
+        };
+        let mut lines = Vec::new();
+        if self.robot.geoms.is_empty() {
+            // a skeleton: a capsule from the body origin to each child origin (merged bodies
+            // included), on the parent
+            for c in self.children(b) {
+                let p = m.body_translation0[c];
+                let length = p.norm();
+                if length < 1e-3 {
+                    continue;
+                }
+                let radius = (0.08 * length).clamp(0.004, 0.015);
+                lines.push(format!(
+                    "<geom type=\"capsule\" fromto=\"0 0 0 {}\" size=\"{radius}\" rgba=\"0.7 0.7 0.75 1\"{}/>",
+                    nums(p.as_slice()),
+                    contact(true)
+                ));
+            }
+        }
+        for g in self.robot.geoms.iter().filter(|g| g.body == *name) {
+            let (r, p) = (g.placement.rotation.to_rotation_matrix().into_inner(), g.placement.translation.vector);
+            let mut line = String::from("<geom");
+            if !g.name.is_empty() {
+                let _ = write!(line, " name=\"{}\"", esc(&g.name));
+            }
+            match &g.shape {
+                Shape::Sphere { radius } => {
+                    let _ = write!(line, " type=\"sphere\" size=\"{radius}\"");
+                }
+                Shape::Capsule { radius, half_length } => {
+                    let _ = write!(line, " type=\"capsule\" size=\"{radius} {half_length}\"");
+                }
+                Shape::Cylinder { radius, half_length } => {
+                    let _ = write!(line, " type=\"cylinder\" size=\"{radius} {half_length}\"");
+                }
+                Shape::Box { half } => {
+                    let _ = write!(line, " type=\"box\" size=\"{}\"", nums(half.as_slice()));
+                }
+                Shape::Ellipsoid { radii } => {
+                    let _ = write!(line, " type=\"ellipsoid\" size=\"{}\"", nums(radii.as_slice()));
+                }
+                Shape::Mesh { file, scale } => {
+                    let file = file.canonicalize().unwrap_or_else(|_| file.clone());
+                    let Some(k) = self.meshes.iter().position(|(f, s)| *f == file && s == scale) else { continue };
+                    let _ = write!(line, " type=\"mesh\" mesh=\"mesh{k}\"");
+                }
+            }
+            let _ = write!(line, " pos=\"{}\"", nums(p.as_slice()));
+            if !is_identity(&r) {
+                let _ = write!(line, " quat=\"{}\"", nums(&quat_of(&r)));
+            }
+            if let Some(c) = g.rgba {
+                let _ = write!(line, " rgba=\"{}\"", nums(&c));
+            }
+            line.push_str(contact(g.collision));
+            line.push_str("/>");
+            lines.push(line);
+        }
+        for line in lines {
+            let _ = writeln!(self.out, "{pad}{line}");
+        }
     }
 
     fn joint(&mut self, j: usize, pad: &str) {
@@ -303,7 +474,7 @@ impl Writer<'_> {
             if let Some(t) = s.torque_limit {
                 let _ = write!(line, " forcerange=\"{} {t}\"", -t);
             }
-            let [lo, hi] = m.joint_limits[j];
+            let [lo, hi] = s.ctrl_range.unwrap_or(m.joint_limits[j]);
             if lo.is_finite() && hi.is_finite() {
                 let _ = write!(line, " ctrlrange=\"{lo} {hi}\"");
             }

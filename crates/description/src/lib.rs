@@ -16,7 +16,8 @@
 //! - [`Robot`] — `spec` (a [`ModelSpec`](aplomb_model::ModelSpec)), `soles`, `servos`,
 //!   `effectors`, `source`.
 //! - [`to_mjcf`] / [`write_mjcf`] with [`MjcfOptions`] — MJCF export for MuJoCo (fixed or
-//!   floating base, foot contact boxes from the soles, a position actuator per servo).
+//!   floating base, foot contact boxes from the soles, the robot's geometry ([`Geometry`]),
+//!   a position actuator per servo).
 //! - [`DescriptionError`] — file, line and column, field path, message.
 //!
 //! # Example
@@ -118,9 +119,11 @@
 //! than [`MAX_DEPTH`] elements.
 //!
 //! Not written by the MJCF exporter: velocity limits (MJCF has none), servo bus, id, model,
-//! direction, zero offset and gear ratio (hardware mapping, not physics), and any collision
-//! geometry other than the soles (a [`Robot`] keeps none). A body with zero mass is written
-//! without `<inertial>`; a point mass gets principal moments of 1e-12 kg·m²; the compiler's
+//! direction, zero offset and gear ratio (hardware mapping, not physics), mesh assets' own
+//! `refpos`/`refquat` (folded into the geom frames; a mesh with both `refquat` and a
+//! non-uniform scale is skipped with a warning) and contact parameters of the geometry (see
+//! [`Geometry`] for how geoms collide). A body with zero mass is written without
+//! `<inertial>`; a point mass gets principal moments of 1e-12 kg·m²; the compiler's
 //! `boundmass="1e-9" boundinertia="1e-12"` lets MuJoCo accept massless moving bodies.
 
 #![deny(missing_docs)]
@@ -168,5 +171,5 @@ pub(crate) fn check_depth(doc: &roxmltree::Document, file: &str) -> Result<(), D
     }
     Ok(())
 }
-pub use export::{to_mjcf, write_mjcf, MjcfOptions};
+pub use export::{to_mjcf, write_mjcf, Geometry, MjcfOptions};
 pub use robot::{load_robot, Backend, ContactSensor, Effector, Geom, Robot, Servo, Shape, Sole, Warning};

@@ -195,3 +195,54 @@ fn several_joints_on_one_body_split_and_merge_back() {
     assert!(!out.contains("b/j1"), "{out}");
     assert_eq!(back.spec.bodies.len(), robot.spec.bodies.len());
 }
+
+const PLANAR: &str = r#"<mujoco>
+  <worldbody>
+    <body name="stand" pos="0 0 0"/>
+    <body name="torso" pos="0 0 1">
+      ROOT_JOINTS
+      <geom type="capsule" size="0.05 0.2" mass="2"/>
+      <body name="thigh" pos="0 0 -0.2">
+        <joint name="hip" axis="0 1 0" range="-1 1"/>
+        <geom type="box" size="0.02 0.02 0.1" pos="0 0 -0.1" mass="0.5"/>
+        <geom type="sphere" size="0.03" contype="0" conaffinity="0"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator><position joint="hip" kp="20" ctrlrange="-0.5 0.5"/></actuator>
+</mujoco>"#;
+
+#[test]
+fn three_joints_merge_back_and_an_empty_static_top_body_does_not_stop_floating() {
+    let planar = PLANAR.replace(
+        "ROOT_JOINTS",
+        r#"<joint name="x" type="slide" axis="1 0 0"/><joint name="z" type="slide" axis="0 0 1"/><joint name="y" axis="0 1 0"/>"#,
+    );
+    let free = PLANAR.replace("ROOT_JOINTS", "");
+    let python = venv_python();
+    for (label, text, joints) in [("planar", planar, 4), ("free", free, 1)] {
+        let robot = Robot::from_mjcf_str(&text, "planar.xml").unwrap();
+        let options = MjcfOptions { floating_base: true, scene: true, ..Default::default() };
+        let (out, back) = round_trip(&robot, &options);
+        assert!(!out.contains("torso/"), "{label}: the carriers merge back into one body\n{out}");
+        assert_eq!(out.matches("<joint ").count(), joints, "{label}\n{out}");
+        // a body with joints of its own gets no free joint beside them
+        assert_eq!(out.contains("<freejoint"), label == "free", "{label}\n{out}");
+        assert!(out.contains(r#"<body name="stand""#), "{label}: the empty static body stays, welded");
+        // collision geoms collide with the floor only, the visual sphere with nothing
+        assert!(
+            out.contains(r#"type="capsule" size="0.05 0.2""#) && out.contains(r#"contype="2" conaffinity="0""#),
+            "{out}"
+        );
+        assert!(out.contains(r#"type="sphere" size="0.03" pos="0 0 0" contype="0" conaffinity="0""#), "{out}");
+        assert!(out.contains(r#"conaffinity="3""#), "the floor collides with the robot's geoms");
+        assert!(out.contains(r#"ctrlrange="-0.5 0.5""#), "the actuator's control range is kept\n{out}");
+        assert_eq!(back.servo("hip").unwrap().ctrl_range, Some([-0.5, 0.5]));
+        assert_eq!(back.geoms.len(), 3, "{label}");
+        if let Some(python) = &python {
+            let (mass, _) = mujoco_mass_and_xpos(python, &out, "thigh");
+            let ours = robot.spec.compile().unwrap().mass;
+            assert!((mass - ours).abs() < 1e-6, "{label}: MuJoCo mass {mass}, ours {ours}");
+        }
+    }
+}
