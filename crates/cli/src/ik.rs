@@ -40,13 +40,15 @@
 //!
 //! Output: `{"q": {JOINT: rad}, "status": "converged" | "iteration_budget" | "singular" |
 //! "infeasible", "iterations": k, "residuals": [norm per level], "joints_at_limits": n,
-//! "com": [x, y, z]}`.
+//! "com": [x, y, z], "restarts": r, "kept_start": k, "elapsed_ms": t}`. With `--restarts N`
+//! a solve that ends short of a goal is tried again from up to N other starts (see
+//! `aplomb_ik::Solver::solve_with_restarts`), within `--budget-ms`, from `--seed`.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, bail, Context, Result};
-use aplomb_ik::{Axes, Behaviour, Boundary, Cascade, IkReport, Side, Solver, SolverParams, Status, Task};
+use aplomb_ik::{Axes, Behaviour, Boundary, Cascade, IkReport, Restarts, Side, Solver, SolverParams, Status, Task};
 use aplomb_model::{center_of_mass, fix_support_here, forward_kinematics, BodyId, Data, Model};
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -59,6 +61,16 @@ pub struct Args {
     /// The task file (JSON, or YAML for `.yaml`/`.yml`), see `aplomb ik --help`.
     #[arg(long)]
     tasks: PathBuf,
+    /// When the first solve ends short of a goal, solve again from up to N other starts
+    /// (perturbed and sampled in-limit postures) and keep the best; 0: one start.
+    #[arg(long, default_value_t = 0)]
+    restarts: usize,
+    /// Time after which no new restart begins, in ms.
+    #[arg(long, default_value_t = 500.0)]
+    budget_ms: f64,
+    /// Seed of the restarts' draws (the same seed, the same result).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
 }
 
 /// Runs the command.
@@ -66,7 +78,16 @@ pub fn run(args: Args) -> Result<()> {
     let robot = aplomb_description::load_robot(&args.robot).map_err(anyhow::Error::new)?;
     let model = robot.compile().map_err(anyhow::Error::new)?;
     let file = read_task_file(&args.tasks)?;
-    let output = solve(&model, &file).with_context(|| format!("{}", args.tasks.display()))?;
+    if !(args.budget_ms.is_finite() && args.budget_ms > 0.0 && args.budget_ms <= 3.6e6) {
+        bail!("--budget-ms: expected a time in (0, 3600000] ms, found {}", args.budget_ms);
+    }
+    let restarts = (args.restarts > 0).then(|| Restarts {
+        max_restarts: args.restarts,
+        budget: std::time::Duration::from_secs_f64(args.budget_ms / 1e3),
+        seed: args.seed,
+        ..Restarts::default()
+    });
+    let output = solve_with(&model, &file, restarts.as_ref()).with_context(|| format!("{}", args.tasks.display()))?;
     println!("{}", serde_json::to_string(&output)?);
     Ok(())
 }
@@ -242,6 +263,9 @@ pub struct Output {
     residuals: Vec<f64>,
     joints_at_limits: usize,
     com: [f64; 3],
+    restarts: usize,
+    kept_start: usize,
+    elapsed_ms: f64,
 }
 
 fn read_task_file(path: &Path) -> Result<TaskFile> {
@@ -425,8 +449,9 @@ fn joint_vector(model: &Model, values: &BTreeMap<String, f64>, default: &[f64], 
     Ok(q)
 }
 
-/// Builds the solver from the task file, solves from the start posture and returns the output.
-pub fn solve(model: &Model, file: &TaskFile) -> Result<Output> {
+/// Builds the solver from the task file, solves from the start posture (with restarts when
+/// given) and returns the output.
+pub fn solve_with(model: &Model, file: &TaskFile, restarts: Option<&Restarts>) -> Result<Output> {
     let mut q = joint_vector(model, &file.start, &model.zero_configuration(), "start")?;
     let mut data = Data::new(model);
     forward_kinematics(model, &mut data, &q);
@@ -476,7 +501,10 @@ pub fn solve(model: &Model, file: &TaskFile) -> Result<Output> {
         };
     }
     let mut solver = Solver::new(model, levels, behaviours, params).map_err(anyhow::Error::new)?;
-    let report = solver.solve(model, &mut data, &mut q);
+    let report = match restarts {
+        Some(r) => solver.solve_with_restarts(model, &mut data, &mut q, r),
+        None => solver.solve(model, &mut data, &mut q),
+    };
     center_of_mass(model, &mut data);
     Ok(output(model, &q, &report, &data))
 }
@@ -494,5 +522,8 @@ fn output(model: &Model, q: &[f64], report: &IkReport, data: &Data) -> Output {
         residuals: report.residuals().to_vec(),
         joints_at_limits: report.joints_at_limits,
         com: [data.com.x, data.com.y, data.com.z],
+        restarts: report.restarts,
+        kept_start: report.kept_start,
+        elapsed_ms: report.elapsed.as_secs_f64() * 1e3,
     }
 }

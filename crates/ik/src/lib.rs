@@ -20,6 +20,11 @@
 //!   [`Solver::solve`], which never allocates and returns an [`IkReport`].
 //! - [`SolverParams`], [`Cascade`] (compensated default, the paper's eq. 16 as a variant),
 //!   [`LimitHandling`].
+//! - [`Solver::solve_with_restarts`] with [`Restarts`] — for a target that one solve does not
+//!   reach from its start (a joint limit, a fold of the arm): restarts from perturbed and
+//!   sampled in-limit postures within a time budget, deterministic from a seed, results
+//!   ranked priority by priority; reported in [`IkReport::restarts`]. The real-time
+//!   controller calls [`Solver::solve`], single-start, unchanged.
 //!
 //! The pseudo-inverses come from a one-sided Jacobi SVD (Hestenes) of each projected
 //! Jacobian on preallocated storage: damped (adaptive λ) for the task solutions, undamped and
@@ -81,5 +86,5 @@ mod solver;
 mod task;
 
 pub use behaviour::{support_torque_cost, Behaviour};
-pub use solver::{BuildError, Cascade, IkReport, LimitHandling, Solver, SolverParams, Status, MAX_LEVELS};
+pub use solver::{BuildError, Cascade, IkReport, LimitHandling, Restarts, Solver, SolverParams, Status, MAX_LEVELS};
 pub use task::{transition, Axes, Boundary, Side, Task, TaskKind};

@@ -107,6 +107,61 @@ impl Default for SolverParams {
     }
 }
 
+/// Restarts of [`Solver::solve_with_restarts`]. The real-time controller does not use them:
+/// [`Solver::solve`] is single-start.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Restarts {
+    /// Most restarts after the first solve.
+    pub max_restarts: usize,
+    /// Wall time after which no new start begins.
+    pub budget: Duration,
+    /// Seed of the draws (the same seed, the same starts).
+    pub seed: u64,
+    /// Half-width of a perturbation, as a fraction of each joint's range.
+    pub perturbation: f64,
+}
+
+impl Default for Restarts {
+    fn default() -> Self {
+        Self { max_restarts: 20, budget: Duration::from_millis(200), seed: 1, perturbation: 0.15 }
+    }
+}
+
+/// A small deterministic generator (SplitMix64) for the restarts.
+struct SplitMix(u64);
+
+impl SplitMix {
+    /// Uniform in [0, 1).
+    fn unit(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// `a` is a better result than `b`: level by level, a met level (within `tolerance`) beats an
+/// unmet one, and between two unmet ones the smaller residual wins; equal levels pass the
+/// decision to the next.
+fn better(a: &IkReport, b: &IkReport, tolerance: f64) -> bool {
+    for (&ra, &rb) in a.residuals().iter().zip(b.residuals()) {
+        let (ma, mb) = (ra <= tolerance, rb <= tolerance);
+        match (ma, mb) {
+            (true, false) => return true,
+            (false, true) => return false,
+            (true, true) => continue,
+            (false, false) => {
+                if (ra - rb).abs() > tolerance {
+                    return ra < rb;
+                }
+            }
+        }
+    }
+    a.status == Status::Converged && b.status != Status::Converged
+}
+
 /// How a solve ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Status {
@@ -133,6 +188,11 @@ pub struct IkReport {
     pub joints_at_limits: usize,
     /// Wall time of the call.
     pub elapsed: Duration,
+    /// Restarts tried after the first solve ([`Solver::solve_with_restarts`]; 0 for
+    /// [`Solver::solve`]).
+    pub restarts: usize,
+    /// The restart whose result was kept (0: the first solve).
+    pub kept_start: usize,
     residuals: [f64; MAX_LEVELS],
     nlevels: usize,
 }
@@ -265,6 +325,9 @@ pub struct Solver {
     has_z: bool,
     tasks: TaskScratch,
     manip: Option<ManipulabilityScratch>,
+    // restarts: the best posture so far and the next start (nq)
+    best_q: Vec<f64>,
+    start_q: Vec<f64>,
 }
 
 impl Solver {
@@ -378,6 +441,8 @@ impl Solver {
             has_z: !behaviours.is_empty(),
             tasks: TaskScratch::new(n),
             manip,
+            best_q: vec![0.0; n],
+            start_q: vec![0.0; n],
             needs_com,
             levels,
             behaviours,
@@ -516,9 +581,71 @@ impl Solver {
             iterations,
             joints_at_limits,
             elapsed: start.elapsed(),
+            restarts: 0,
+            kept_start: 0,
             residuals,
             nlevels: self.residual.len(),
         }
+    }
+
+    /// [`Solver::solve`], then, while it ends short of a goal, solves again from other
+    /// starts and keeps the best result: the escape from the local minima where a joint limit
+    /// or a fold of the arm stops a single solve although the target is reachable.
+    ///
+    /// Start `k` (1, 2, …) is, for odd `k`, the best posture so far with every joint moved by
+    /// up to ± `perturbation` of its range (uniform), and for even `k` a posture drawn
+    /// uniformly within the limits (an unlimited joint: ±π rad around the best, ±0.1 m for a
+    /// slide). Each start is a complete strict-priority solve with limits, and results are
+    /// ranked level by level (a level counts as met within the tolerance; the first level that
+    /// differs decides, by its residual), so a restart never trades a higher priority for a
+    /// lower one. It stops at the first start that converges, after `max_restarts`, or once
+    /// `budget` has passed (checked between starts). The draws come from `seed` alone:
+    /// the same call gives the same result. Never allocates.
+    pub fn solve_with_restarts(
+        &mut self,
+        model: &Model,
+        data: &mut Data,
+        q: &mut [f64],
+        restarts: &Restarts,
+    ) -> IkReport {
+        let start = Instant::now();
+        let mut best = self.solve(model, data, q);
+        self.best_q.copy_from_slice(q);
+        let mut rng = SplitMix(restarts.seed);
+        let mut tried = 0;
+        let mut kept = 0;
+        while best.status != Status::Converged && tried < restarts.max_restarts && start.elapsed() < restarts.budget {
+            tried += 1;
+            for j in 0..self.nq {
+                let (lo, hi) = (self.lower[j], self.upper[j]);
+                let u = rng.unit();
+                let limited = lo.is_finite() && hi.is_finite();
+                let wide =
+                    if model.joint_kind[j] == aplomb_model::JointKind::Prismatic { 0.1 } else { std::f64::consts::PI };
+                self.start_q[j] = if tried % 2 == 1 {
+                    let half = if limited { restarts.perturbation * (hi - lo) } else { restarts.perturbation * wide };
+                    (self.best_q[j] + (2.0 * u - 1.0) * half).clamp(lo, hi)
+                } else if limited {
+                    lo + u * (hi - lo)
+                } else {
+                    self.best_q[j] + (2.0 * u - 1.0) * wide
+                };
+            }
+            q.copy_from_slice(&self.start_q);
+            let report = self.solve(model, data, q);
+            if better(&report, &best, self.params.tolerance) {
+                best = report;
+                kept = tried;
+                self.best_q.copy_from_slice(q);
+            }
+        }
+        q.copy_from_slice(&self.best_q);
+        // leave forward kinematics (and the CoM) at the returned posture
+        self.evaluate(model, data, q);
+        best.restarts = tried;
+        best.kept_start = kept;
+        best.elapsed = start.elapsed();
+        best
     }
 
     /// Forward kinematics at `q`, then every task's rows, errors and residuals.
