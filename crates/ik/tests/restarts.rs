@@ -3,7 +3,9 @@
 //! forward kinematics, which hil-sim/tests/test_kinematics.py checks against MuJoCo's to
 //! 1e-9), every solve starts from another random in-limit configuration. One start
 //! ([`Solver::solve`], the controller's) against [`Solver::solve_with_restarts`]; the table
-//! (robot, solved of 10, mean and largest time) is printed with `--nocapture`.
+//! (robot, solved of 10, mean and largest time) is printed with `--nocapture`. The restarts
+//! are bounded by their count (100), not by time, so that the outcome does not depend on the
+//! machine.
 //!
 //! Reproduce: `cargo test --release -p aplomb-ik --test restarts -- --nocapture`
 
@@ -60,7 +62,7 @@ fn measure(model: &Model, effector: &str, full_pose: bool, trials: usize) -> (us
         }
         let mut q = start.clone();
         let restarts =
-            Restarts { seed: t as u64 + 1, budget: Duration::from_secs(2), max_restarts: 100, ..Restarts::default() };
+            Restarts { seed: t as u64 + 1, budget: Duration::from_secs(60), max_restarts: 100, ..Restarts::default() };
         let report = solver.solve_with_restarts(model, &mut data, &mut q, &restarts);
         let ms = report.elapsed.as_secs_f64() * 1e3;
         total += ms;
