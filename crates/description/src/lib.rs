@@ -137,6 +137,7 @@ pub mod format;
 mod locate;
 mod mesh;
 mod mjcf;
+mod nesting;
 pub mod poses;
 mod robot;
 mod rotation;
@@ -144,6 +145,7 @@ mod urdf;
 mod yaml;
 
 pub use error::{DescriptionError, ErrorKind};
+pub use nesting::{check_yaml_nesting, MAX_YAML_BYTES, MAX_YAML_DEPTH};
 
 /// The deepest nesting of XML elements a URDF or MJCF file may have (a `<body>` in a `<body>`
 /// … or `<frame>`s in `<frame>`s count one level each). Real robots stay far below (a

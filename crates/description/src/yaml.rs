@@ -1,6 +1,6 @@
 //! The YAML robot-file loader (format: [`crate::format`]).
 
-use std::collections::HashSet;
+use std::collections::{BTreeMap, HashSet};
 use std::fmt;
 use std::marker::PhantomData;
 use std::path::Path;
@@ -292,6 +292,7 @@ fn duplicate_at_second(text: &str, mut error: DescriptionError) -> DescriptionEr
 
 /// Loads a robot file from `text`; `base` resolves `urdf:` / `mjcf:` paths.
 pub(crate) fn load(text: &str, file: &str, base: Option<&Path>) -> Result<Robot, DescriptionError> {
+    crate::nesting::check_yaml_nesting(text, file)?;
     let parsed: FileY = serde_yaml::from_str(text).map_err(|e| duplicate_at_second(text, syntax_error(file, &e)))?;
     let ctx = Ctx { text, file };
 
@@ -423,6 +424,9 @@ pub(crate) fn load(text: &str, file: &str, base: Option<&Path>) -> Result<Robot,
         if !s.z.is_finite() || s.polygon.iter().flatten().any(|x| !x.is_finite()) {
             return Err(ctx.err(&path, "expected finite numbers, found NaN or infinity"));
         }
+        if let Err(message) = check_sole_polygon(&s.polygon) {
+            return Err(ctx.err(&format!("{path}.polygon"), message));
+        }
         let name = s.name.clone().unwrap_or_else(|| s.body.clone());
         if robot.soles.iter().any(|o| o.name == name) {
             return Err(ctx.err(&format!("{path}.name"), format!("expected unique sole names, found `{name}` twice")));
@@ -469,6 +473,25 @@ pub(crate) fn load(text: &str, file: &str, base: Option<&Path>) -> Result<Robot,
         servo.gear_ratio = s.gear_ratio.unwrap_or(servo.gear_ratio);
         check_servo(&servo).map_err(|(field, message)| ctx.err(&format!("{path}.{field}"), message))?;
         robot.servos.insert(joint.clone(), servo);
+    }
+    let mut backends: BTreeMap<&str, (Backend, &str)> = BTreeMap::new();
+    for (joint, servo) in &robot.servos {
+        match backends.get(servo.bus.as_str()) {
+            Some(&(backend, other)) if backend != servo.backend => {
+                return Err(ctx.err(
+                    &format!("servos.{joint}.backend"),
+                    format!(
+                        "expected one backend per bus: bus `{}` has `{}` servos (`{other}`) and a `{}` one",
+                        servo.bus,
+                        backend.as_str(),
+                        servo.backend.as_str()
+                    ),
+                ))
+            }
+            _ => {
+                backends.insert(servo.bus.as_str(), (servo.backend, joint.as_str()));
+            }
+        }
     }
     let mut ids = HashSet::new();
     for (joint, servo) in &robot.servos {
@@ -545,6 +568,41 @@ pub(crate) fn load(text: &str, file: &str, base: Option<&Path>) -> Result<Robot,
     Ok(robot)
 }
 
+/// The largest calibration offset a servo entry takes, rad: beyond a few turns it is a typo,
+/// and a backend would turn it into commands far outside every joint's range.
+pub const MAX_ZERO_OFFSET: f64 = 8.0 * std::f64::consts::TAU;
+
+/// A sole polygon must enclose an area (at least 1 cm²) and must not cross itself: the support
+/// polygon and the margin are taken from it.
+fn check_sole_polygon(polygon: &[[f64; 2]]) -> Result<(), String> {
+    let n = polygon.len();
+    let area = 0.5
+        * (0..n)
+            .map(|i| {
+                let (p, q) = (polygon[i], polygon[(i + 1) % n]);
+                p[0] * q[1] - q[0] * p[1]
+            })
+            .sum::<f64>();
+    if area.abs() < 1e-4 {
+        return Err(format!("expected a polygon enclosing at least 1 cm², found {:.3} cm²", area.abs() * 1e4));
+    }
+    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
+    for i in 0..n {
+        for j in i + 1..n {
+            // edges that share a vertex cannot cross
+            if j == i + 1 || (i == 0 && j == n - 1) {
+                continue;
+            }
+            let (a, b, c, d) = (polygon[i], polygon[(i + 1) % n], polygon[j], polygon[(j + 1) % n]);
+            let (d1, d2, d3, d4) = (cross(c, d, a), cross(c, d, b), cross(a, b, c), cross(a, b, d));
+            if d1 * d2 < 0.0 && d3 * d4 < 0.0 {
+                return Err(format!("expected a simple polygon, found edges {i} and {j} crossing"));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Checks the ranges of a servo's parameters; on failure, the field and the message.
 pub(crate) fn check_servo(s: &Servo) -> Result<(), (&'static str, String)> {
     let positive = |field: &'static str, v: Option<f64>| match v {
@@ -559,8 +617,22 @@ pub(crate) fn check_servo(s: &Servo) -> Result<(), (&'static str, String)> {
             return Err(("kv", format!("expected a value ≥ 0, found {kv}")));
         }
     }
-    if !s.zero_offset.is_finite() {
-        return Err(("zero_offset", format!("expected a finite angle in rad, found {}", s.zero_offset)));
+    if !(s.zero_offset.is_finite() && s.zero_offset.abs() <= MAX_ZERO_OFFSET) {
+        return Err((
+            "zero_offset",
+            format!(
+                "expected an angle within ±{MAX_ZERO_OFFSET} rad (a few turns of the servo), found {}",
+                s.zero_offset
+            ),
+        ));
+    }
+    if s.gear_ratio > 1000.0 {
+        return Err(("gear_ratio", format!("expected a gear ratio of at most 1000, found {}", s.gear_ratio)));
+    }
+    for (field, value, max) in [("kp", s.kp, 1e5), ("kv", s.kv, 1e4), ("torque_limit", s.torque_limit, 1e4)] {
+        if let Some(v) = value.filter(|&v| v > max) {
+            return Err((field, format!("expected at most {max}, found {v}")));
+        }
     }
     if s.direction != 1 && s.direction != -1 {
         return Err(("direction", format!("expected 1 or -1, found {}", s.direction)));
