@@ -15,7 +15,7 @@ pub enum Error {
         port: Arc<str>,
         /// Why.
         #[source]
-        source: serialport::Error,
+        source: std::io::Error,
     },
     /// Reading or writing the port failed.
     #[error("{port}: i/o error: {source}")]

@@ -13,7 +13,8 @@
 //! - [`protocol`]: packet codec — CRC-16/BUYPASS (poly 0x8005), byte stuffing both ways,
 //!   framing that never panics, Fast Sync Read block checks.
 //! - [`table`]: control-table addresses, models and units.
-//! - [`transport`]: the byte pipe ([`Transport`]); [`SerialTransport`] on `serialport`.
+//! - [`transport`]: the byte pipe ([`Transport`]); [`SerialTransport`] on `rustix`.
+//! - [`latency`]: the USB adapter's latency timer, read and lowered at every open.
 //! - [`Link`]: packet-level transactions — ping, broadcast ping, read, write, reboot, Sync
 //!   Write, Sync Read and Fast Sync Read with per-servo outcomes.
 //! - [`DynamixelBus`]: the `ServoBus` of one bus; [`MultiBus`]: several at once.
@@ -37,9 +38,11 @@
 //! independent client instead: the official ROBOTIS Python SDK (`hil-sim/tests`).
 //!
 //! # Dependencies beyond the design's list
-//! `libc` for `ppoll`/`read`/`write`/`tcflush` on the port's descriptor (µs timeouts, and no
-//! allocation on a timeout, which `serialport`'s `Read` does allocate for); `aplomb-hal-sim`
-//! only for [`emulator::SimServoPlant`], the simulator's servo model behind the emulator.
+//! `rustix` opens and configures the port and runs `poll`/`read`/`write`/`tcflush` on its
+//! descriptor, safe code on an owned descriptor (µs timeouts, and no allocation on a timeout,
+//! which `serialport`'s `Read` does allocate for); `serialport` still lists ports and makes
+//! the emulator's ptys. `aplomb-hal-sim` only for [`emulator::SimServoPlant`], the
+//! simulator's servo model behind the emulator.
 //!
 //! # Timing
 //! A group read waits until every expected byte is in, or until the line has been silent for
@@ -85,6 +88,7 @@ pub mod bus;
 pub mod contact_board;
 pub mod emulator;
 mod error;
+pub mod latency;
 pub mod link;
 pub mod multibus;
 pub mod protocol;

@@ -1,10 +1,15 @@
 //! The byte pipe under a bus: a serial port, a pty, or a test double.
 
 use std::io;
-use std::os::fd::AsRawFd;
+use std::os::fd::{AsFd, BorrowedFd, OwnedFd};
+use std::path::Path;
 use std::time::Duration;
 
-use serialport::{SerialPort, TTYPort};
+use rustix::event::{PollFd, PollFlags, Timespec};
+use rustix::fs::{FlockOperation, Mode, OFlags};
+use rustix::termios::{self, ControlModes, OptionalActions, QueueSelector};
+
+use crate::latency::{LatencyOutcome, LatencyTimer};
 
 /// A half-duplex byte pipe. Implement it to run a [`Link`](crate::Link) over anything.
 ///
@@ -19,97 +24,114 @@ pub trait Transport: Send {
     fn discard_input(&mut self) -> io::Result<()>;
 }
 
-/// A serial port (or pty) opened with `serialport`, read and written through its file
-/// descriptor so that timeouts and errors never allocate.
+/// A serial port (or pty) opened and configured with `rustix`: one owned descriptor, raw
+/// 8N1 at any baud rate, exclusive (TIOCEXCL and an exclusive `flock`, as `serialport`
+/// opens ports), read and written with `poll`/`read`/`write` so that timeouts have µs
+/// resolution and neither a timeout nor an error allocates.
 pub struct SerialTransport {
-    port: TTYPort,
+    fd: OwnedFd,
+    latency: LatencyOutcome,
 }
 
 impl SerialTransport {
-    /// Opens `path` at `baud`, 8N1, raw, exclusive.
-    pub fn open(path: &str, baud: u32) -> Result<Self, serialport::Error> {
-        let port = serialport::new(path, baud).timeout(Duration::from_millis(100)).open_native()?;
-        Ok(Self { port })
+    /// Opens `path` at `baud`, 8N1, raw, exclusive. For a USB-serial adapter the latency
+    /// timer is read from sysfs and lowered to 1 ms where the kernel lets this process write it
+    /// (see [`LatencyTimer`]); the outcome is [`SerialTransport::latency`].
+    pub fn open(path: &str, baud: u32) -> io::Result<Self> {
+        Self::open_with(path, baud, &LatencyTimer::default())
     }
 
-    /// The port, for settings this type does not cover.
-    pub fn port(&self) -> &TTYPort {
-        &self.port
+    /// [`SerialTransport::open`] with the latency timer looked up through `latency` (a sysfs
+    /// root other than `/sys`, or no change).
+    pub fn open_with(path: &str, baud: u32, latency: &LatencyTimer) -> io::Result<Self> {
+        let fd = rustix::fs::open(
+            path,
+            OFlags::RDWR | OFlags::NOCTTY | OFlags::NONBLOCK | OFlags::CLOEXEC,
+            Mode::empty(),
+        )?;
+        termios::ioctl_tiocexcl(&fd)?;
+        rustix::fs::flock(&fd, FlockOperation::NonBlockingLockExclusive).map_err(|e| {
+            io::Error::new(io::ErrorKind::ResourceBusy, format!("another process holds the port ({e})"))
+        })?;
+        let mut settings = termios::tcgetattr(&fd)?;
+        settings.make_raw();
+        settings.control_modes |= ControlModes::CREAD | ControlModes::CLOCAL | ControlModes::CS8;
+        settings.control_modes -= ControlModes::CSTOPB | ControlModes::PARENB | ControlModes::CRTSCTS;
+        settings.set_speed(baud)?;
+        termios::tcsetattr(&fd, OptionalActions::Now, &settings)?;
+        let outcome = latency.apply(Path::new(path), baud);
+        Ok(Self { fd, latency: outcome })
+    }
+
+    /// The port's descriptor, for settings this type does not cover.
+    pub fn fd(&self) -> BorrowedFd<'_> {
+        self.fd.as_fd()
+    }
+
+    /// What was found (and done) about the adapter's latency timer when the port was opened.
+    pub fn latency(&self) -> &LatencyOutcome {
+        &self.latency
     }
 
     /// Changes the baud rate.
-    pub fn set_baud_rate(&mut self, baud: u32) -> Result<(), serialport::Error> {
-        self.port.set_baud_rate(baud)
+    pub fn set_baud_rate(&mut self, baud: u32) -> io::Result<()> {
+        let mut settings = termios::tcgetattr(&self.fd)?;
+        settings.set_speed(baud)?;
+        termios::tcsetattr(&self.fd, OptionalActions::Now, &settings)?;
+        Ok(())
     }
 }
 
 impl Transport for SerialTransport {
     fn send(&mut self, mut bytes: &[u8]) -> io::Result<()> {
-        let fd = self.port.as_raw_fd();
         while !bytes.is_empty() {
-            // SAFETY: `bytes` is valid for reads of its length for the duration of the call.
-            let n = unsafe { libc::write(fd, bytes.as_ptr().cast(), bytes.len()) };
-            if n < 0 {
-                let error = io::Error::last_os_error();
-                match error.kind() {
-                    io::ErrorKind::Interrupted => continue,
-                    io::ErrorKind::WouldBlock => {
-                        poll(fd, libc::POLLOUT, Duration::from_millis(100))?;
-                        continue;
-                    }
-                    _ => return Err(error),
+            match rustix::io::write(&self.fd, bytes) {
+                Ok(n) => bytes = &bytes[n..],
+                Err(rustix::io::Errno::INTR) => {}
+                Err(rustix::io::Errno::AGAIN) => {
+                    poll(self.fd.as_fd(), PollFlags::OUT, Duration::from_millis(100))?;
                 }
+                Err(e) => return Err(e.into()),
             }
-            bytes = &bytes[n as usize..];
         }
         Ok(())
     }
 
     fn receive(&mut self, buf: &mut [u8], timeout: Duration) -> io::Result<usize> {
-        let fd = self.port.as_raw_fd();
-        if !poll(fd, libc::POLLIN, timeout)? {
+        if !poll(self.fd.as_fd(), PollFlags::IN, timeout)? {
             return Ok(0);
         }
         loop {
-            // SAFETY: `buf` is valid for writes of its length for the duration of the call.
-            let n = unsafe { libc::read(fd, buf.as_mut_ptr().cast(), buf.len()) };
-            if n >= 0 {
-                return Ok(n as usize);
-            }
-            let error = io::Error::last_os_error();
-            match error.kind() {
-                io::ErrorKind::Interrupted => continue,
-                io::ErrorKind::WouldBlock => return Ok(0),
-                _ => return Err(error),
+            match rustix::io::read(&self.fd, &mut *buf) {
+                Ok(n) => return Ok(n),
+                Err(rustix::io::Errno::INTR) => {}
+                Err(rustix::io::Errno::AGAIN) => return Ok(0),
+                Err(e) => return Err(e.into()),
             }
         }
     }
 
     fn discard_input(&mut self) -> io::Result<()> {
-        // SAFETY: plain ioctl on an owned descriptor.
-        if unsafe { libc::tcflush(self.port.as_raw_fd(), libc::TCIFLUSH) } != 0 {
-            return Err(io::Error::last_os_error());
-        }
+        termios::tcflush(&self.fd, QueueSelector::IFlush)?;
         Ok(())
     }
 }
 
-/// `true` when `fd` has `events` within `timeout` (µs resolution, `ppoll`).
-fn poll(fd: i32, events: libc::c_short, timeout: Duration) -> io::Result<bool> {
-    let mut pfd = libc::pollfd { fd, events, revents: 0 };
-    let ts = libc::timespec { tv_sec: timeout.as_secs() as libc::time_t, tv_nsec: timeout.subsec_nanos() as _ };
+/// `true` when `fd` has `events` within `timeout` (µs resolution: `ppoll` on Linux).
+fn poll(fd: BorrowedFd<'_>, events: PollFlags, timeout: Duration) -> io::Result<bool> {
+    let ts = Timespec { tv_sec: timeout.as_secs() as _, tv_nsec: timeout.subsec_nanos() as _ };
+    let mut fds = [PollFd::from_borrowed_fd(fd, events)];
     loop {
-        // SAFETY: one valid pollfd and timespec for the duration of the call.
-        let n = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
-        if n >= 0 {
-            if n > 0 && pfd.revents & (libc::POLLERR | libc::POLLNVAL) != 0 && pfd.revents & events == 0 {
-                return Err(io::Error::from(io::ErrorKind::BrokenPipe));
+        match rustix::event::poll(&mut fds, Some(&ts)) {
+            Ok(n) => {
+                let revents = fds[0].revents();
+                if n > 0 && revents.intersects(PollFlags::ERR | PollFlags::NVAL) && !revents.intersects(events) {
+                    return Err(io::Error::from(io::ErrorKind::BrokenPipe));
+                }
+                return Ok(n > 0 && revents.intersects(events));
             }
-            return Ok(n > 0 && pfd.revents & events != 0);
-        }
-        let error = io::Error::last_os_error();
-        if error.kind() != io::ErrorKind::Interrupted {
-            return Err(error);
+            Err(rustix::io::Errno::INTR) => {}
+            Err(e) => return Err(e.into()),
         }
     }
 }
