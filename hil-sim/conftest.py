@@ -16,13 +16,12 @@ def target_dir() -> pathlib.Path:
     return pathlib.Path(os.environ.get("CARGO_TARGET_DIR", REPO / "target"))
 
 
-def cargo_bin(name: str, package: str) -> pathlib.Path:
-    """Builds binary `name` of `package` (debug profile) and returns its path."""
-    subprocess.run(
-        ["cargo", "build", "--quiet", "-p", package, "--bin", name],
-        cwd=REPO,
-        check=True,
-    )
+def cargo_bin(name: str, package: str, features: tuple[str, ...] = ()) -> pathlib.Path:
+    """Builds binary `name` of `package` (debug profile, with `features`) and returns its path."""
+    command = ["cargo", "build", "--quiet", "-p", package, "--bin", name]
+    if features:
+        command += ["--features", ",".join(features)]
+    subprocess.run(command, cwd=REPO, check=True)
     path = target_dir() / "debug" / name
     assert path.exists(), f"cargo built {name} but {path} is missing"
     return path

@@ -25,7 +25,7 @@ ADDR_HARDWARE_ERROR = 70
 @pytest.fixture(scope="module")
 def emulator():
     """The emulator binary serving servos 1–3 (XM430-W350, ideal plant) on one pty."""
-    binary = cargo_bin("aplomb-dxl-emulator", "aplomb-hal-dynamixel")
+    binary = cargo_bin("aplomb-dxl-emulator", "aplomb-hal-dynamixel", ("emulator",))
     process = subprocess.Popen(
         [str(binary), "--bus", "1-3", "--model", "XM430-W350", "--time-constant", "0"],
         stdin=subprocess.PIPE,
@@ -159,7 +159,7 @@ def test_lockstep_mode_hands_the_plant_to_the_parent_process():
     parent sees the goals the SDK wrote and decides the positions the SDK reads back."""
     import math
 
-    binary = cargo_bin("aplomb-dxl-emulator", "aplomb-hal-dynamixel")
+    binary = cargo_bin("aplomb-dxl-emulator", "aplomb-hal-dynamixel", ("emulator",))
     process = subprocess.Popen(
         [str(binary), "--bus", "1,2", "--lockstep", "0.01"],
         stdin=subprocess.PIPE,

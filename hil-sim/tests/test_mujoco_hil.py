@@ -53,7 +53,7 @@ def lean_angle(x: float) -> float:
 
 @pytest.fixture(scope="session")
 def binaries():
-    return cargo_bin("aplomb", "aplomb-cli"), cargo_bin("aplomb-dxl-emulator", "aplomb-hal-dynamixel")
+    return cargo_bin("aplomb", "aplomb-cli"), cargo_bin("aplomb-dxl-emulator", "aplomb-hal-dynamixel", ("emulator",))
 
 
 @pytest.fixture(scope="session")

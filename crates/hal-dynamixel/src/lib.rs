@@ -86,11 +86,13 @@
 
 pub mod bus;
 pub mod contact_board;
+#[cfg(feature = "emulator")]
 pub mod emulator;
 mod error;
 pub mod latency;
 pub mod link;
 pub mod multibus;
+pub mod opencr;
 pub mod protocol;
 pub mod table;
 pub mod transport;

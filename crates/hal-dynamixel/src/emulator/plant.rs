@@ -1,4 +1,5 @@
-//! What moves behind the emulated servos: the [`Plant`] trait and two plants.
+//! What moves behind the emulated servos: the [`Plant`] trait and two plants; and what an
+//! OpenCR-like sub-controller measures of the trunk ([`ImuState`]).
 
 use std::io::{BufRead, Write};
 
@@ -17,6 +18,11 @@ pub struct PlantInput {
     pub profile_velocity: f64,
     /// Operating Mode register value.
     pub operating_mode: u8,
+    /// The torque bound in N·m (motor side) the servo's Goal Current sets in a current-based
+    /// mode (0, 5): Goal Current through the model's linear current–torque relation; `None`
+    /// in the other modes (the servo's own Current/PWM limits are not modelled).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub torque_limit: Option<f64>,
 }
 
 /// One servo's measured state from the plant, motor side, SI units.
@@ -34,6 +40,42 @@ pub struct PlantOutput {
     pub temperature: f64,
 }
 
+/// Standard gravity, m/s² (what an accelerometer at rest reads, upwards).
+pub const STANDARD_GRAVITY: f64 = 9.80665;
+
+/// The trunk as an inertial sensor on it measures it, SI units.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ImuState {
+    /// Angular velocity of the trunk in rad/s, in the trunk's frame.
+    pub angular_velocity: [f64; 3],
+    /// Specific force (acceleration minus gravity) in m/s², in the trunk's frame: an upright
+    /// trunk at rest reads +g along its z axis.
+    pub specific_force: [f64; 3],
+    /// Orientation of the trunk in the world frame, a unit quaternion `[w, x, y, z]`.
+    pub orientation: [f64; 4],
+}
+
+impl ImuState {
+    /// An upright trunk at rest.
+    pub const UPRIGHT_STILL: ImuState =
+        ImuState { angular_velocity: [0.0; 3], specific_force: [0.0, 0.0, STANDARD_GRAVITY], orientation: [1.0, 0.0, 0.0, 0.0] };
+
+    /// Roll, pitch, yaw in rad (Z-Y-X Euler angles of the orientation).
+    pub fn roll_pitch_yaw(&self) -> [f64; 3] {
+        let [w, x, y, z] = self.orientation;
+        let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
+        let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
+        let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+        [roll, pitch, yaw]
+    }
+}
+
+impl Default for ImuState {
+    fn default() -> Self {
+        Self::UPRIGHT_STILL
+    }
+}
+
 /// The dynamics behind the emulated servos of one bus.
 ///
 /// `inputs[k]` and `outputs[k]` belong to the emulator's `k`-th servo. A plant may live in
@@ -48,6 +90,12 @@ pub trait Plant: Send {
     /// (see [`crate::contact_board`]); none by default.
     fn contacts(&self) -> &[BoardContact] {
         &[]
+    }
+
+    /// The trunk's motion at the last step, for an OpenCR on the bus; an upright trunk at rest
+    /// by default (a plant that models no trunk).
+    fn imu(&self) -> ImuState {
+        ImuState::UPRIGHT_STILL
     }
 }
 
@@ -93,8 +141,8 @@ impl Plant for FirstOrderPlant {
             }
             output.position += step;
             output.velocity = step / dt;
-            output.torque =
-                (self.stiffness * (input.goal_position - output.position)).clamp(-self.max_torque, self.max_torque);
+            let bound = input.torque_limit.map_or(self.max_torque, |t| t.min(self.max_torque));
+            output.torque = (self.stiffness * (input.goal_position - output.position)).clamp(-bound, bound);
         }
     }
 }
@@ -116,6 +164,10 @@ pub struct StepReply {
     /// Ground contacts for a foot-sensor board, each in its channel's foot frame (optional).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub contacts: Vec<BoardContact>,
+    /// The trunk's motion for an OpenCR on the bus (optional; the last one given stays, an
+    /// upright trunk at rest until one comes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub imu: Option<ImuState>,
 }
 
 /// A plant in another process (MuJoCo, for example), driven by JSON lines: each step writes
@@ -129,6 +181,7 @@ pub struct LineProcessPlant<R, W> {
     line: String,
     request: StepRequest,
     contacts: Vec<BoardContact>,
+    imu: ImuState,
     failures: u64,
 }
 
@@ -141,6 +194,7 @@ impl<R: BufRead + Send, W: Write + Send> LineProcessPlant<R, W> {
             line: String::new(),
             request: StepRequest { dt: 0.0, inputs: Vec::new() },
             contacts: Vec::new(),
+            imu: ImuState::UPRIGHT_STILL,
             failures: 0,
         }
     }
@@ -167,6 +221,9 @@ impl<R: BufRead + Send, W: Write + Send> LineProcessPlant<R, W> {
         }
         outputs.copy_from_slice(&reply.outputs);
         self.contacts = reply.contacts;
+        if let Some(imu) = reply.imu {
+            self.imu = imu;
+        }
         Some(())
     }
 }
@@ -180,6 +237,10 @@ impl<R: BufRead + Send, W: Write + Send> Plant for LineProcessPlant<R, W> {
 
     fn contacts(&self) -> &[BoardContact] {
         &self.contacts
+    }
+
+    fn imu(&self) -> ImuState {
+        self.imu
     }
 }
 
@@ -209,6 +270,7 @@ mod tests {
         let reply = StepReply {
             outputs: vec![PlantOutput { position: 0.5, ..Default::default() }],
             contacts: vec![BoardContact { channel: 1, position: [0.01, 0.02, -0.03], force: 4.0 }],
+            imu: Some(ImuState { angular_velocity: [0.1, -0.2, 0.3], ..ImuState::UPRIGHT_STILL }),
         };
         let input = format!("{}\n", serde_json::to_string(&reply).unwrap());
         let mut written = Vec::new();
@@ -218,6 +280,7 @@ mod tests {
             plant.step(0.01, &[PlantInput { goal_position: 0.7, ..Default::default() }], &mut outputs);
             assert_eq!(plant.failures(), 0);
             assert_eq!(plant.contacts(), &reply.contacts[..]);
+            assert_eq!(plant.imu(), reply.imu.unwrap());
             // The reader is exhausted: the next step fails and keeps the outputs.
             plant.step(0.01, &[PlantInput::default()], &mut outputs);
             assert_eq!(plant.failures(), 1);
@@ -226,5 +289,25 @@ mod tests {
         let line = String::from_utf8(written).unwrap();
         let request: StepRequest = serde_json::from_str(line.lines().next().unwrap()).unwrap();
         assert_eq!(request.inputs[0].goal_position, 0.7);
+        // a reply without `imu` (an older plant) parses, and leaves an upright trunk
+        let old: StepReply = serde_json::from_str(r#"{"outputs": [{"position": 1.0, "velocity": 0.0, "torque": 0.0, "voltage": 12.0, "temperature": 35.0}]}"#).unwrap();
+        assert_eq!(old.imu, None);
+    }
+
+    #[test]
+    fn roll_pitch_yaw_of_a_quaternion_are_the_z_y_x_angles() {
+        let (r, p, y) = (0.2f64, -0.3f64, 1.1f64);
+        // q = qz(y) · qy(p) · qx(r)
+        let (cr, sr, cp, sp, cy, sy) = ((r / 2.0).cos(), (r / 2.0).sin(), (p / 2.0).cos(), (p / 2.0).sin(), (y / 2.0).cos(), (y / 2.0).sin());
+        let q = [
+            cy * cp * cr + sy * sp * sr,
+            cy * cp * sr - sy * sp * cr,
+            cy * sp * cr + sy * cp * sr,
+            sy * cp * cr - cy * sp * sr,
+        ];
+        let rpy = ImuState { orientation: q, ..ImuState::UPRIGHT_STILL }.roll_pitch_yaw();
+        for (got, want) in rpy.iter().zip([r, p, y]) {
+            assert!((got - want).abs() < 1e-12, "{rpy:?}");
+        }
     }
 }

@@ -50,6 +50,8 @@ impl Plant for SimServoPlant {
             let hold = self.bus.state(k).position;
             command.position = if input.torque_enabled { input.goal_position - SIM_ZERO } else { hold };
             command.velocity_limit = (input.profile_velocity > 0.0).then_some(input.profile_velocity);
+            // Goal Current in a current-based mode bounds the torque
+            command.torque_limit = input.torque_limit;
         }
         let _ = self.bus.write_targets(&self.commands);
         let _ = self.bus.step(dt, &self.loads);
