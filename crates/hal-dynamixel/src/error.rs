@@ -84,6 +84,29 @@ pub enum Error {
         /// Model number configured.
         expected: u16,
     },
+    /// Torque is on at start and the EEPROM holds other values than the bus needs: writing
+    /// them needs torque off, which drops a standing robot.
+    #[error("{port}: servo {id} has torque on and its EEPROM differs ({differences}): writing it needs torque off, which drops a standing robot; set the values by hand, or switch torque off at start (BusConfig::torque_off_at_start)")]
+    TorqueOnMismatch {
+        /// The port path.
+        port: Arc<str>,
+        /// The servo id.
+        id: u8,
+        /// What differs, register by register.
+        differences: String,
+    },
+    /// A servo did not come back from its reboots without error.
+    #[error("{port}: servo {id}: {tries} reboot(s) did not clear it: {reason}")]
+    RebootFailed {
+        /// The port path.
+        port: Arc<str>,
+        /// The servo id.
+        id: u8,
+        /// Reboots tried.
+        tries: u32,
+        /// The last attempt's failure.
+        reason: String,
+    },
     /// The configuration cannot work.
     #[error("{port}: configuration: {what}")]
     Config {
@@ -119,7 +142,8 @@ impl aplomb_hal::Error for Error {
                 ErrorKind::ServoFault(if *alert { FaultFlags::OTHER } else { FaultFlags::NONE })
             }
             Error::Protocol { .. } | Error::ModelMismatch { .. } => ErrorKind::Protocol,
-            Error::Config { .. } | Error::UnknownServo { .. } => ErrorKind::Other,
+            Error::TorqueOnMismatch { .. } | Error::Config { .. } | Error::UnknownServo { .. } => ErrorKind::Other,
+            Error::RebootFailed { .. } => ErrorKind::ServoFault(FaultFlags::OTHER),
         }
     }
 }

@@ -260,6 +260,28 @@ impl<T: Transport> Link<T> {
         Ok(())
     }
 
+    /// Writes `data` at `address` of servo `id` without waiting for a status: what a servo
+    /// at Status Return Level 0 or 1 sends back to a Write is nothing (e-manual
+    /// `_includes/en/dxl/control_table_status_return_lv.md`), so waiting would only cost the
+    /// timeout. Check the effect with a [`Link::read`] where it matters.
+    pub fn write_unacknowledged(&mut self, id: u8, address: u16, data: &[u8]) -> Result<(), Error> {
+        let mut params = [0u8; 64];
+        let Some(slot) = params.get_mut(2..2 + data.len()) else {
+            return Err(Error::Config { port: Arc::clone(&self.port), what: format!("write of {} bytes", data.len()) });
+        };
+        slot.copy_from_slice(data);
+        params[..2].copy_from_slice(&address.to_le_bytes());
+        protocol::encode(&mut self.tx, id, Instruction::Write as u8, &params[..2 + data.len()]);
+        self.send_tx()
+    }
+
+    /// Sends a Reboot to servo `id` without waiting for its status (Status Return Level
+    /// below 2: none comes).
+    pub fn reboot_unacknowledged(&mut self, id: u8) -> Result<(), Error> {
+        protocol::encode(&mut self.tx, id, Instruction::Reboot as u8, &[]);
+        self.send_tx()
+    }
+
     /// Pings the broadcast id and pushes every servo that answers before `wait` has passed
     /// (253 ping replies take ≈ 35 ms at 1 Mbps and 0.6 s at 57600 baud). Returns the number
     /// of damaged packets seen (answers that collided or were corrupted).
@@ -355,93 +377,149 @@ impl<T: Transport> Link<T> {
         protocol::finish(&mut self.tx);
         self.send_tx()?;
 
-        // Slot of each id, and whether it has been reported.
         let mut slot_of = [u8::MAX; 256];
         for (k, &id) in ids.iter().enumerate() {
             slot_of[id as usize] = k as u8;
         }
         let mut done = [false; 256];
-        let mut remaining = ids.len();
-        let mut report = |k: usize, result: SlotResult<'_>, done: &mut [bool; 256], remaining: &mut usize| {
-            if !done[k] {
-                done[k] = true;
-                *remaining -= 1;
-                slot(k, result);
-            }
-        };
         let n = len as usize;
-        let mut partial = false;
-        if fast {
-            self.fast_reply(
-                ids.len(),
-                n,
-                &slot_of,
-                &mut |k, result| report(k, result, &mut done, &mut remaining),
-                &mut partial,
-            )?;
+        let partial = if fast {
+            let mut partial = false;
+            let mut report = |k: usize, result: SlotResult<'_>| {
+                if !done[k] {
+                    done[k] = true;
+                    slot(k, result);
+                }
+            };
+            self.fast_reply(ids.len(), n, &slot_of, &mut report, &mut partial)?;
+            partial
         } else {
-            let per_status = protocol::OVERHEAD + 1 + n;
-            while remaining > 0 {
-                match protocol::decode(&self.rx[self.rx_start..self.rx_end], &mut self.params) {
-                    Decoded::Packet { consumed, id, instruction, param_len } => {
-                        self.rx_start += consumed;
-                        let k = slot_of[id as usize];
-                        if instruction != Instruction::Status as u8 || k == u8::MAX || param_len == 0 {
-                            continue;
-                        }
-                        let err = self.params[0];
-                        let result = if param_len == 1 + n || err & 0x7F != 0 {
-                            self.stats.replies += 1;
-                            Ok((err, &self.params[1..param_len]))
-                        } else {
-                            Err(ErrorKind::Protocol)
-                        };
-                        report(k as usize, result, &mut done, &mut remaining);
+            self.statuses(&slot_of, ids.len(), &|_| n, &mut done, &mut slot)?
+        };
+        self.finish_group(ids.len(), partial, &mut done, &mut slot);
+        Ok(())
+    }
+
+    /// Bulk Read (0x92): `entries[k] = (id, address, len)`, one status per servo in list order
+    /// (E-P2 "Bulk Read"); `slot(k, result)` receives the `k`-th entry's outcome exactly once.
+    /// Each id at most once. Used where one Sync Read cannot cover the servos (their indirect
+    /// data at different addresses, XL330 at 208 and X430 at 224).
+    ///
+    /// This crate's own encoding: `dynamixel2` 0.9.1 writes every entry at the start of the
+    /// parameters (`buffer[i..][..5]` instead of `buffer[i * 5..]`, its
+    /// `src/instructions/bulk_read.rs`; fixed upstream after that release).
+    pub fn bulk_read(&mut self, entries: &[(u8, u16, u16)], mut slot: impl FnMut(usize, SlotResult<'_>)) -> Result<(), Error> {
+        protocol::begin(&mut self.tx, BROADCAST_ID, Instruction::BulkRead as u8);
+        for &(id, address, len) in entries {
+            self.tx.push(id);
+            self.tx.extend_from_slice(&address.to_le_bytes());
+            self.tx.extend_from_slice(&len.to_le_bytes());
+        }
+        protocol::finish(&mut self.tx);
+        self.send_tx()?;
+        let mut slot_of = [u8::MAX; 256];
+        let mut lens = [0usize; 256];
+        for (k, &(id, _, len)) in entries.iter().enumerate() {
+            slot_of[id as usize] = k as u8;
+            lens[k] = len as usize;
+        }
+        let mut done = [false; 256];
+        let partial = self.statuses(&slot_of, entries.len(), &|k| lens[k], &mut done, &mut slot)?;
+        self.finish_group(entries.len(), partial, &mut done, &mut slot);
+        Ok(())
+    }
+
+    /// Receives one status per slot (Sync Read, Bulk Read), matched by id, until each of the
+    /// `count` slots has one or the line goes silent; `len(k)` is slot `k`'s data length.
+    /// Returns whether bytes of an incomplete reply were left.
+    fn statuses(
+        &mut self,
+        slot_of: &[u8; 256],
+        count: usize,
+        len: &dyn Fn(usize) -> usize,
+        done: &mut [bool; 256],
+        slot: &mut dyn FnMut(usize, SlotResult<'_>),
+    ) -> Result<bool, Error> {
+        let status_len = |k: usize| protocol::OVERHEAD + 1 + len(k);
+        let mut remaining = (0..count).filter(|&k| !done[k]).count();
+        let mut still: usize = (0..count).filter(|&k| !done[k]).map(status_len).sum();
+        while remaining > 0 {
+            match protocol::decode(&self.rx[self.rx_start..self.rx_end], &mut self.params) {
+                Decoded::Packet { consumed, id, instruction, param_len } => {
+                    self.rx_start += consumed;
+                    let k = slot_of[id as usize] as usize;
+                    if instruction != Instruction::Status as u8 || k >= count || param_len == 0 || done[k] {
+                        continue;
                     }
-                    Decoded::BadCrc { consumed, id } => {
-                        self.rx_start += consumed;
-                        let k = slot_of[id as usize];
-                        if k != u8::MAX && !done[k as usize] {
-                            self.stats.checksum_errors += 1;
-                            report(k as usize, Err(ErrorKind::Checksum), &mut done, &mut remaining);
-                        }
+                    let err = self.params[0];
+                    let result = if param_len == 1 + len(k) || err & 0x7F != 0 {
+                        self.stats.replies += 1;
+                        Ok((err, &self.params[1..param_len]))
+                    } else {
+                        Err(ErrorKind::Protocol)
+                    };
+                    done[k] = true;
+                    remaining -= 1;
+                    still = still.saturating_sub(status_len(k));
+                    slot(k, result);
+                }
+                Decoded::BadCrc { consumed, id } => {
+                    self.rx_start += consumed;
+                    let k = slot_of[id as usize] as usize;
+                    if k < count && !done[k] {
+                        self.stats.checksum_errors += 1;
+                        done[k] = true;
+                        remaining -= 1;
+                        still = still.saturating_sub(status_len(k));
+                        slot(k, Err(ErrorKind::Checksum));
                     }
-                    Decoded::Garbage { skip } => {
-                        self.stats.garbage_bytes += skip as u64;
-                        self.rx_start += skip;
-                    }
-                    Decoded::TooLong { consumed } => self.rx_start += consumed,
-                    Decoded::NeedMore => {
-                        let have = self.rx_end - self.rx_start;
-                        if !self.receive_more((remaining * per_status).saturating_sub(have))? {
-                            partial = have > 0;
-                            break;
-                        }
+                }
+                Decoded::Garbage { skip } => {
+                    self.stats.garbage_bytes += skip as u64;
+                    self.rx_start += skip;
+                }
+                Decoded::TooLong { consumed } => self.rx_start += consumed,
+                Decoded::NeedMore => {
+                    let have = self.rx_end - self.rx_start;
+                    if !self.receive_more(still.saturating_sub(have))? {
+                        return Ok(have > 0);
                     }
                 }
             }
         }
+        Ok(false)
+    }
+
+    /// After a group read: counts what arrived beyond the replies expected, and reports every
+    /// slot still without a reply (the first of them timed out mid-reply if bytes were left).
+    fn finish_group(
+        &mut self,
+        count: usize,
+        mut partial: bool,
+        done: &mut [bool; 256],
+        slot: &mut dyn FnMut(usize, SlotResult<'_>),
+    ) {
         // Bytes beyond the replies expected (a late reply to an earlier transaction, or a
         // second copy) are counted, not parsed.
         if !partial {
             self.stats.late_bytes += (self.rx_end - self.rx_start) as u64;
             self.rx_start = self.rx_end;
         }
-        // Whoever did not answer: the first of them timed out mid-reply if bytes were left.
-        for k in 0..ids.len() {
-            if !done[k] {
-                let kind = if partial {
-                    partial = false;
-                    self.stats.timeouts += 1;
-                    ErrorKind::Timeout
-                } else {
-                    self.stats.no_response += 1;
-                    ErrorKind::NoResponse
-                };
-                report(k, Err(kind), &mut done, &mut remaining);
+        for (k, done) in done.iter_mut().enumerate().take(count) {
+            if *done {
+                continue;
             }
+            let kind = if partial {
+                partial = false;
+                self.stats.timeouts += 1;
+                ErrorKind::Timeout
+            } else {
+                self.stats.no_response += 1;
+                ErrorKind::NoResponse
+            };
+            *done = true;
+            slot(k, Err(kind));
         }
-        Ok(())
     }
 
     /// Receives and splits a Fast Sync Read reply of `count` blocks of `n` data bytes.

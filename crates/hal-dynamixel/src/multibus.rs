@@ -6,7 +6,8 @@ use std::thread::JoinHandle;
 
 use aplomb_hal::{ErrorKind, ErrorType, ServoBus, ServoCommand, ServoId, ServoInfo, ServoReading};
 
-use crate::bus::DynamixelBus;
+use crate::bus::{DynamixelBus, RebootReport, SetUpReport};
+use crate::opencr::ImuReading;
 use crate::transport::Transport;
 use crate::Error;
 
@@ -17,13 +18,15 @@ enum Job {
     Write,
     Torque(bool),
     Ping(ServoId),
-    Reboot(ServoId),
+    Reboot(ServoId, u32),
+    ClearWatchdog,
     Exit,
 }
 
 enum Output {
     Done,
     Info(ServoInfo),
+    Rebooted(RebootReport),
 }
 
 struct Mailbox {
@@ -59,6 +62,8 @@ struct Worker {
 pub struct MultiBus {
     workers: Vec<Worker>,
     ids: Vec<ServoId>,
+    reports: Vec<SetUpReport>,
+    imu: Vec<Arc<Mutex<ImuReading>>>,
 }
 
 impl MultiBus {
@@ -76,6 +81,8 @@ impl MultiBus {
                 ids.push(id);
             }
         }
+        let reports = buses.iter().map(|bus| bus.set_up_report().clone()).collect();
+        let imu = buses.iter().filter_map(DynamixelBus::imu).collect();
         let mut workers = Vec::with_capacity(buses.len());
         let mut offset = 0;
         for (index, bus) in buses.into_iter().enumerate() {
@@ -100,12 +107,36 @@ impl MultiBus {
             workers.push(Worker { shared, thread: Some(thread), offset, ids: worker_ids });
             offset += n;
         }
-        Ok(Self { workers, ids })
+        Ok(Self { workers, ids, reports, imu })
     }
 
     /// Number of buses.
     pub fn bus_count(&self) -> usize {
         self.workers.len()
+    }
+
+    /// What each bus's start-up found and did, in bus order.
+    pub fn set_up_reports(&self) -> &[SetUpReport] {
+        &self.reports
+    }
+
+    /// The IMU readings of the buses that read an OpenCR.
+    pub fn imu(&self) -> &[Arc<Mutex<ImuReading>>] {
+        &self.imu
+    }
+
+    /// Reboots servo `id` on its bus and applies its set-up again, up to `tries` times (see
+    /// [`DynamixelBus::reboot_servo`]); the other buses are not held up.
+    pub fn reboot_servo(&mut self, id: ServoId, tries: u32) -> Result<RebootReport, Error> {
+        match self.one(id, Job::Reboot(id, tries))? {
+            Output::Rebooted(report) => Ok(report),
+            _ => unreachable!("a reboot answers with its report"),
+        }
+    }
+
+    /// Clears a tripped Bus Watchdog on every bus (see [`DynamixelBus::clear_watchdog`]).
+    pub fn clear_watchdog(&mut self) -> Result<(), Error> {
+        self.all(Job::ClearWatchdog)
     }
 
     fn post(&self, index: usize, job: Job) {
@@ -176,7 +207,8 @@ fn run<T: Transport>(mut bus: DynamixelBus<T>, shared: &Shared) {
             Job::Write => bus.write_targets(&targets).map(|()| Output::Done),
             Job::Torque(on) => bus.set_torque(on).map(|()| Output::Done),
             Job::Ping(id) => bus.ping(id).map(Output::Info),
-            Job::Reboot(id) => bus.reboot(id).map(|()| Output::Done),
+            Job::Reboot(id, tries) => bus.reboot_servo(id, tries).map(Output::Rebooted),
+            Job::ClearWatchdog => bus.clear_watchdog().map(|()| Output::Done),
             Job::Idle | Job::Exit => unreachable!(),
         };
         mailbox = shared.lock();
@@ -236,11 +268,11 @@ impl ServoBus for MultiBus {
     fn ping(&mut self, id: ServoId) -> Result<ServoInfo, Error> {
         match self.one(id, Job::Ping(id))? {
             Output::Info(info) => Ok(info),
-            Output::Done => unreachable!("ping answers with an info"),
+            _ => unreachable!("ping answers with an info"),
         }
     }
 
     fn reboot(&mut self, id: ServoId) -> Result<(), Error> {
-        self.one(id, Job::Reboot(id)).map(|_| ())
+        self.reboot_servo(id, 1).map(|_| ())
     }
 }

@@ -313,11 +313,12 @@ fn a_wrong_model_or_a_missing_servo_stops_the_set_up_with_its_id() {
     let error = DynamixelBus::open(config).err().unwrap();
     assert!(error.to_string().contains("servo 9 did not answer"), "{error}");
     assert_eq!(aplomb_hal::Error::kind(&error), ErrorKind::NoResponse);
-    // Mixed indirect layouts cannot share one Sync Read.
+    // the second servo named with the wrong model
     let mut config = BusConfig::new(server.path(), BAUD, &[1, 2], Model::XL430_W250);
     config.servos[1] = ServoConfig::new(2, Model::XL330_M288);
+    config.reply_timeout = TIMEOUT;
     let error = DynamixelBus::open(config).err().unwrap();
-    assert!(error.to_string().contains("indirect data"), "{error}");
+    assert!(error.to_string().contains("servo 2 reports model 1060, configured as 1200"), "{error}");
 }
 
 #[test]
