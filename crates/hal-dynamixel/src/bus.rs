@@ -548,7 +548,11 @@ impl<T: Transport> DynamixelBus<T> {
                 return Ok(());
             }
         }
-        Err(Error::Protocol { port: Arc::clone(self.link.port()), id, what: "a write without status did not take effect" })
+        Err(Error::Protocol {
+            port: Arc::clone(self.link.port()),
+            id,
+            what: "a write without status did not take effect",
+        })
     }
 
     /// Sets servo `k` up: at start (`start`, torque possibly on) or after a reboot (torque off).
@@ -775,7 +779,10 @@ impl<T: Transport> DynamixelBus<T> {
             )
         };
         let too_old = |s: &ServoSetUp| match s.model.fast_read_firmware {
-            Some(min) => format!("servo {} ({}) runs firmware {}: Fast Sync Read needs {min} or later", s.id, s.model.name, s.firmware),
+            Some(min) => format!(
+                "servo {} ({}) runs firmware {}: Fast Sync Read needs {min} or later",
+                s.id, s.model.name, s.firmware
+            ),
             None => format!("servo {} ({}) has no Fast Sync Read", s.id, s.model.name),
         };
         let (chosen, reason) = match self.read_mode {
@@ -925,7 +932,12 @@ impl<T: Transport> DynamixelBus<T> {
                 Ok(setup) if setup.hardware_error == 0 => {
                     self.report.servos[k] = setup;
                     self.torque_enabled[k] = false;
-                    return Ok(RebootReport { id: raw, attempts: attempt, hardware_error_before, elapsed: started.elapsed() });
+                    return Ok(RebootReport {
+                        id: raw,
+                        attempts: attempt,
+                        hardware_error_before,
+                        elapsed: started.elapsed(),
+                    });
                 }
                 Ok(setup) => {
                     reason = format!("Hardware Error Status still {:#04x} after the reboot", setup.hardware_error);
@@ -978,11 +990,16 @@ impl<T: Transport> DynamixelBus<T> {
     }
 }
 
-fn retried<T: Transport, R>(link: &mut Link<T>, mut op: impl FnMut(&mut Link<T>) -> Result<R, Error>) -> Result<R, Error> {
+fn retried<T: Transport, R>(
+    link: &mut Link<T>,
+    mut op: impl FnMut(&mut Link<T>) -> Result<R, Error>,
+) -> Result<R, Error> {
     let mut attempt = 0;
     loop {
         match op(link) {
-            Err(Error::NoResponse { .. } | Error::Timeout { .. } | Error::Checksum { .. }) if attempt < 2 => attempt += 1,
+            Err(Error::NoResponse { .. } | Error::Timeout { .. } | Error::Checksum { .. }) if attempt < 2 => {
+                attempt += 1
+            }
             result => return result,
         }
     }
@@ -1031,7 +1048,13 @@ impl<T: Transport> ServoBus for DynamixelBus<T> {
         };
         let result = match self.read_mode {
             ReadMode::BulkRead => self.link.bulk_read(&self.bulk_entries, &mut decode),
-            mode => self.link.group_read(mode == ReadMode::FastSyncRead, self.state_address, len, &self.raw_ids, &mut decode),
+            mode => self.link.group_read(
+                mode == ReadMode::FastSyncRead,
+                self.state_address,
+                len,
+                &self.raw_ids,
+                &mut decode,
+            ),
         };
         // the foot-sensor board and the OpenCR are read whatever the servos did: their faults
         // are their own

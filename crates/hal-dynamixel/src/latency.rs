@@ -130,7 +130,9 @@ impl LatencyTimer {
                     }
                 }
             },
-            Err(e) => return LatencyOutcome::High { tty, ms: 16, reason: format!("cannot read {}: {e}", file.display()) },
+            Err(e) => {
+                return LatencyOutcome::High { tty, ms: 16, reason: format!("cannot read {}: {e}", file.display()) }
+            }
         };
         if ms <= 1 {
             return LatencyOutcome::AlreadyLow { tty };
@@ -141,10 +143,16 @@ impl LatencyTimer {
         match std::fs::write(&file, "1") {
             Ok(()) => match std::fs::read_to_string(&file).map(|t| t.trim().parse::<u32>()) {
                 Ok(Ok(1)) => LatencyOutcome::Lowered { tty, from_ms: ms },
-                Ok(Ok(now)) => {
-                    LatencyOutcome::High { tty, ms: now, reason: format!("wrote 1 to {}, it reads {now}", file.display()) }
-                }
-                _ => LatencyOutcome::High { tty, ms, reason: format!("wrote 1 to {}, cannot read it back", file.display()) },
+                Ok(Ok(now)) => LatencyOutcome::High {
+                    tty,
+                    ms: now,
+                    reason: format!("wrote 1 to {}, it reads {now}", file.display()),
+                },
+                _ => LatencyOutcome::High {
+                    tty,
+                    ms,
+                    reason: format!("wrote 1 to {}, cannot read it back", file.display()),
+                },
             },
             Err(e) => LatencyOutcome::High { tty, ms, reason: format!("{} is not writable: {e}", file.display()) },
         }
@@ -178,7 +186,10 @@ mod tests {
         assert_eq!(outcome, LatencyOutcome::Lowered { tty: "ttyUSB0".into(), from_ms: 16 });
         assert_eq!(std::fs::read_to_string(&file).unwrap().trim(), "1");
         assert!(outcome.message().contains("was 16 ms, set to 1 ms"), "{}", outcome.message());
-        assert_eq!(policy.apply(Path::new("/dev/ttyUSB1"), 1_000_000), LatencyOutcome::AlreadyLow { tty: "ttyUSB1".into() });
+        assert_eq!(
+            policy.apply(Path::new("/dev/ttyUSB1"), 1_000_000),
+            LatencyOutcome::AlreadyLow { tty: "ttyUSB1".into() }
+        );
         // a pty has no entry
         assert_eq!(policy.apply(Path::new("/dev/pts/3"), 1_000_000), LatencyOutcome::NotApplicable);
         std::fs::remove_dir_all(root).unwrap();

@@ -408,7 +408,11 @@ impl<T: Transport> Link<T> {
     /// This crate's own encoding: `dynamixel2` 0.9.1 writes every entry at the start of the
     /// parameters (`buffer[i..][..5]` instead of `buffer[i * 5..]`, its
     /// `src/instructions/bulk_read.rs`; fixed upstream after that release).
-    pub fn bulk_read(&mut self, entries: &[(u8, u16, u16)], mut slot: impl FnMut(usize, SlotResult<'_>)) -> Result<(), Error> {
+    pub fn bulk_read(
+        &mut self,
+        entries: &[(u8, u16, u16)],
+        mut slot: impl FnMut(usize, SlotResult<'_>),
+    ) -> Result<(), Error> {
         protocol::begin(&mut self.tx, BROADCAST_ID, Instruction::BulkRead as u8);
         for &(id, address, len) in entries {
             self.tx.push(id);

@@ -155,7 +155,10 @@ pub fn power_up<T: Transport>(link: &mut Link<T>, id: u8, switch_on: bool) -> Re
     if !switch_on {
         return Err(Error::Config {
             port: Arc::clone(link.port()),
-            what: format!("the servos are unpowered (OpenCR {id}: dynamixel_power is {}) and powering up is off", power[0]),
+            what: format!(
+                "the servos are unpowered (OpenCR {id}: dynamixel_power is {}) and powering up is off",
+                power[0]
+            ),
         });
     }
     let started = Instant::now();
@@ -182,7 +185,9 @@ fn retried<R>(mut op: impl FnMut() -> Result<R, Error>) -> Result<R, Error> {
     let mut attempt = 0;
     loop {
         match op() {
-            Err(Error::NoResponse { .. } | Error::Timeout { .. } | Error::Checksum { .. }) if attempt < 2 => attempt += 1,
+            Err(Error::NoResponse { .. } | Error::Timeout { .. } | Error::Checksum { .. }) if attempt < 2 => {
+                attempt += 1
+            }
             result => return result,
         }
     }
@@ -294,7 +299,7 @@ mod tests {
         };
         block[0] = 0b1001;
         block[1] = 121; // 12.1 V
-        // 1640 counts = 100 °/s about the sensor's x: −100 °/s about the trunk's x
+                        // 1640 counts = 100 °/s about the sensor's x: −100 °/s about the trunk's x
         put(&mut block, reg::GYRO_X, 1640);
         put(&mut block, reg::GYRO_X + 4, -164);
         // upright and still: +1 g on z

@@ -229,21 +229,54 @@ const X330: Model = Model {
 };
 
 /// Fields every MX(2.0) model shares.
-const MX2: Model = Model { series: Series::Mx2, fast_read_firmware: None, current: CurrentRegister::Current { amp_per_unit: 3.36e-3 }, ..X430 };
+const MX2: Model = Model {
+    series: Series::Mx2,
+    fast_read_firmware: None,
+    current: CurrentRegister::Current { amp_per_unit: 3.36e-3 },
+    ..X430
+};
 
 impl Model {
     /// XM430-W350 (e-manual xm430-w350).
-    pub const XM430_W350: Model =
-        Model { number: 1020, name: "XM430-W350", stall_torque: 4.1, stall_current: 2.3, velocity_limit: 200, current_limit: 1193, ..X430 };
+    pub const XM430_W350: Model = Model {
+        number: 1020,
+        name: "XM430-W350",
+        stall_torque: 4.1,
+        stall_current: 2.3,
+        velocity_limit: 200,
+        current_limit: 1193,
+        ..X430
+    };
     /// XM430-W210 (e-manual xm430-w210).
-    pub const XM430_W210: Model =
-        Model { number: 1030, name: "XM430-W210", stall_torque: 3.0, stall_current: 2.3, velocity_limit: 330, current_limit: 1193, ..X430 };
+    pub const XM430_W210: Model = Model {
+        number: 1030,
+        name: "XM430-W210",
+        stall_torque: 3.0,
+        stall_current: 2.3,
+        velocity_limit: 330,
+        current_limit: 1193,
+        ..X430
+    };
     /// XH430-W350 (e-manual xh430-w350).
-    pub const XH430_W350: Model =
-        Model { number: 1000, name: "XH430-W350", stall_torque: 3.4, stall_current: 1.3, velocity_limit: 130, current_limit: 648, ..X430 };
+    pub const XH430_W350: Model = Model {
+        number: 1000,
+        name: "XH430-W350",
+        stall_torque: 3.4,
+        stall_current: 1.3,
+        velocity_limit: 130,
+        current_limit: 648,
+        ..X430
+    };
     /// XH430-W210 (e-manual xh430-w210).
-    pub const XH430_W210: Model =
-        Model { number: 1010, name: "XH430-W210", stall_torque: 2.5, stall_current: 1.3, velocity_limit: 360, current_limit: 648, ..X430 };
+    pub const XH430_W210: Model = Model {
+        number: 1010,
+        name: "XH430-W210",
+        stall_torque: 2.5,
+        stall_current: 1.3,
+        velocity_limit: 360,
+        current_limit: 648,
+        ..X430
+    };
     /// XH430-V350, 24 V, RS-485 (e-manual xh430-v350: 1.34 mA per current unit).
     pub const XH430_V350: Model = Model {
         number: 1040,
@@ -282,17 +315,45 @@ impl Model {
         ..X430
     };
     /// XM540-W270 (e-manual xm540-w270).
-    pub const XM540_W270: Model =
-        Model { number: 1120, name: "XM540-W270", stall_torque: 10.6, stall_current: 4.4, velocity_limit: 128, current_limit: 2047, ..X430 };
+    pub const XM540_W270: Model = Model {
+        number: 1120,
+        name: "XM540-W270",
+        stall_torque: 10.6,
+        stall_current: 4.4,
+        velocity_limit: 128,
+        current_limit: 2047,
+        ..X430
+    };
     /// XM540-W150 (e-manual xm540-w150).
-    pub const XM540_W150: Model =
-        Model { number: 1130, name: "XM540-W150", stall_torque: 7.3, stall_current: 4.4, velocity_limit: 230, current_limit: 2047, ..X430 };
+    pub const XM540_W150: Model = Model {
+        number: 1130,
+        name: "XM540-W150",
+        stall_torque: 7.3,
+        stall_current: 4.4,
+        velocity_limit: 230,
+        current_limit: 2047,
+        ..X430
+    };
     /// XL330-M077 (e-manual xl330-m077).
-    pub const XL330_M077: Model =
-        Model { number: 1190, name: "XL330-M077", stall_torque: 0.215, stall_current: 1.47, velocity_limit: 1620, current_limit: 1750, ..X330 };
+    pub const XL330_M077: Model = Model {
+        number: 1190,
+        name: "XL330-M077",
+        stall_torque: 0.215,
+        stall_current: 1.47,
+        velocity_limit: 1620,
+        current_limit: 1750,
+        ..X330
+    };
     /// XL330-M288 (e-manual xl330-m288).
-    pub const XL330_M288: Model =
-        Model { number: 1200, name: "XL330-M288", stall_torque: 0.52, stall_current: 1.47, velocity_limit: 445, current_limit: 1750, ..X330 };
+    pub const XL330_M288: Model = Model {
+        number: 1200,
+        name: "XL330-M288",
+        stall_torque: 0.52,
+        stall_current: 1.47,
+        velocity_limit: 445,
+        current_limit: 1750,
+        ..X330
+    };
     /// XC330-T181, 11.1 V (e-manual xc330-t181).
     pub const XC330_T181: Model = Model {
         number: 1210,
@@ -316,11 +377,25 @@ impl Model {
         ..X330
     };
     /// XC330-M181 (e-manual xc330-m181).
-    pub const XC330_M181: Model =
-        Model { number: 1230, name: "XC330-M181", stall_torque: 0.60, stall_current: 1.80, velocity_limit: 545, current_limit: 2352, ..X330 };
+    pub const XC330_M181: Model = Model {
+        number: 1230,
+        name: "XC330-M181",
+        stall_torque: 0.60,
+        stall_current: 1.80,
+        velocity_limit: 545,
+        current_limit: 2352,
+        ..X330
+    };
     /// XC330-M288 (e-manual xc330-m288).
-    pub const XC330_M288: Model =
-        Model { number: 1240, name: "XC330-M288", stall_torque: 0.93, stall_current: 1.80, velocity_limit: 350, current_limit: 2352, ..X330 };
+    pub const XC330_M288: Model = Model {
+        number: 1240,
+        name: "XC330-M288",
+        stall_torque: 0.93,
+        stall_current: 1.80,
+        velocity_limit: 350,
+        current_limit: 2352,
+        ..X330
+    };
     /// MX-28 with Protocol 2.0 firmware (e-manual mx-28-2): Present Load, no current control.
     pub const MX28_2: Model = Model {
         number: 30,
@@ -333,11 +408,25 @@ impl Model {
         ..MX2
     };
     /// MX-64 with Protocol 2.0 firmware (e-manual mx-64-2).
-    pub const MX64_2: Model =
-        Model { number: 311, name: "MX-64(2.0)", stall_torque: 6.0, stall_current: 4.1, velocity_limit: 435, current_limit: 1941, ..MX2 };
+    pub const MX64_2: Model = Model {
+        number: 311,
+        name: "MX-64(2.0)",
+        stall_torque: 6.0,
+        stall_current: 4.1,
+        velocity_limit: 435,
+        current_limit: 1941,
+        ..MX2
+    };
     /// MX-106 with Protocol 2.0 firmware (e-manual mx-106-2).
-    pub const MX106_2: Model =
-        Model { number: 321, name: "MX-106(2.0)", stall_torque: 8.4, stall_current: 5.2, velocity_limit: 360, current_limit: 2047, ..MX2 };
+    pub const MX106_2: Model = Model {
+        number: 321,
+        name: "MX-106(2.0)",
+        stall_torque: 8.4,
+        stall_current: 5.2,
+        velocity_limit: 360,
+        current_limit: 2047,
+        ..MX2
+    };
 
     /// Every model this crate knows.
     pub const ALL: [Model; 18] = [
@@ -371,7 +460,8 @@ impl Model {
     pub fn from_name(name: &str) -> Option<Model> {
         let name = name.trim();
         Self::ALL.into_iter().find(|m| {
-            m.name.eq_ignore_ascii_case(name) || m.name.strip_suffix("(2.0)").is_some_and(|n| n.eq_ignore_ascii_case(name))
+            m.name.eq_ignore_ascii_case(name)
+                || m.name.strip_suffix("(2.0)").is_some_and(|n| n.eq_ignore_ascii_case(name))
         })
     }
 

@@ -44,11 +44,8 @@ impl SerialTransport {
     /// [`SerialTransport::open`] with the latency timer looked up through `latency` (a sysfs
     /// root other than `/sys`, or no change).
     pub fn open_with(path: &str, baud: u32, latency: &LatencyTimer) -> io::Result<Self> {
-        let fd = rustix::fs::open(
-            path,
-            OFlags::RDWR | OFlags::NOCTTY | OFlags::NONBLOCK | OFlags::CLOEXEC,
-            Mode::empty(),
-        )?;
+        let fd =
+            rustix::fs::open(path, OFlags::RDWR | OFlags::NOCTTY | OFlags::NONBLOCK | OFlags::CLOEXEC, Mode::empty())?;
         termios::ioctl_tiocexcl(&fd)?;
         rustix::fs::flock(&fd, FlockOperation::NonBlockingLockExclusive).map_err(|e| {
             io::Error::new(io::ErrorKind::ResourceBusy, format!("another process holds the port ({e})"))

@@ -147,7 +147,8 @@ fn parse_ids(text: &str) -> Result<Vec<u8>, String> {
 }
 
 fn parse_model(text: &str) -> Result<Model, String> {
-    Model::from_name(text).ok_or_else(|| format!("unknown model (known: {})", Model::names().collect::<Vec<_>>().join(", ")))
+    Model::from_name(text)
+        .ok_or_else(|| format!("unknown model (known: {})", Model::names().collect::<Vec<_>>().join(", ")))
 }
 
 fn parse_model_of(text: &str) -> Result<(u8, Model), String> {
@@ -157,7 +158,10 @@ fn parse_model_of(text: &str) -> Result<(u8, Model), String> {
 
 fn parse_pair(text: &str) -> Result<(u8, u8), String> {
     let (a, b) = text.split_once('=').ok_or("ID=VALUE")?;
-    Ok((a.trim().parse().map_err(|_| format!("`{a}`: not 0-255"))?, b.trim().parse().map_err(|_| format!("`{b}`: not 0-255"))?))
+    Ok((
+        a.trim().parse().map_err(|_| format!("`{a}`: not 0-255"))?,
+        b.trim().parse().map_err(|_| format!("`{b}`: not 0-255"))?,
+    ))
 }
 
 fn parse_eeprom(text: &str) -> Result<(u16, u8), String> {

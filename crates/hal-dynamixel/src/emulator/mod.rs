@@ -330,7 +330,8 @@ impl Emulator {
 
     /// An emulator whose servos are moved by `plant`.
     pub fn with_plant(config: EmulatorConfig, plant: Box<dyn Plant>) -> Self {
-        let firmware_of = |id: u8| config.firmware.iter().find(|&&(i, _)| i == id).map_or(FIRMWARE_VERSION, |&(_, f)| f);
+        let firmware_of =
+            |id: u8| config.firmware.iter().find(|&&(i, _)| i == id).map_or(FIRMWARE_VERSION, |&(_, f)| f);
         let mut servos: Vec<Servo> =
             config.servos.iter().map(|&(id, model)| Servo::new(id, model, firmware_of(id))).collect();
         for servo in &mut servos {
@@ -969,7 +970,8 @@ impl Emulator {
             }
             x if x == Instruction::Action as u8 => {
                 for k in 0..self.servos.len() {
-                    if (id != BROADCAST_ID && self.servos[k].id() != id) || self.present(self.servos[k].id()).is_none() {
+                    if (id != BROADCAST_ID && self.servos[k].id() != id) || self.present(self.servos[k].id()).is_none()
+                    {
                         continue;
                     }
                     let result = match self.servos[k].registered.take() {
@@ -1476,7 +1478,11 @@ mod tests {
                 let half = 5f64.to_radians();
                 ImuState {
                     angular_velocity: [0.0, 0.0, 0.5],
-                    specific_force: [0.0, STANDARD_GRAVITY * half.sin() * 2.0 * half.cos(), STANDARD_GRAVITY * (2.0 * half).cos()],
+                    specific_force: [
+                        0.0,
+                        STANDARD_GRAVITY * half.sin() * 2.0 * half.cos(),
+                        STANDARD_GRAVITY * (2.0 * half).cos(),
+                    ],
                     orientation: [half.cos(), half.sin(), 0.0, 0.0],
                 }
             }
@@ -1503,7 +1509,10 @@ mod tests {
         assert_eq!(word(5), (10f64.to_radians().cos() * 16384.0).round() as i16);
         assert_eq!(word(6), -100, "roll −10.0° in the sensor frame");
         // a read past the table: Data Length Error
-        assert_eq!(transact(&mut e, 200, Instruction::Read, &[60, 0, 1, 0]), [(200, error_number::DATA_LENGTH, vec![])]);
+        assert_eq!(
+            transact(&mut e, 200, Instruction::Read, &[60, 0, 1, 0]),
+            [(200, error_number::DATA_LENGTH, vec![])]
+        );
         // power off: the servos lose their RAM
         transact(&mut e, 1, Instruction::Write, &[64, 0, 1]);
         transact(&mut e, 200, Instruction::Write, &[24, 0, 0]);
@@ -1513,8 +1522,11 @@ mod tests {
 
     #[test]
     fn a_robot_left_standing_starts_torqued_at_its_posture_and_writes_are_logged() {
-        let config = EmulatorConfig::new(&[1, 2], Model::XM430_W350).with_torque_on(&[(1, 1500), (2, 2600)]).with_eeprom(9, &[0]);
-        let mut e = Emulator::with_plant(config, Box::new(FirstOrderPlant { time_constant: 0.0, ..Default::default() }));
+        let config = EmulatorConfig::new(&[1, 2], Model::XM430_W350)
+            .with_torque_on(&[(1, 1500), (2, 2600)])
+            .with_eeprom(9, &[0]);
+        let mut e =
+            Emulator::with_plant(config, Box::new(FirstOrderPlant { time_constant: 0.0, ..Default::default() }));
         assert_eq!((e.present_position(1), e.present_position(2)), (Some(1500), Some(2600)));
         assert_eq!((e.goal_position(1), e.goal_position(2)), (Some(1500), Some(2600)));
         assert_eq!(e.peek(1, 64, 1).unwrap(), [1]);

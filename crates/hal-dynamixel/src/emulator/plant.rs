@@ -57,8 +57,11 @@ pub struct ImuState {
 
 impl ImuState {
     /// An upright trunk at rest.
-    pub const UPRIGHT_STILL: ImuState =
-        ImuState { angular_velocity: [0.0; 3], specific_force: [0.0, 0.0, STANDARD_GRAVITY], orientation: [1.0, 0.0, 0.0, 0.0] };
+    pub const UPRIGHT_STILL: ImuState = ImuState {
+        angular_velocity: [0.0; 3],
+        specific_force: [0.0, 0.0, STANDARD_GRAVITY],
+        orientation: [1.0, 0.0, 0.0, 0.0],
+    };
 
     /// Roll, pitch, yaw in rad (Z-Y-X Euler angles of the orientation).
     pub fn roll_pitch_yaw(&self) -> [f64; 3] {
@@ -290,7 +293,10 @@ mod tests {
         let request: StepRequest = serde_json::from_str(line.lines().next().unwrap()).unwrap();
         assert_eq!(request.inputs[0].goal_position, 0.7);
         // a reply without `imu` (an older plant) parses, and leaves an upright trunk
-        let old: StepReply = serde_json::from_str(r#"{"outputs": [{"position": 1.0, "velocity": 0.0, "torque": 0.0, "voltage": 12.0, "temperature": 35.0}]}"#).unwrap();
+        let old: StepReply = serde_json::from_str(
+            r#"{"outputs": [{"position": 1.0, "velocity": 0.0, "torque": 0.0, "voltage": 12.0, "temperature": 35.0}]}"#,
+        )
+        .unwrap();
         assert_eq!(old.imu, None);
     }
 
@@ -298,7 +304,8 @@ mod tests {
     fn roll_pitch_yaw_of_a_quaternion_are_the_z_y_x_angles() {
         let (r, p, y) = (0.2f64, -0.3f64, 1.1f64);
         // q = qz(y) · qy(p) · qx(r)
-        let (cr, sr, cp, sp, cy, sy) = ((r / 2.0).cos(), (r / 2.0).sin(), (p / 2.0).cos(), (p / 2.0).sin(), (y / 2.0).cos(), (y / 2.0).sin());
+        let (cr, sr, cp, sp, cy, sy) =
+            ((r / 2.0).cos(), (r / 2.0).sin(), (p / 2.0).cos(), (p / 2.0).sin(), (y / 2.0).cos(), (y / 2.0).sin());
         let q = [
             cy * cp * cr + sy * sp * sr,
             cy * cp * sr - sy * sp * cr,

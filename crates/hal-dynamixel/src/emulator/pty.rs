@@ -131,8 +131,11 @@ fn serve(mut master: TTYPort, slave: TTYPort, emulator: &Mutex<Emulator>, stop: 
     let mut rx = [0u8; 4096];
     let mut tx = Vec::with_capacity(8192);
     let mut last_rx = Instant::now();
-    let mut adapter =
-        config.usb_latency.map(|latency| Adapter { latency, pending: Vec::with_capacity(8192), last_packet: Instant::now() });
+    let mut adapter = config.usb_latency.map(|latency| Adapter {
+        latency,
+        pending: Vec::with_capacity(8192),
+        last_packet: Instant::now(),
+    });
     while !stop.load(Ordering::Relaxed) {
         let mut wait = Duration::from_millis(20);
         if let Some(adapter) = &mut adapter {

@@ -207,7 +207,8 @@ impl Servo {
             }
         }
         // value ranges of the registers whose range matters to a client (each page's Range column)
-        let written = |target: u16| (0..data.len()).find(|&k| self.resolve(address + k as u16) == target).map(|k| data[k]);
+        let written =
+            |target: u16| (0..data.len()).find(|&k| self.resolve(address + k as u16) == target).map(|k| data[k]);
         if written(addr::STATUS_RETURN_LEVEL).is_some_and(|level| level > 2) {
             return Err(error_number::DATA_RANGE);
         }
