@@ -1,10 +1,12 @@
 //! `aplomb scan`: lists serial ports and finds the Dynamixel servos on them.
 //!
 //! For each port: its USB vendor/product where known and, for a Linux USB-serial adapter
-//! (FTDI: the U2D2), its latency timer, with a warning and the fix when it is above 1 ms (the
-//! default 16 ms caps a read-back loop at ≈ 50 Hz, servo-buses.md 5). Then, at one or every
-//! baud rate, a broadcast ping, falling back to one ping per id when the broadcast finds
-//! nothing or its replies collide; each servo found is printed with id, model and firmware.
+//! (FTDI: the U2D2), its latency timer, with a warning, the fix and the cycle rate to expect
+//! when it is above 1 ms (the factory 16 ms caps a read-back loop at ≈ 60 Hz). Opening a port
+//! to scan it lowers the timer to 1 ms where the kernel lets this process write it, and says
+//! so. Then, at one or every baud rate, a broadcast ping, falling back to one ping per id when
+//! the broadcast finds nothing or its replies collide; each device found is printed with id,
+//! model number and name, firmware, and whether that firmware answers Fast Sync Read.
 //!
 //! Without `--port`, every USB serial port found is scanned (other ports are only listed:
 //! pinging a modem or a console is not harmless).
@@ -13,9 +15,11 @@ use std::path::Path;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
+use aplomb_hal::ServoInfo;
+use aplomb_hal_dynamixel::latency::{LatencyOutcome, LatencyTimer, SYSFS_USB_SERIAL};
 use aplomb_hal_dynamixel::serialport::{self, SerialPortType};
 use aplomb_hal_dynamixel::table::{Model, BAUD_RATES};
-use aplomb_hal_dynamixel::{bus, Link, LinkConfig, SerialTransport};
+use aplomb_hal_dynamixel::{bus, opencr, Link, LinkConfig, SerialTransport};
 
 /// Arguments of `aplomb scan`.
 #[derive(clap::Args)]
@@ -63,13 +67,13 @@ pub fn run(args: Args) -> Result<()> {
                     continue;
                 }
             };
+            let latency = transport.latency().clone();
             let config = LinkConfig { baud, reply_timeout: Duration::from_millis(args.timeout_ms) };
             let mut link = Link::new(transport, port, config);
             let found = bus::scan(&mut link, ids.clone());
-            println!("{port} @ {baud} baud: {} servo(s)", found.len());
+            println!("{port} @ {baud} baud: {} device(s); {}", found.len(), latency_line(&latency));
             for info in &found {
-                let name = Model::from_number(info.model).map_or("unknown model", |m| m.name);
-                println!("  id {:3}  model {:5} {:<14} firmware {}", info.id, info.model, name, info.firmware);
+                println!("  {}", describe(info));
             }
             total += found.len();
         }
@@ -115,7 +119,7 @@ fn list_ports() -> Vec<PortInfo> {
             SerialPortType::Unknown => "unknown type".to_string(),
         };
         println!("  {}  {kind}", port.port_name);
-        if let Some(warning) = latency_warning(Path::new("/sys/bus/usb-serial/devices"), &port.port_name) {
+        if let Some(warning) = latency_warning(Path::new(SYSFS_USB_SERIAL), &port.port_name) {
             println!("    {warning}");
         }
         out.push(PortInfo { name: port.port_name, usb });
@@ -123,23 +127,38 @@ fn list_ports() -> Vec<PortInfo> {
     out
 }
 
-/// The latency timer in ms of a USB-serial tty, from `<sysfs>/<tty>/latency_timer`.
-fn latency_timer_ms(sysfs: &Path, port: &str) -> Option<u32> {
-    let tty = Path::new(port).file_name()?;
-    std::fs::read_to_string(sysfs.join(tty).join("latency_timer")).ok()?.trim().parse().ok()
+/// One line for a device found: id, model number and name, firmware, Fast Sync Read.
+fn describe(info: &ServoInfo) -> String {
+    if info.model == opencr::MODEL_NUMBER {
+        return format!(
+            "id {:3}  model {:5} {:<14} firmware {:<3}  (servo power switch and IMU)",
+            info.id, info.model, "OpenCR (OP3)", info.firmware
+        );
+    }
+    let Some(model) = Model::from_number(info.model) else {
+        return format!("id {:3}  model {:5} {:<14} firmware {}", info.id, info.model, "unknown model", info.firmware);
+    };
+    let fast = match model.fast_read_firmware {
+        Some(_) if model.has_fast_read(info.firmware) => "Fast Sync Read: yes".to_string(),
+        Some(min) => format!("Fast Sync Read: no (needs firmware {min}+; Sync Read is used)"),
+        None => "Fast Sync Read: no (not on this model; Sync Read is used)".to_string(),
+    };
+    format!("id {:3}  model {:5} {:<14} firmware {:<3}  {fast}", info.id, info.model, model.name, info.firmware)
 }
 
-/// A warning with the fix when a port's latency timer is above 1 ms.
+/// The latency timer as a scan reports it: what it is, and what opening the port did.
+fn latency_line(outcome: &LatencyOutcome) -> String {
+    match outcome {
+        LatencyOutcome::NotApplicable => "no USB latency timer".to_string(),
+        other => other.message(),
+    }
+}
+
+/// A warning with the fix when a port's latency timer is above 1 ms (read only: listing a
+/// port does not open it).
 fn latency_warning(sysfs: &Path, port: &str) -> Option<String> {
-    let ms = latency_timer_ms(sysfs, port)?;
-    let tty = Path::new(port).file_name()?.to_string_lossy();
-    (ms > 1).then(|| {
-        format!(
-            "warning: latency timer is {ms} ms: every read waits up to {ms} ms. Fix: \
-             `echo 1 | sudo tee /sys/bus/usb-serial/devices/{tty}/latency_timer`, or for good a udev rule \
-             `ACTION==\"add\", SUBSYSTEM==\"usb-serial\", DRIVER==\"ftdi_sio\", ATTR{{latency_timer}}=\"1\"`"
-        )
-    })
+    let outcome = LatencyTimer::read_only(sysfs).apply(Path::new(port), 0);
+    outcome.is_warning().then(|| outcome.message())
 }
 
 #[cfg(test)]
@@ -153,11 +172,26 @@ mod tests {
             std::fs::create_dir_all(root.join(tty)).unwrap();
             std::fs::write(root.join(tty).join("latency_timer"), value).unwrap();
         }
-        assert_eq!(latency_timer_ms(&root, "/dev/ttyUSB0"), Some(16));
         let warning = latency_warning(&root, "/dev/ttyUSB0").unwrap();
         assert!(warning.contains("16 ms") && warning.contains("devices/ttyUSB0/latency_timer"), "{warning}");
+        assert!(warning.contains("ATTR{device/latency_timer}"), "{warning}");
+        // listing does not change it
+        assert_eq!(std::fs::read_to_string(root.join("ttyUSB0").join("latency_timer")).unwrap(), "16\n");
         assert_eq!(latency_warning(&root, "/dev/ttyUSB1"), None);
-        assert_eq!(latency_timer_ms(&root, "/dev/ttyACM0"), None);
+        assert_eq!(latency_warning(&root, "/dev/ttyACM0"), None);
         std::fs::remove_dir_all(root).unwrap();
+    }
+
+    #[test]
+    fn a_device_is_described_with_its_model_firmware_and_fast_sync_read() {
+        let line = describe(&ServoInfo { id: 3, model: 1020, firmware: 44 });
+        assert!(
+            line.contains("XM430-W350") && line.contains("firmware 44") && line.contains("needs firmware 45+"),
+            "{line}"
+        );
+        let line = describe(&ServoInfo { id: 3, model: 1200, firmware: 46 });
+        assert!(line.contains("XL330-M288") && line.contains("Fast Sync Read: yes"), "{line}");
+        assert!(describe(&ServoInfo { id: 1, model: 311, firmware: 45 }).contains("not on this model"));
+        assert!(describe(&ServoInfo { id: 200, model: 0x7400, firmware: 2 }).contains("OpenCR"));
     }
 }

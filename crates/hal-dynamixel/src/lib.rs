@@ -1,48 +1,58 @@
 //! Dynamixel Protocol 2.0 for aplomb: a [`ServoBus`](aplomb_hal::ServoBus) backend for
-//! X-series servos on serial buses, and an emulator of those servos on a pseudo-terminal.
+//! X-series and MX(2.0) servos on serial buses (with an OP3's OpenCR on the bus), and, behind
+//! the feature `emulator`, an emulator of those devices on a pseudo-terminal.
 //!
-//! It **is** the code that talks to XM430-W350, XL430-W250 and XL330-M288 servos (and other
-//! X-series servos with the same control table) through a U2D2-style USB adapter: one Sync
-//! Write of goals and one Fast Sync Read (or Sync Read) of states per cycle per bus, each
-//! servo's failure reported in its own slot, calibration from pulses to joint radians.
-//! It is **not** a joint abstraction (the controller maps joints to servo ids), not a
-//! Protocol 1.0 backend, and not an async API: a bus blocks its thread for one transaction;
-//! [`MultiBus`] runs several buses in parallel threads.
+//! It **is** the code that talks to the models of [`table::Model::ALL`] — XM430, XH430, XL430,
+//! XM540, XL330, XC330, MX-28/64/106 with Protocol 2.0 firmware — through a U2D2-style USB
+//! adapter: one Sync Write of goals and one Fast Sync Read, Sync Read or Bulk Read of states
+//! per cycle per bus, chosen from what the servos' firmware answers; each servo's failure
+//! reported in its own slot, calibration from pulses to joint radians; a start-up that reads
+//! before it writes and leaves a standing robot's torque on; recovery of a faulted servo by
+//! reboot with its set-up applied again. It is **not** a joint abstraction (the controller
+//! maps joints to servo ids), not a Protocol 1.0 backend, and not an async API: a bus blocks
+//! its thread for one transaction; [`MultiBus`] runs several buses in parallel threads.
 //!
 //! # Module tour
 //! - [`protocol`]: packet codec — CRC-16/BUYPASS (poly 0x8005), byte stuffing both ways,
 //!   framing that never panics, Fast Sync Read block checks.
-//! - [`table`]: control-table addresses, models and units.
+//! - [`table`]: control-table addresses, models, units, firmware-dependent layouts.
 //! - [`transport`]: the byte pipe ([`Transport`]); [`SerialTransport`] on `rustix`.
 //! - [`latency`]: the USB adapter's latency timer, read and lowered at every open.
-//! - [`Link`]: packet-level transactions — ping, broadcast ping, read, write, reboot, Sync
-//!   Write, Sync Read and Fast Sync Read with per-servo outcomes.
-//! - [`DynamixelBus`]: the `ServoBus` of one bus; [`MultiBus`]: several at once.
+//! - [`Link`]: packet-level transactions — ping, broadcast ping, read, write (acknowledged
+//!   or not), reboot, Sync Write, Sync Read, Fast Sync Read and Bulk Read with per-servo
+//!   outcomes.
+//! - [`DynamixelBus`]: the `ServoBus` of one bus, its start-up ([`bus`] module doc,
+//!   [`bus::SetUpReport`]) and [`DynamixelBus::reboot_servo`]; [`MultiBus`]: several at once.
+//! - [`opencr`]: the OP3's OpenCR — the servos' power switch ([`opencr::power_up`]) and the
+//!   trunk's IMU ([`opencr::ImuSample`]).
 //! - [`contact_board`]: a foot-sensor board on the bus (its register map; read after the
 //!   servos in every cycle when attached).
-//! - [`emulator`]: X-series servos behind a pty, with fault injection and a pluggable plant;
-//!   the `aplomb-dxl-emulator` binary serves it to other processes.
+//! - `emulator` (feature `emulator`): the devices behind a pty — servos with per-servo
+//!   firmware, Status Return Level, RAM reset on reboot and Bus Watchdog, the OpenCR, a USB
+//!   adapter's latency timer, fault injection, a write log and a pluggable plant; the
+//!   `aplomb-dxl-emulator` binary serves it to other processes.
 //!
 //! # What uses `dynamixel2` and what is written here
-//! Every operation is this crate's own code on top of `serialport`; `dynamixel2` 0.9.1 is
-//! not a dependency. Its group operations are the ones a control loop needs and the ones it
-//! gets wrong: `sync_read` drops per-servo errors and, after a missing reply, consumes the
-//! next servo's reply as an error; a Bulk Read of more than one entry is mis-encoded; there
-//! is no Fast Sync Read; buffers default to 128 bytes (too small for a 20-servo Sync Write of
-//! 8 bytes each). What it does right (ping, read, write, reboot) would be usable, but it
-//! opens the port with `serial2`, not `serialport`, so it cannot share the one exclusive
-//! handle of a bus with the group operations, offers no transport hook for tests, and waits a
-//! fixed 34 ms beyond the wire time for every reply (a missing servo at start-up costs 34 ms
-//! per attempt). Keeping one packet codec for every operation also keeps one place where
-//! stuffing, CRC and resynchronisation are right. The emulator is tested against an
-//! independent client instead: the official ROBOTIS Python SDK (`hil-sim/tests`).
+//! Every operation is this crate's own code; `dynamixel2` 0.9.1 is not a dependency (nor
+//! declared by the workspace). Its group operations are the ones a control loop needs and the
+//! ones it gets wrong: `sync_read` drops per-servo errors and, after a missing reply, consumes
+//! the next servo's reply as an error; a Bulk Read of more than one entry is mis-encoded
+//! (every entry written at the start of the parameters), which a mixed bus needs; there is no
+//! Fast Sync Read; buffers default to 128 bytes (too small for a 20-servo Sync Write of 8
+//! bytes each). What it does right (ping, read, write, reboot) would be usable, but it opens
+//! the port with `serial2`, so it cannot share the one exclusive handle of a bus with the
+//! group operations, offers no transport hook for tests, and waits a fixed 34 ms beyond the
+//! wire time for every reply (a missing servo at start-up costs 34 ms per attempt). Keeping
+//! one packet codec for every operation also keeps one place where stuffing, CRC and
+//! resynchronisation are right. The emulator is tested against an independent client
+//! instead: the official ROBOTIS Python SDK (`hil-sim/tests`).
 //!
 //! # Dependencies beyond the design's list
 //! `rustix` opens and configures the port and runs `poll`/`read`/`write`/`tcflush` on its
 //! descriptor, safe code on an owned descriptor (µs timeouts, and no allocation on a timeout,
 //! which `serialport`'s `Read` does allocate for); `serialport` still lists ports and makes
-//! the emulator's ptys. `aplomb-hal-sim` only for [`emulator::SimServoPlant`], the
-//! simulator's servo model behind the emulator.
+//! the emulator's ptys. With the feature `emulator`: `aplomb-hal-sim` for the simulator's
+//! servo model behind the emulator, `serde_json` for its plant protocol, `clap` for its binary.
 //!
 //! # Timing
 //! A group read waits until every expected byte is in, or until the line has been silent for
@@ -53,17 +63,19 @@
 //! (non-zero means: raise the timeout or lower the adapter's latency timer).
 //!
 //! # The state block
-//! Each cycle reads 15 bytes per servo through indirect addresses, written at start-up
+//! Each cycle reads 16 bytes per servo through indirect addresses, written at start-up
 //! ([`bus::STATE_SOURCES`]): Hardware Error Status (70), Torque Enable (64), Present Current
 //! (126–127), Velocity (128–131), Position (132–135), Input Voltage (144–145), Temperature
-//! (146). The contiguous alternative, 126–146, is 21 bytes and still needs a second read for
-//! the Hardware Error Status; the indirect block is smaller and gets every fault every cycle.
-//! [`StateBlock::Compact`] drops Torque Enable, voltage and temperature (11 bytes).
+//! (146), Bus Watchdog (98, −1 once tripped). The contiguous alternative, 126–146, is 21 bytes
+//! and still needs a second read for the Hardware Error Status; the indirect block is smaller
+//! and gets every fault every cycle. [`StateBlock::Compact`] drops Torque Enable, voltage and
+//! temperature (12 bytes).
 //!
 //! # Example
 //! Two emulated servos on a pty, read and commanded through the trait:
 //!
 //! ```
+//! # #[cfg(feature = "emulator")] {
 //! use aplomb_hal::{ServoBus, ServoCommand, ServoReading, ErrorKind};
 //! use aplomb_hal_dynamixel::emulator::{Emulator, EmulatorConfig, PtyServer, PtyServerConfig};
 //! use aplomb_hal_dynamixel::{BusConfig, DynamixelBus, table::Model};
@@ -80,6 +92,7 @@
 //! let state = readings[0].unwrap();
 //! assert!(state.torque_enabled && state.fault.is_empty());
 //! assert!(state.position.abs() < 0.51); // joint zero is pulse 2048, where the servo started
+//! # }
 //! ```
 
 #![deny(missing_docs)]
@@ -97,12 +110,16 @@ pub mod protocol;
 pub mod table;
 pub mod transport;
 
-pub use bus::{BusConfig, Calibration, DynamixelBus, ReadMode, ServoConfig, StateBlock};
+pub use bus::{
+    BusConfig, Calibration, DynamixelBus, ReadMode, RebootReport, ServoConfig, ServoSetUp, SetUpReport, StateBlock,
+};
 pub use contact_board::{BoardContact, BoardReading, ContactBoard};
 pub use error::{fault_flags, Error};
+pub use latency::{LatencyOutcome, LatencyTimer};
 pub use link::{Link, LinkConfig, LinkStats, SlotResult};
 pub use multibus::MultiBus;
+pub use opencr::{ImuReading, ImuSample, OpenCrConfig};
 pub use transport::{SerialTransport, Transport};
 
-/// The serial-port crate this backend is built on, for port listing by callers.
+/// The serial-port crate, for port listing by callers.
 pub use serialport;

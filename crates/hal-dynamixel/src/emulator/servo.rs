@@ -11,7 +11,7 @@ use crate::table::{addr, hw_error, mode, Model, RAD_PER_PULSE, RAD_S_PER_VELOCIT
 pub(super) const TABLE_LEN: usize = 1024;
 
 /// Bus Watchdog (98) unit (e-manual `_includes/en/dxl/control_table_buswatchdog.md`: "Unit:
-/// 20 [msec]"; the XM430-W350 page's table prints "20 µsec", the include is the detailed text).
+/// 20 \[msec\]"; the XM430-W350 page's table prints "20 µsec", the include is the detailed text).
 pub const BUS_WATCHDOG_UNIT: Duration = Duration::from_millis(20);
 /// The Bus Watchdog value of a tripped watchdog, −1 (same include: "Bus Watchdog Error").
 pub const BUS_WATCHDOG_TRIPPED: u8 = 0xFF;
