@@ -10,7 +10,12 @@ Calibration is the one aplomb's Dynamixel backend uses (crates/hal-dynamixel/src
 `joint = direction · (pulses − zero) · 2π/4096 / gear_ratio` with `zero = 2048 + zero_offset ·
 4096/2π`, so `motor_rad = zero · 2π/4096 + direction · joint · gear_ratio`.
 
-Torque off makes a servo limp (its actuator gives no force), as a real servo is.
+Torque off makes a servo limp (its actuator gives no force), as a real servo is. A torque
+limit in a request (Goal Current in current-based position mode) bounds the actuator's force.
+
+The trunk's motion as an IMU on it measures it (`imu()`), for the emulator's OpenCR: angular
+velocity and specific force (acceleration minus gravity, +g up at rest) in the trunk's frame,
+and its orientation quaternion (w, x, y, z) in the world.
 
 The truth of each step (`truth()`): MuJoCo's CoM, the contact points and their top-view hull,
 the signed margin of the CoM's ground projection (positive inside), the trunk's tilt and
@@ -108,6 +113,8 @@ class MujocoPlant:
         self.dadr = np.array(self.dadr)
         self.gain = m.actuator_gainprm[self.actuator, 0].copy()
         self.bias = m.actuator_biasprm[self.actuator, :3].copy()
+        self.force_limited = m.actuator_forcelimited[self.actuator].copy()
+        self.force_range = m.actuator_forcerange[self.actuator].copy()
         self.torque_on = np.ones(len(servos), dtype=bool)
         self.floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
         if self.floor < 0:
@@ -164,6 +171,18 @@ class MujocoPlant:
         self.model.actuator_biasprm[a, :3] = self.bias[k] if on else 0.0
         self.torque_on[k] = on
 
+    def _set_torque_limit(self, k: int, motor_torque) -> None:
+        """Bounds the actuator's force to `motor_torque` N·m at the motor (joint side: times
+        the gear ratio), or restores the model's own bound when it is None."""
+        a = self.actuator[k]
+        if motor_torque is None:
+            self.model.actuator_forcelimited[a] = self.force_limited[k]
+            self.model.actuator_forcerange[a] = self.force_range[k]
+        else:
+            bound = abs(float(motor_torque)) * abs(self.servos[k].gear_ratio)
+            self.model.actuator_forcelimited[a] = 1
+            self.model.actuator_forcerange[a] = [-bound, bound]
+
     def step(self, dt: float, inputs: list[dict]) -> None:
         """Applies the inputs and advances `dt` s (dt = 0: applies nothing, no step)."""
         if dt <= 0.0:
@@ -176,6 +195,7 @@ class MujocoPlant:
             self._set_torque(k, bool(i["torque_enabled"]))
             goal[k] = s.joint_of_motor(float(i["goal_position"]))
             limit[k] = float(i.get("profile_velocity", 0.0)) / abs(s.gear_ratio)
+            self._set_torque_limit(k, i.get("torque_limit"))
         n = max(1, int(round(dt / self.model.opt.timestep)))
         h = dt / n
         for _ in range(n):
@@ -205,6 +225,25 @@ class MujocoPlant:
                 }
             )
         return out
+
+    def imu(self) -> dict:
+        """The trunk as an IMU at its frame's origin reads it: angular velocity (rad/s) and
+        specific force (m/s², acceleration minus gravity: +g up at rest) in the trunk's frame, orientation
+        (w, x, y, z) in the world. MuJoCo's body accelerations carry the reaction to gravity
+        (`cacc` starts from −g at the world body), so the local linear acceleration of the
+        trunk is the specific force an accelerometer measures."""
+        m, d = self.model, self.data
+        mujoco.mj_rnePostConstraint(m, d)
+        velocity = np.zeros(6)
+        acceleration = np.zeros(6)
+        # mjOBJ_XBODY: at the body frame's origin, in its axes (mjOBJ_BODY is its centre of mass)
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, self.trunk, velocity, 1)
+        mujoco.mj_objectAcceleration(m, d, mujoco.mjtObj.mjOBJ_XBODY, self.trunk, acceleration, 1)
+        return {
+            "angular_velocity": [float(v) for v in velocity[:3]],
+            "specific_force": [float(v) for v in acceleration[3:]],
+            "orientation": [float(v) for v in d.xquat[self.trunk]],
+        }
 
     # -- contacts -------------------------------------------------------------------------
 

@@ -2,7 +2,7 @@
 Dynamixel emulator in lock-step with MuJoCo.
 
     robot file ──(one bus + contact_sensors)──► variant.yaml ──aplomb export──► robot.xml
-    aplomb-dxl-emulator --bus IDS --lockstep DT --lockstep-clock timed [--contact-sensor ID]   (pty + JSON lines)
+    aplomb-dxl-emulator --bus IDS --lockstep DT --lockstep-clock timed [--contact-sensor ID] [--opencr]   (pty + JSON lines)
     aplomb run variant.yaml --backend dynamixel --port BUS=PTY --rate HZ --scenario FILE
     this process: StepRequest line → MuJoCo steps DT → StepReply line (+ contacts), truth log
 
@@ -28,6 +28,8 @@ import time
 from .mujoco_plant import FallDetector, MujocoPlant, ServoMap
 
 SENSOR_ID = 200
+OPENCR_ID = 200  # the OP3's OpenCR; with it on the bus the foot-sensor board moves to OPENCR_SENSOR_ID
+OPENCR_SENSOR_ID = 201
 BUS = "legs"
 
 
@@ -66,14 +68,14 @@ class RobotFile:
         soles = re.findall(r"^\s+-\s*\{name:\s*(\w+),\s*body:\s*(\w+)", text, re.M)
         return cls(text=text, trunk=links.group(1), servos=servos, soles=soles)
 
-    def one_bus_variant(self, with_sensor: bool) -> str:
-        """Every servo on bus `legs`, plus the foot-sensor board when asked."""
+    def one_bus_variant(self, with_sensor: bool, sensor_id: int = SENSOR_ID) -> str:
+        """Every servo on bus `legs`, plus the foot-sensor board (id `sensor_id`) when asked."""
         text = re.sub(r"bus:\s*\w+", f"bus: {BUS}", self.text)
         if with_sensor:
             soles = ", ".join(name for name, _ in self.soles)
             text += (
                 "\ncontact_sensors:\n"
-                f"  - {{name: feet, backend: dynamixel, bus: {BUS}, id: {SENSOR_ID}, soles: [{soles}]}}\n"
+                f"  - {{name: feet, backend: dynamixel, bus: {BUS}, id: {sensor_id}, soles: [{soles}]}}\n"
             )
         return text
 
@@ -92,6 +94,7 @@ class RunConfig:
     timestep: float = 0.002
     settle: float = 0.5  # s of simulated time per settling round
     contacts: str = "auto"  # "auto": use the foot-sensor board if this build has it; "on"; "off"
+    opencr: bool = False  # an OP3 OpenCR on the bus (servos unpowered until the controller powers them)
     timeout: float = 120.0  # wall-clock s
 
 
@@ -150,11 +153,12 @@ def _run_once(config: RunConfig) -> RunResult:
     out.mkdir(parents=True, exist_ok=True)
     robot = RobotFile.read(config.robot)
     variant = out / "robot.yaml"
+    sensor_id = OPENCR_SENSOR_ID if config.opencr else SENSOR_ID
     with_sensor = config.contacts == "on"
     if config.contacts == "auto":
-        variant.write_text(robot.one_bus_variant(True))
+        variant.write_text(robot.one_bus_variant(True, sensor_id))
         with_sensor = _supports_contact_sensors(config.aplomb, config.emulator, variant)
-    variant.write_text(robot.one_bus_variant(with_sensor))
+    variant.write_text(robot.one_bus_variant(with_sensor, sensor_id))
     xml = out / "robot.xml"
     subprocess.run(
         [str(config.aplomb), "export", str(variant), "-o", str(xml), "--floating-base", "--scene"],
@@ -170,7 +174,9 @@ def _run_once(config: RunConfig) -> RunResult:
     # timed: a controller cycle that came late steps the plant for the time it took
     emulator_cmd += ["--lockstep", str(config.lockstep), "--lockstep-clock", "timed"]
     if with_sensor:
-        emulator_cmd += ["--contact-sensor", str(SENSOR_ID)]
+        emulator_cmd += ["--contact-sensor", str(sensor_id)]
+    if config.opencr:
+        emulator_cmd += ["--opencr", str(OPENCR_ID)]
     emulator_log = open(out / "emulator.log", "w")
     emulator = subprocess.Popen(
         emulator_cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=emulator_log, text=True, bufsize=1
@@ -218,7 +224,7 @@ def _run_once(config: RunConfig) -> RunResult:
             else:
                 zero_requests += 1
             requests += 1
-            reply = {"outputs": plant.outputs(), "contacts": plant.contacts_reply()}
+            reply = {"outputs": plant.outputs(), "contacts": plant.contacts_reply(), "imu": plant.imu()}
             emulator.stdin.write(json.dumps(reply) + "\n")
             emulator.stdin.flush()
             if dt > 0.0 or not truth:

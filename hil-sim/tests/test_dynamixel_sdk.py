@@ -210,3 +210,166 @@ def test_lockstep_mode_hands_the_plant_to_the_parent_process():
     finally:
         process.kill()
         process.wait()
+
+
+class Emulator:
+    """The emulator binary with extra flags, its first line read; closes it on exit.
+
+    The SDK waits 2 × LATENCY_TIMER + 2 ms for a reply (its `port_handler.setPacketTimeout`,
+    16 ms by default for an FTDI adapter); on a loaded test machine the emulator's thread can
+    be late by more, so these tests allow 100 ms, and restore the SDK's value after."""
+
+    def __init__(self, *flags: str):
+        binary = cargo_bin("aplomb-dxl-emulator", "aplomb-hal-dynamixel", ("emulator",))
+        self.process = subprocess.Popen(
+            [str(binary), "--time-constant", "0", *flags], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+        )
+        self.first = json.loads(self.process.stdout.readline())
+
+    def __enter__(self):
+        from dynamixel_sdk import port_handler
+
+        self.latency_timer = port_handler.LATENCY_TIMER
+        port_handler.LATENCY_TIMER = 100
+        port = sdk.PortHandler(self.first["ports"][0])
+        assert port.openPort() and port.setBaudRate(1_000_000)
+        self.port = port
+        return port, sdk.PacketHandler(2.0)
+
+    def __exit__(self, *exc):
+        from dynamixel_sdk import port_handler
+
+        port_handler.LATENCY_TIMER = self.latency_timer
+        self.port.closePort()
+        self.process.stdin.close()
+        try:
+            self.process.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+
+
+ADDR_RETURN_DELAY = 9
+ADDR_STATUS_RETURN_LEVEL = 68
+ADDR_BUS_WATCHDOG = 98
+ADDR_INDIRECT_ADDRESS_1 = 168
+
+
+def test_status_return_level_1_answers_reads_but_not_writes_and_0_only_pings():
+    with Emulator("--bus", "1,2") as (port, packet):
+        ok(*packet.write1ByteTxRx(port, 1, 65, 1))
+        # the write of level 1 already gets no status (the level in force once it is done)
+        result, _ = packet.write1ByteTxRx(port, 1, ADDR_STATUS_RETURN_LEVEL, 1)
+        assert result == sdk.COMM_RX_TIMEOUT
+        value, result, error = packet.read1ByteTxRx(port, 1, ADDR_STATUS_RETURN_LEVEL)
+        ok(result, error)
+        assert value == 1
+        # a write is applied without a status: the SDK times out, the value is there
+        result, _ = packet.write1ByteTxRx(port, 1, 65, 0)
+        assert result == sdk.COMM_RX_TIMEOUT
+        value, result, error = packet.read1ByteTxRx(port, 1, 65)
+        ok(result, error)
+        assert value == 0
+        # level 0: a read times out, a ping still answers
+        packet.write1ByteTxRx(port, 1, ADDR_STATUS_RETURN_LEVEL, 0)
+        _, result, _ = packet.read1ByteTxRx(port, 1, 65)
+        assert result == sdk.COMM_RX_TIMEOUT
+        _, result, error = packet.ping(port, 1)
+        ok(result, error)
+        # servo 2 is untouched: answers everything
+        ok(*packet.write1ByteTxRx(port, 2, 65, 1))
+
+
+def test_fast_sync_read_gets_no_answer_from_firmware_older_than_45():
+    with Emulator("--bus", "1-3", "--firmware-of", "2=44") as (port, packet):
+        model, result, error = packet.ping(port, 2)
+        ok(result, error)
+        # Read of Firmware Version (6)
+        version, result, error = packet.read1ByteTxRx(port, 2, 6)
+        ok(result, error)
+        assert version == 44
+        reader = sdk.GroupSyncRead(port, packet, ADDR_PRESENT_POSITION, 4)
+        for dxl_id in IDS:
+            assert reader.addParam(dxl_id)
+        assert reader.fastSyncRead() != sdk.COMM_SUCCESS, "servo 2's block never comes"
+        ok(reader.txRxPacket())
+        # without servo 2 the Fast Sync Read is whole
+        fast = sdk.GroupSyncRead(port, packet, ADDR_PRESENT_POSITION, 4)
+        assert fast.addParam(1) and fast.addParam(3)
+        ok(fast.fastSyncRead())
+        assert fast.getData(3, ADDR_PRESENT_POSITION, 4) == 2048
+
+
+def test_servos_behind_the_opencr_answer_only_once_it_powers_them():
+    with Emulator("--bus", "1-3", "--opencr") as (port, packet):
+        _, result, _ = packet.ping(port, 1)
+        assert result == sdk.COMM_RX_TIMEOUT, "unpowered"
+        model, result, error = packet.ping(port, 200)
+        ok(result, error)
+        assert model == 0x7400
+        power, result, error = packet.read1ByteTxRx(port, 200, 24)
+        ok(result, error)
+        assert power == 0
+        # what the ROBOTIS OP3 manager does: write 1 to dynamixel_power
+        ok(*packet.write1ByteTxRx(port, 200, 24, 1))
+        model, result, error = packet.ping(port, 1)
+        ok(result, error)
+        assert model == XM430_W350
+        # the IMU of an upright trunk at rest: +1 g (16384 counts) on z
+        acc_z, result, error = packet.read2ByteTxRx(port, 200, 42)
+        ok(result, error)
+        assert acc_z == 16384
+        found, result = packet.broadcastPing(port)
+        ok(result)
+        assert sorted(found) == [1, 2, 3, 200]
+
+
+def test_a_reboot_resets_the_indirect_addresses_and_torque():
+    with Emulator("--bus", "1,2") as (port, packet):
+        ok(*packet.write2ByteTxRx(port, 1, ADDR_INDIRECT_ADDRESS_1, ADDR_PRESENT_POSITION))
+        ok(*packet.write1ByteTxRx(port, 1, ADDR_RETURN_DELAY, 0))
+        ok(*packet.write1ByteTxRx(port, 1, ADDR_TORQUE_ENABLE, 1))
+        value, result, error = packet.read2ByteTxRx(port, 1, ADDR_INDIRECT_ADDRESS_1)
+        ok(result, error)
+        assert value == ADDR_PRESENT_POSITION
+        ok(*packet.reboot(port, 1))
+        value, result, error = packet.read2ByteTxRx(port, 1, ADDR_INDIRECT_ADDRESS_1)
+        ok(result, error)
+        assert value == 224, "Indirect Address 1 back to its initial value"
+        torque, result, error = packet.read1ByteTxRx(port, 1, ADDR_TORQUE_ENABLE)
+        ok(result, error)
+        assert torque == 0
+        delay, result, error = packet.read1ByteTxRx(port, 1, ADDR_RETURN_DELAY)
+        ok(result, error)
+        assert delay == 0, "EEPROM kept"
+
+
+def test_the_bus_watchdog_trips_and_refuses_goals_until_cleared():
+    import time
+
+    with Emulator("--bus", "1") as (port, packet):
+        ok(*packet.write1ByteTxRx(port, 1, ADDR_TORQUE_ENABLE, 1))
+        ok(*packet.write1ByteTxRx(port, 1, ADDR_BUS_WATCHDOG, 1))  # 20 ms
+        time.sleep(0.1)
+        value, result, error = packet.read1ByteTxRx(port, 1, ADDR_BUS_WATCHDOG)
+        ok(result, error)
+        assert value == 255, "-1: tripped"
+        result, error = packet.write4ByteTxRx(port, 1, ADDR_GOAL_POSITION, 1000)
+        assert result == sdk.COMM_SUCCESS and error & 0x7F == 4, "Data Range Error"
+        ok(*packet.write1ByteTxRx(port, 1, ADDR_BUS_WATCHDOG, 0))
+        ok(*packet.write4ByteTxRx(port, 1, ADDR_GOAL_POSITION, 1000))
+
+
+def test_a_robot_left_with_torque_on_at_a_posture_and_its_writes_logged(tmp_path):
+    log = tmp_path / "writes.jsonl"
+    with Emulator("--bus", "1,2", "--torque-on", "--posture", "1500,2600", "--log-writes", str(log)) as (port, packet):
+        for dxl_id, pulses in ((1, 1500), (2, 2600)):
+            torque, result, error = packet.read1ByteTxRx(port, dxl_id, ADDR_TORQUE_ENABLE)
+            ok(result, error)
+            assert torque == 1
+            position, result, error = packet.read4ByteTxRx(port, dxl_id, ADDR_PRESENT_POSITION)
+            ok(result, error)
+            assert position == pulses
+        ok(*packet.write1ByteTxRx(port, 2, ADDR_TORQUE_ENABLE, 0))
+    events = [json.loads(line) for line in log.read_text().splitlines()]
+    assert [(e["id"], e["targets"], e["data"], e["error"]) for e in events] == [(2, [ADDR_TORQUE_ENABLE], [0], 0)]

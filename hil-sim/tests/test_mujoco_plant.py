@@ -70,7 +70,8 @@ def test_calibration_round_trip_matches_the_dynamixel_backend_formula():
 
 
 @pytest.fixture(scope="module")
-def plant(aplomb_bin, tmp_path_factory):
+def exported(aplomb_bin, tmp_path_factory):
+    """configs/op3.yaml with every servo on one bus, exported to MJCF by aplomb."""
     folder = tmp_path_factory.mktemp("plant")
     robot = hil.RobotFile.read(REPO / "configs" / "op3.yaml")
     (folder / "robot.yaml").write_text(robot.one_bus_variant(False))
@@ -79,7 +80,13 @@ def plant(aplomb_bin, tmp_path_factory):
         check=True,
         capture_output=True,
     )
-    p = MujocoPlant(folder / "robot.xml", robot.servos, robot.soles, robot.trunk)
+    return folder / "robot.xml", robot
+
+
+@pytest.fixture(scope="module")
+def plant(exported):
+    xml, robot = exported
+    p = MujocoPlant(xml, robot.servos, robot.soles, robot.trunk)
     residual = p.settle(0.5)
     return p, residual, robot
 
@@ -188,3 +195,147 @@ def test_the_alignment_pairs_ticks_with_states_through_blind_ticks_and_doubled_w
     assert pairs == [j for j in read if j is not None], aligned.index
     assert aligned.offset == 2
     assert aligned.index == sorted(aligned.index)
+
+
+def quat_mul(a, b):
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+    ])
+
+
+def quat_matrix(q):
+    w, x, y, z = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def test_the_trunk_imu_agrees_with_finite_differences_of_the_trunk_s_pose(exported):
+    """imu() from MuJoCo's body accelerations, checked against a second route: the trunk's
+    world position and orientation differenced over the integrator's steps."""
+    xml, robot = exported
+    p = MujocoPlant(xml, robot.servos, robot.soles, robot.trunk)
+    p.settle(0.3)
+    still = p.imu()
+    print(f"\n  settled: specific force {np.round(still['specific_force'], 4)}, angular velocity "
+          f"{np.round(still['angular_velocity'], 5)}")
+    assert still["specific_force"] == pytest.approx([0.0, 0.0, G], abs=0.05)
+    assert np.linalg.norm(still["angular_velocity"]) < 0.01
+    assert still["orientation"][0] == pytest.approx(1.0, abs=1e-3)
+    # then a free fall, limp and spinning, one integrator step per request. Constraints off
+    # (only here): contacts, joint friction and limits are solved iteratively, so a second
+    # mj_forward at the same state need not give the acceleration the step used; and the
+    # Euler integrator's implicit joint damping off, so that the velocity step is h · qacc.
+    # Then the differences of the integrated pose are exactly the accelerations MuJoCo computed.
+    import mujoco
+
+    p.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT) | int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
+    p.data.qvel[3:6] = [0.6, -0.4, 0.3]
+    mujoco.mj_forward(p.model, p.data)
+    h = p.model.opt.timestep
+    limp = [{"goal_position": s.motor_of_joint(0.0), "torque_enabled": False} for s in robot.servos]
+    x, q, imu = [], [], []
+    for _ in range(150):
+        p.step(h, limp)
+        x.append(p.data.xpos[p.trunk].copy())
+        q.append(p.data.xquat[p.trunk].copy())
+        imu.append(p.imu())
+    gravity = np.array([0.0, 0.0, -G])
+    worst_f = worst_w = 0.0
+    for k in range(1, len(x) - 1):
+        # semi-implicit Euler: (x[k+1] − 2x[k] + x[k−1]) / h² is the acceleration of state k
+        a_fd = (x[k + 1] - 2 * x[k] + x[k - 1]) / h**2
+        a_imu = quat_matrix(q[k]) @ np.array(imu[k]["specific_force"]) + gravity
+        worst_f = max(worst_f, float(np.linalg.norm(a_fd - a_imu)))
+        # the orientation steps by the new (local) angular velocity: q[k] = q[k−1] ⊗ exp(h ω[k] / 2)
+        dq = quat_mul(q[k - 1] * np.array([1, -1, -1, -1]), q[k])
+        w_fd = 2.0 * np.arctan2(np.linalg.norm(dq[1:]), dq[0]) * (dq[1:] / max(np.linalg.norm(dq[1:]), 1e-15)) / h
+        worst_w = max(worst_w, float(np.linalg.norm(w_fd - np.array(imu[k]["angular_velocity"]))))
+    peak_w = max(np.linalg.norm(i["angular_velocity"]) for i in imu)
+    peak_f = max(np.linalg.norm(i["specific_force"]) for i in imu)
+    print(f"  free fall 0.3 s, |ω| up to {peak_w:.2f} rad/s, |specific force| up to {peak_f:.3f} m/s²: worst "
+          f"|a_fd − a_imu| {worst_f:.2e} m/s², worst |ω_fd − ω_imu| {worst_w:.2e} rad/s")
+    assert peak_w > 0.3, "the trunk did turn"
+    # falling, an accelerometer reads (almost) nothing: gravity is in the specific force
+    assert peak_f < 0.2 * G
+    assert worst_f < 1e-6 * G and worst_w < 1e-6
+
+
+def test_a_torque_limit_bounds_the_actuator_force(exported):
+    xml, robot = exported
+    p = MujocoPlant(xml, robot.servos, robot.soles, robot.trunk)
+    p.settle(0.3)
+    knees = [k for k, s in enumerate(robot.servos) if s.joint.endswith("knee")]
+    hold = [{"goal_position": s.motor_of_joint(float(p.data.ctrl[p.actuator[k]])), "torque_enabled": True} for k, s in enumerate(robot.servos)]
+    p.step(0.01, hold)
+    free = max(abs(float(p.data.actuator_force[p.actuator[k]])) for k in knees)
+    bounded = [dict(i, torque_limit=0.2 * free) for i in hold]
+    p.step(0.01, bounded)
+    capped = max(abs(float(p.data.actuator_force[p.actuator[k]])) for k in knees)
+    print(f"\n  knee torque {free:.3f} N·m, bounded to {0.2 * free:.3f}: {capped:.3f}")
+    assert capped <= 0.2 * free * (1 + 1e-9) and free > 0.05
+    # no limit in the request: the model's own bound again
+    p.step(0.01, hold)
+    assert all(p.model.actuator_forcelimited[p.actuator[k]] == p.force_limited[k] for k in knees)
+
+
+def test_the_emulated_opencr_reports_mujoco_s_trunk_as_the_op3_firmware_would(exported):
+    """The plant's imu() in a lock-step reply, through the Rust emulator's OpenCR, read back
+    with the official SDK: counts in the sensor frame (x and y turned), 16.4 per °/s, 16384
+    per g, roll/pitch/yaw in 0.1° — the scaling the ROBOTIS framework undoes."""
+    import json
+
+    sdk = pytest.importorskip("dynamixel_sdk")
+    from dynamixel_sdk import port_handler
+
+    from conftest import cargo_bin
+
+    xml, robot = exported
+    p = MujocoPlant(xml, robot.servos, robot.soles, robot.trunk)
+    p.settle(0.2)
+    p.data.qvel[3:6] = [0.5, -0.2, 0.1]  # the trunk turning, so that the gyro reads something
+    import mujoco
+
+    mujoco.mj_forward(p.model, p.data)
+    imu = p.imu()
+    binary = cargo_bin("aplomb-dxl-emulator", "aplomb-hal-dynamixel", ("emulator",))
+    ids = ",".join(str(s.id) for s in robot.servos)
+    process = subprocess.Popen(
+        [str(binary), "--bus", ids, "--lockstep", "0.01", "--opencr", "--opencr-powered"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+    )
+    saved = port_handler.LATENCY_TIMER
+    port_handler.LATENCY_TIMER = 100  # a loaded test machine
+    try:
+        first = json.loads(process.stdout.readline())
+        assert first["opencr"] == 200
+        initial = json.loads(process.stdout.readline())
+        assert initial["dt"] == 0.0
+        process.stdin.write(json.dumps({"outputs": p.outputs(), "imu": imu}) + "\n")
+        process.stdin.flush()
+        port = sdk.PortHandler(first["ports"][0])
+        assert port.openPort() and port.setBaudRate(1_000_000)
+        packet = sdk.PacketHandler(2.0)
+        raw, result, error = packet.readTxRx(port, 200, 32, 18)
+        assert result == sdk.COMM_SUCCESS and error == 0
+        counts = [int.from_bytes(bytes(raw[k:k + 2]), "little", signed=True) for k in range(0, 18, 2)]
+        w, f = imu["angular_velocity"], imu["specific_force"]
+        gyro = [-w[0], -w[1], w[2]]
+        acc = [-f[0], -f[1], f[2]]
+        for k in range(3):
+            assert counts[k] == round(math.degrees(gyro[k]) * 16.4)
+            assert counts[3 + k] == round(acc[k] / 9.80665 * 16384)
+        # the trunk is upright: roll and pitch near 0
+        assert all(abs(c) <= 5 for c in counts[6:8]), counts
+        port.closePort()
+    finally:
+        port_handler.LATENCY_TIMER = saved
+        process.kill()
+        process.wait()
