@@ -655,8 +655,10 @@ impl<T: Transport> DynamixelBus<T> {
             0
         };
         let velocity_limit = long(addr::VELOCITY_LIMIT) as u32;
-        // Status Return Level (RAM): the one asked, or the servo's (at least 1)
-        let level_wanted = self.plan.status_return_level.unwrap_or(level.max(1));
+        // Status Return Level (RAM): the one asked, or the servo's (at least 1); after a reboot
+        // (which puts it back at 2) the one the start-up left
+        let kept = if start { None } else { self.report.servos.get(k).map(|s| s.status_return_level) };
+        let level_wanted = self.plan.status_return_level.or(kept).unwrap_or(level.max(1));
         if level_wanted != level || level_found.is_none() {
             self.write_register(id, addr::STATUS_RETURN_LEVEL, &[level_wanted], false)?;
         }
@@ -1132,13 +1134,12 @@ impl<T: Transport> ServoBus for DynamixelBus<T> {
     }
 
     fn set_torque(&mut self, enable: bool) -> Result<(), Error> {
-        if !enable && self.watchdog_armed {
-            // a clean stop: the watchdog goes first, so that a stopped host is not a tripped one
-            self.clear_watchdog()?;
-        }
+        // a clean stop: the watchdog goes first, so that a stopped host is not a tripped one;
+        // torque goes off whatever that write did
+        let disarmed = if !enable && self.watchdog_armed { self.clear_watchdog() } else { Ok(()) };
         self.link.sync_write(addr::TORQUE_ENABLE, 1, &self.raw_ids, |_, data| data[0] = enable as u8)?;
         self.torque_enabled.iter_mut().for_each(|t| *t = enable);
-        Ok(())
+        disarmed
     }
 
     fn ping(&mut self, id: ServoId) -> Result<ServoInfo, Error> {

@@ -214,6 +214,9 @@ fn servos_at_status_return_level_1_or_0_are_set_up_without_waiting_for_write_rep
             out.iter().all(|r| r.is_ok_and(|s| (s.position - 0.3).abs() < RAD_PER_PULSE)),
             "level {level}: {out:?}"
         );
+        // a reboot puts the (RAM) level back at 2; the bus leaves it where the start-up did
+        bus.reboot_servo(2, 2).unwrap_or_else(|e| panic!("level {level}: {e}"));
+        assert_eq!(server.emulator().lock().unwrap().peek(2, 68, 1).unwrap(), [1], "level {level}");
     }
 }
 
