@@ -79,10 +79,10 @@
 //!
 //! | key | type | meaning |
 //! |---|---|---|
-//! | `backend` | `sim` \| `dynamixel` \| `can` | default `sim` |
+//! | `backend` | `sim` \| `dynamixel` \| `can` \| `feetech` | default `sim` |
 //! | `bus` | string | name of the bus the servo is on; default `main` |
-//! | `id` | integer | servo id on its bus (required unless imported from MJCF) |
-//! | `model` | string | e.g. `XM430-W350`; default empty |
+//! | `id` | integer | servo id on its bus (required unless imported from MJCF); `feetech`: 0–253 |
+//! | `model` | string | e.g. `XM430-W350`; default empty; `feetech`: required, one of `STS3215`, `STS3250`, `SM8512BL`, `SCS0009` |
 //! | `kp` | number | position stiffness, N·m/rad, > 0 |
 //! | `kv` | number | velocity gain (damping), N·m·s/rad, ≥ 0 |
 //! | `torque_limit` | number | N·m, > 0 |

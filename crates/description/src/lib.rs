@@ -117,4 +117,4 @@ mod yaml;
 
 pub use error::{DescriptionError, ErrorKind};
 pub use export::{to_mjcf, write_mjcf, MjcfOptions};
-pub use robot::{load_robot, Backend, ContactSensor, Effector, Robot, Servo, Sole};
+pub use robot::{load_robot, Backend, ContactSensor, Effector, Robot, Servo, Sole, FEETECH_MAX_ID, FEETECH_MODELS};

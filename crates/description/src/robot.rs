@@ -73,18 +73,28 @@ pub enum Backend {
     Dynamixel,
     /// A CAN (MIT-mode) servo.
     Can,
+    /// A Feetech SCS/STS serial-bus servo (the SO-100/SO-101 arms' STS3215).
+    Feetech,
 }
 
 impl Backend {
-    /// The name used in robot files: `sim`, `dynamixel` or `can`.
+    /// The name used in robot files: `sim`, `dynamixel`, `can` or `feetech`.
     pub fn as_str(self) -> &'static str {
         match self {
             Backend::Sim => "sim",
             Backend::Dynamixel => "dynamixel",
             Backend::Can => "can",
+            Backend::Feetech => "feetech",
         }
     }
 }
+
+/// The Feetech models a `feetech` servo entry may name (those of `aplomb-hal-feetech`, whose
+/// tests check the two lists agree).
+pub const FEETECH_MODELS: [&str; 4] = ["STS3215", "STS3250", "SM8512BL", "SCS0009"];
+
+/// The highest Feetech servo id (254 is the broadcast id).
+pub const FEETECH_MAX_ID: u32 = 253;
 
 /// The servo driving one joint.
 ///

@@ -565,5 +565,16 @@ pub(crate) fn check_servo(s: &Servo) -> Result<(), (&'static str, String)> {
     if s.direction != 1 && s.direction != -1 {
         return Err(("direction", format!("expected 1 or -1, found {}", s.direction)));
     }
+    if s.backend == Backend::Feetech {
+        if s.id > crate::robot::FEETECH_MAX_ID {
+            return Err(("id", format!("expected a Feetech id 0–{}, found {}", crate::robot::FEETECH_MAX_ID, s.id)));
+        }
+        if !crate::robot::FEETECH_MODELS.iter().any(|m| m.eq_ignore_ascii_case(&s.model)) {
+            return Err((
+                "model",
+                format!("expected a Feetech model ({}), found `{}`", crate::robot::FEETECH_MODELS.join(", "), s.model),
+            ));
+        }
+    }
     Ok(())
 }

@@ -39,6 +39,22 @@ const CASES: &[Case] = &[
         "contact_sensors[0].id",
         &["expected an id no servo uses on bus `legs`", "servo of `j`"],
     ),
+    (
+        Format::Yaml,
+        "feetech_id.yaml",
+        "links:\n  base: {}\n  arm: {parent: base, joint: {name: j, type: revolute}}\nservos:\n  j: {backend: feetech, bus: arm, id: 254, model: STS3215}\n",
+        5,
+        "servos.j.id",
+        &["expected a Feetech id 0–253", "found 254"],
+    ),
+    (
+        Format::Yaml,
+        "feetech_model.yaml",
+        "links:\n  base: {}\n  arm: {parent: base, joint: {name: j, type: revolute}}\nservos:\n  j: {backend: feetech, bus: arm, id: 1, model: XL330-M288}\n",
+        5,
+        "servos.j.model",
+        &["expected a Feetech model (STS3215, STS3250, SM8512BL, SCS0009)", "found `XL330-M288`"],
+    ),
     (Format::Yaml, "missing_parent.yaml", "links:\n  base: {}\n  arm:\n    parent: nobody\n", 4, "links.arm.parent", &["expected the name of a body", "`nobody`"]),
     (
         Format::Yaml,

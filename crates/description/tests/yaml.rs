@@ -151,6 +151,23 @@ fn servo_defaults_and_checks() {
 }
 
 #[test]
+fn a_feetech_servo_needs_an_id_below_254_and_a_known_model() {
+    let base = "links:\n  base: {}\n  arm: {parent: base, joint: {name: j, type: revolute}}\nservos:\n";
+    let robot = Robot::from_yaml_str(
+        &format!("{base}  j: {{backend: feetech, bus: arm, id: 253, model: sts3215}}\n"),
+        "f.yaml",
+    )
+    .unwrap();
+    let s = robot.servo("j").unwrap();
+    assert_eq!((s.backend, s.backend.as_str(), s.id), (Backend::Feetech, "feetech", 253));
+    let err =
+        Robot::from_yaml_str(&format!("{base}  j: {{backend: feetech, id: 1}}\n"), "f.yaml").unwrap_err().to_string();
+    assert!(err.contains("servos.j.model") && err.contains("found ``"), "{err}");
+    // the same id and model on a Dynamixel bus are not checked against Feetech's lists
+    Robot::from_yaml_str(&format!("{base}  j: {{backend: dynamixel, id: 254, model: STS9999}}\n"), "f.yaml").unwrap();
+}
+
+#[test]
 fn a_yaml_file_adds_soles_servos_effectors_and_links_to_an_mjcf_model() {
     let models = std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/models"));
     if !models.is_dir() {

@@ -138,3 +138,12 @@ fn the_emulated_servo_reads_the_limits_at_the_ends_of_the_recorded_range() {
         assert!((joint - limit).abs() <= 0.5 * step + 1e-12, "present {present}: joint {joint} vs limit {limit}");
     }
 }
+
+/// The robot-file loader's list of Feetech models (it cannot depend on this crate) is this
+/// crate's.
+#[test]
+fn the_robot_file_knows_the_models_this_crate_drives() {
+    let names: Vec<&str> = Model::ALL.iter().map(|m| m.name).collect();
+    assert_eq!(names, aplomb_description::FEETECH_MODELS);
+    assert_eq!(aplomb_description::FEETECH_MAX_ID, aplomb_hal_feetech::protocol::MAX_ID as u32);
+}
