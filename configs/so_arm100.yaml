@@ -1,10 +1,11 @@
-# A 6-joint hobby desk arm of the SO-ARM100 class (Feetech STS3215 servos on one serial bus):
-# shoulder pan, shoulder lift, elbow flex, wrist flex, wrist roll and a one-jaw gripper. The base
-# is the root, fixed in the world; with every joint at 0 the arm points straight up.
+# A 6-joint hobby desk arm of the SO-ARM100 class (Feetech STS3215 servos on one serial bus,
+# ids 1-6, 1 Mbps, as the SO-100 ships): shoulder pan, shoulder lift, elbow flex, wrist flex,
+# wrist roll and a one-jaw gripper. The base is the root, fixed in the world; with every joint
+# at 0 the arm points straight up.
 # Link lengths (upper arm 0.116 m, forearm 0.135 m, wrist to jaw 0.06 m) and masses (about
 # 0.6 kg moving) follow the SO-ARM100; the inertias are those of solid rods.
-# The STS3215 is not a Dynamixel: its servos use the simulated backend until a Feetech
-# backend exists; the torque limit is the STS3215 stall torque at 12 V (2.9 N·m), kp a moderate
+# The servos run on `--backend feetech` (the port of bus `arm` with --port) or on the simulated
+# backend; the torque limit is the STS3215 stall torque at 12 V (2.9 N·m), kp a moderate
 # position gain of 10 N·m/rad.
 name: so_arm100
 links:
@@ -35,12 +36,12 @@ links:
     joint: {name: gripper, type: revolute, origin: {xyz: [0.0202, 0, 0.0244]}, axis: [0, 1, 0], limits: [-0.2, 2]}
     inertial: {mass: 0.02, com: [0, 0, 0.04], inertia: {ixx: 8.29167e-06, iyy: 8.29167e-06, izz: 2.5e-07}}
 servos:
-  shoulder_pan: {backend: sim, bus: arm, id: 1, model: STS3215, kp: 10.0, kv: 0.3, torque_limit: 2.9}
-  shoulder_lift: {backend: sim, bus: arm, id: 2, model: STS3215, kp: 10.0, kv: 0.3, torque_limit: 2.9}
-  elbow_flex: {backend: sim, bus: arm, id: 3, model: STS3215, kp: 10.0, kv: 0.3, torque_limit: 2.9}
-  wrist_flex: {backend: sim, bus: arm, id: 4, model: STS3215, kp: 10.0, kv: 0.3, torque_limit: 2.9}
-  wrist_roll: {backend: sim, bus: arm, id: 5, model: STS3215, kp: 10.0, kv: 0.3, torque_limit: 2.9}
-  gripper: {backend: sim, bus: arm, id: 6, model: STS3215, kp: 10.0, kv: 0.3, torque_limit: 2.9}
+  shoulder_pan: {backend: feetech, bus: arm, id: 1, model: STS3215, kp: 10.0, kv: 0.3, torque_limit: 2.9}
+  shoulder_lift: {backend: feetech, bus: arm, id: 2, model: STS3215, kp: 10.0, kv: 0.3, torque_limit: 2.9}
+  elbow_flex: {backend: feetech, bus: arm, id: 3, model: STS3215, kp: 10.0, kv: 0.3, torque_limit: 2.9}
+  wrist_flex: {backend: feetech, bus: arm, id: 4, model: STS3215, kp: 10.0, kv: 0.3, torque_limit: 2.9}
+  wrist_roll: {backend: feetech, bus: arm, id: 5, model: STS3215, kp: 10.0, kv: 0.3, torque_limit: 2.9}
+  gripper: {backend: feetech, bus: arm, id: 6, model: STS3215, kp: 10.0, kv: 0.3, torque_limit: 2.9}
 effectors:
   tool: {body: gripper_body, position: [0, 0, 0.1]}
   gripper: {body: jaw, position: [0, 0, 0.07]}
