@@ -1,5 +1,5 @@
 //! Real servo buses from a robot file: Dynamixel buses on serial ports, MIT-mode CAN buses on
-//! slcan adapters or SocketCAN interfaces.
+//! slcan adapters or SocketCAN interfaces (Feetech buses: [`crate::feetech`]).
 
 use std::collections::BTreeMap;
 
@@ -42,7 +42,7 @@ pub enum HardwareError {
         wanted: &'static str,
     },
     /// A servo model the backend does not know.
-    #[error("joint `{joint}`: unknown servo model `{model}` for this backend (Dynamixel: XM430-W350, XL430-W250, XL330-M288; CAN: the names of aplomb_hal_can::motor::MotorModel, e.g. dm-j4310, ak80-9)")]
+    #[error("joint `{joint}`: unknown servo model `{model}` for this backend (Dynamixel: XM430-W350, XL430-W250, XL330-M288; CAN: the names of aplomb_hal_can::motor::MotorModel, e.g. dm-j4310, ak80-9; Feetech: STS3215, STS3250, SM8512BL, SCS0009)")]
     UnknownModel {
         /// The joint.
         joint: String,
@@ -52,6 +52,14 @@ pub enum HardwareError {
     /// A servo id outside 0–252.
     #[error("joint `{joint}`: Dynamixel id {id} is outside 0–252")]
     BadId {
+        /// The joint.
+        joint: String,
+        /// The id.
+        id: u16,
+    },
+    /// A Feetech servo id outside 0–253.
+    #[error("joint `{joint}`: Feetech id {id} is outside 0–253")]
+    BadFeetechId {
         /// The joint.
         joint: String,
         /// The id.
@@ -80,7 +88,10 @@ pub enum HardwareError {
 }
 
 /// The port of every plan, in plan order; every bus needs one and every port names a bus.
-fn ports_of<'a>(plans: &[BusPlan], ports: &'a BTreeMap<String, String>) -> Result<Vec<&'a String>, HardwareError> {
+pub(crate) fn ports_of<'a>(
+    plans: &[BusPlan],
+    ports: &'a BTreeMap<String, String>,
+) -> Result<Vec<&'a String>, HardwareError> {
     let known = plans.iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(", ");
     if let Some(bus) = ports.keys().find(|bus| !plans.iter().any(|p| &p.name == *bus)) {
         return Err(HardwareError::UnknownBus(bus.clone()));

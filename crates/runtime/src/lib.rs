@@ -12,7 +12,8 @@
 //!   compute statistics against a tick budget, lossless telemetry off the hot path, the safe
 //!   stop on signals, and a [`realtime::LoopHook`] around each tick for what comes from
 //!   outside the loop (teleoperation commands, measured contacts); [`hardware`] opens the
-//!   Dynamixel and CAN buses of a robot file and attaches its foot-sensor boards.
+//!   Dynamixel and CAN buses of a robot file and attaches its foot-sensor boards, [`feetech`]
+//!   its Feetech buses.
 //!
 //! It is where files, clocks and threads meet the synchronous [`aplomb_control::Controller`].
 //! It is not the controller (`aplomb-control`), not a backend (the `aplomb-hal-*` crates) and
@@ -40,6 +41,7 @@
 #![deny(missing_docs)]
 
 pub mod assemble;
+pub mod feetech;
 pub mod hardware;
 pub mod realtime;
 pub mod regress;
