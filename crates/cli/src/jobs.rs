@@ -67,6 +67,8 @@ pub enum Backend {
     Dynamixel,
     /// MIT-mode CAN motors.
     Can,
+    /// Feetech STS/SCS servos on serial ports (the SO-100/SO-101 arms).
+    Feetech,
 }
 
 /// Arguments of `aplomb run`.
@@ -96,7 +98,7 @@ pub struct RunArgs {
     /// Compute-time budget of one tick in ms, for the overrun count (default: the period).
     #[arg(long)]
     budget_ms: Option<f64>,
-    /// Silence in ms after which a Dynamixel servo counts as not answering (default: the backend's).
+    /// Silence in ms after which a Dynamixel or Feetech servo counts as not answering (default: the backend's).
     #[arg(long)]
     reply_timeout_ms: Option<f64>,
 }
@@ -142,11 +144,11 @@ fn run_hardware(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs, back
         bail!("--budget-ms {ms}: expected a positive number of milliseconds");
     }
     // everything is checked before a port is opened
-    if !robot.contact_sensors.is_empty() && backend == Backend::Can {
+    if !robot.contact_sensors.is_empty() && backend != Backend::Dynamixel {
         bail!("the robot file declares contact sensors; they are read on Dynamixel buses only");
     }
     let mut controller = Controller::new(model.clone(), spec)?;
-    let (mut dxl, mut can) = (Vec::new(), Vec::new());
+    let (mut dxl, mut can, mut feetech) = (Vec::new(), Vec::new(), Vec::new());
     let mut boards = aplomb_runtime::hardware::ContactBoards::none();
     match backend {
         Backend::Dynamixel => {
@@ -163,10 +165,17 @@ fn run_hardware(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs, back
         Backend::Can => {
             can = open_can(&plans, can_configs(robot, &model, &plans, &ports, args.buses.can_bitrate, options.rate)?)?
         }
+        Backend::Feetech => {
+            feetech = crate::feetech::open_buses(robot, &model, &plans, &ports, args.buses.baud, args.reply_timeout_ms)?
+        }
         Backend::Sim => unreachable!("the simulated backend has its own runner"),
     }
-    let mut buses: Vec<&mut dyn Bus> =
-        dxl.iter_mut().map(|b| b as &mut dyn Bus).chain(can.iter_mut().map(|b| b as &mut dyn Bus)).collect();
+    let mut buses: Vec<&mut dyn Bus> = dxl
+        .iter_mut()
+        .map(|b| b as &mut dyn Bus)
+        .chain(can.iter_mut().map(|b| b as &mut dyn Bus))
+        .chain(feetech.iter_mut().map(|b| b as &mut dyn Bus))
+        .collect();
     let stop = Arc::new(AtomicBool::new(false));
     stop_on_signals(stop.clone())?;
     std::fs::create_dir_all(&args.report).with_context(|| format!("creating {}", args.report.display()))?;

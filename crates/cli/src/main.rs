@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 mod check;
 mod correct;
 mod export;
+mod feetech;
 mod ik;
 mod jobs;
 mod kinematics;

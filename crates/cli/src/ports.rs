@@ -12,7 +12,7 @@ pub struct BusArgs {
     /// Serial port of a bus, `BUS=PATH` (repeat per bus; a bare PATH for a robot with one bus).
     #[arg(long = "port")]
     pub ports: Vec<String>,
-    /// Baud rate of the Dynamixel buses.
+    /// Baud rate of the Dynamixel or Feetech buses.
     #[arg(long, default_value_t = 1_000_000)]
     pub baud: u32,
     /// Bitrate of the CAN buses, bit/s (a `--port` of a CAN bus is `slcan:PATH` or `socketcan:IFACE`).

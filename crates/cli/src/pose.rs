@@ -88,7 +88,7 @@ fn server(args: &Args) -> Result<()> {
     };
     let (server, hook) = PoseServer::start(&model, &spec, options)?;
     let loop_options = LoopOptions { rate: args.rate, duration: args.duration, ..LoopOptions::default() };
-    let (mut sim, mut dxl, mut can) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut sim, mut dxl, mut can, mut feetech) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     match args.backend {
         Backend::Sim => {
             sim = aplomb_teleop::sim::sim_buses(&robot, &model, &spec, &plans, args.rate).map_err(anyhow::Error::msg)?
@@ -99,6 +99,9 @@ fn server(args: &Args) -> Result<()> {
         Backend::Can => {
             can = open_can(&plans, can_configs(&robot, &model, &plans, &ports, args.buses.can_bitrate, args.rate)?)?
         }
+        Backend::Feetech => {
+            feetech = crate::feetech::open_buses(&robot, &model, &plans, &ports, args.buses.baud, None)?;
+        }
     }
     // the simulated backend measures its contacts (and their forces), as `aplomb run` gives them
     let mut hook = aplomb_teleop::sim::WithSimContacts::new(hook, &sim);
@@ -107,6 +110,7 @@ fn server(args: &Args) -> Result<()> {
         .map(|b| b as &mut dyn Bus)
         .chain(dxl.iter_mut().map(|b| b as &mut dyn Bus))
         .chain(can.iter_mut().map(|b| b as &mut dyn Bus))
+        .chain(feetech.iter_mut().map(|b| b as &mut dyn Bus))
         .collect();
     let stop = Arc::new(AtomicBool::new(false));
     stop_on_signals(stop.clone())?;

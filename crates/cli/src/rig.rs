@@ -6,6 +6,7 @@ use std::time::{Duration, Instant};
 
 use crate::ports::port_map;
 use anyhow::{bail, Context as _, Result};
+use aplomb_control::Bus;
 use aplomb_description::{load_robot, Robot};
 use aplomb_model::Model;
 use aplomb_rig::calibrate::{capture_range, capture_reference, results, CalibrateOptions};
@@ -21,6 +22,8 @@ pub enum RigBackend {
     Sim,
     /// Dynamixel Protocol 2.0 servos on serial ports.
     Dynamixel,
+    /// Feetech STS/SCS servos on serial ports (the SO-100/SO-101 arms).
+    Feetech,
 }
 
 /// The buses of a rig on the command line.
@@ -32,17 +35,19 @@ pub struct RigPorts {
     /// Serial port of a bus, `BUS=PATH` (repeat per bus; a bare PATH for a robot with one bus).
     #[arg(long = "port")]
     ports: Vec<String>,
-    /// Baud rate of the Dynamixel buses.
+    /// Baud rate of the Dynamixel or Feetech buses.
     #[arg(long, default_value_t = 1_000_000)]
     baud: u32,
 }
 
+/// The simulated or Dynamixel rig of `ports` (a Feetech rig is [`crate::feetech::open_rig`]'s).
 fn open_rig(robot: &Robot, model: &Model, ports: &RigPorts, flag: &str, angles: Angles) -> Result<Rig<AnyBus>> {
     Ok(match ports.backend {
         RigBackend::Sim => open_sim(robot, model, &vec![0.0; model.nq])?,
         RigBackend::Dynamixel => {
             open_dynamixel(robot, model, &port_map(robot, &ports.ports, flag)?, ports.baud, angles)?
         }
+        RigBackend::Feetech => bail!("{flag}: a Feetech rig opens with crate::feetech::open_rig"),
     })
 }
 
@@ -111,7 +116,18 @@ pub fn calibrate(args: CalibrateArgs) -> Result<()> {
     let model = robot.compile()?;
     let reference = parse_reference(&model, &args.reference)?;
     let plan = CalibrationPlan::new(&robot, &model, &reference)?;
-    let mut rig = open_rig(&robot, &model, &args.rig, "--port", Angles::Servo)?;
+    match args.rig.backend {
+        RigBackend::Feetech => {
+            let ports = port_map(&robot, &args.rig.ports, "--port")?;
+            let rig = crate::feetech::open_rig(&robot, &model, &ports, args.rig.baud, Angles::Servo)?;
+            calibrate_rig(&args, &model, &plan, rig)
+        }
+        _ => calibrate_rig(&args, &model, &plan, open_rig(&robot, &model, &args.rig, "--port", Angles::Servo)?),
+    }
+}
+
+/// `aplomb calibrate` on an open rig, torque off.
+fn calibrate_rig<B: Bus>(args: &CalibrateArgs, model: &Model, plan: &CalibrationPlan, mut rig: Rig<B>) -> Result<()> {
     eprintln!("torque is OFF on every servo of {} and stays off: move the rig by hand", model.name);
     wait_for("hold the rig in its reference posture", args.wait)?;
     let servo = capture_reference(&mut rig, model.nq, 9, Duration::from_millis(10))?;
@@ -125,7 +141,7 @@ pub fn calibrate(args: CalibrateArgs) -> Result<()> {
     let range = if args.range > 0.0 {
         eprintln!("now move every joint through its whole range, for {} s", args.range);
         let mut last_print = 0.0;
-        let range = capture_range(&mut rig, &plan, &zero, args.range, options.range_rate, |capture, t| {
+        let range = capture_range(&mut rig, plan, &zero, args.range, options.range_rate, |capture, t| {
             if t - last_print >= 1.0 {
                 last_print = t;
                 let spans: Vec<String> = (0..model.nq)
@@ -145,7 +161,7 @@ pub fn calibrate(args: CalibrateArgs) -> Result<()> {
     } else {
         None
     };
-    let calibration = results(&plan, &zero, range.as_ref(), &options);
+    let calibration = results(plan, &zero, range.as_ref(), &options);
     println!("{:<16} {:>12} {:>22} {:>22}", "joint", "zero (rad)", "observed (rad)", "limits (rad)");
     for (j, c) in calibration.iter().enumerate() {
         let observed = c.observed.map_or("-".to_string(), |[lo, hi]| format!("[{:.4}, {:.4}]", lo + 0.0, hi + 0.0));
@@ -210,7 +226,17 @@ pub struct RecordArgs {
 pub fn record(args: RecordArgs) -> Result<()> {
     let robot = load_robot(&args.robot)?;
     let model = robot.compile()?;
-    let mut rig = open_rig(&robot, &model, &args.rig, "--port", Angles::Joint)?;
+    match args.rig.backend {
+        RigBackend::Feetech => {
+            let ports = port_map(&robot, &args.rig.ports, "--port")?;
+            record_rig(&args, &model, crate::feetech::open_rig(&robot, &model, &ports, args.rig.baud, Angles::Joint)?)
+        }
+        _ => record_rig(&args, &model, open_rig(&robot, &model, &args.rig, "--port", Angles::Joint)?),
+    }
+}
+
+/// `aplomb record` on an open rig, torque off.
+fn record_rig<B: Bus>(args: &RecordArgs, model: &Model, mut rig: Rig<B>) -> Result<()> {
     eprintln!("torque is OFF on every servo of {} and stays off: move the rig by hand", model.name);
     let start = Instant::now();
     let mut captured: Vec<Captured> = Vec::new();
@@ -236,7 +262,7 @@ pub fn record(args: RecordArgs) -> Result<()> {
                 }
             }
         }
-        let c = capture(&mut rig, &model, &name, start.elapsed().as_secs_f64(), args.samples)?;
+        let c = capture(&mut rig, model, &name, start.elapsed().as_secs_f64(), args.samples)?;
         for (joint, read) in &c.clamped {
             eprintln!("  {joint}: {read:.4} rad is outside its limits; recorded on the limit");
         }
@@ -247,7 +273,7 @@ pub fn record(args: RecordArgs) -> Result<()> {
         println!("no pose recorded");
         return Ok(());
     }
-    let saved = save_to_pose_set(&args.poses, &model, &captured, args.sequence.as_deref(), 1.0)?;
+    let saved = save_to_pose_set(&args.poses, model, &captured, args.sequence.as_deref(), 1.0)?;
     println!(
         "{} poses saved to {} ({} poses, {} sequences in the file)",
         captured.len(),
@@ -277,7 +303,7 @@ pub struct FollowArgs {
     /// Serial port of a follower bus, `BUS=PATH` (repeat; a bare PATH for one bus).
     #[arg(long = "port")]
     ports: Vec<String>,
-    /// Baud rate of the Dynamixel buses (leader and follower).
+    /// Baud rate of the Dynamixel or Feetech buses (leader and follower).
     #[arg(long, default_value_t = 1_000_000)]
     baud: u32,
     /// The leader's effector.
@@ -328,34 +354,60 @@ pub fn follow(args: FollowArgs) -> Result<()> {
     let leader_model = leader_robot.compile()?;
     let follower_robot = load_robot(&args.follower)?;
     let follower_model = follower_robot.compile()?;
-    let mut retarget = Retarget::new(
+    let retarget = Retarget::new(
         (&leader_robot, &leader_model),
         &args.leader_effector,
         (&follower_robot, &follower_model),
         &args.effector,
         args.scale,
     )?;
-    let leader_ports = RigPorts { backend: args.leader_backend, ports: args.leader_ports.clone(), baud: args.baud };
-    let mut leader = open_rig(&leader_robot, &leader_model, &leader_ports, "--leader-port", Angles::Joint)?;
+    let summary = match args.leader_backend {
+        RigBackend::Feetech => {
+            let ports = port_map(&leader_robot, &args.leader_ports, "--leader-port")?;
+            let mut leader = crate::feetech::open_rig(&leader_robot, &leader_model, &ports, args.baud, Angles::Joint)?;
+            let no_hand = None::<fn(f64, &mut Rig<aplomb_hal_feetech::FeetechBus>) -> bool>;
+            follow_from(&args, &leader_model, (&follower_robot, &follower_model), &mut leader, retarget, no_hand)?
+        }
+        _ => {
+            let leader_ports =
+                RigPorts { backend: args.leader_backend, ports: args.leader_ports.clone(), baud: args.baud };
+            let mut leader = open_rig(&leader_robot, &leader_model, &leader_ports, "--leader-port", Angles::Joint)?;
+            let hand = (args.leader_backend == RigBackend::Sim).then(|| demo_hand(&leader_model));
+            follow_from(&args, &leader_model, (&follower_robot, &follower_model), &mut leader, retarget, hand)?
+        }
+    };
+    std::fs::write(args.report.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
+    print!("{}", summary.table());
+    Ok(())
+}
+
+/// `aplomb follow` from an open leader: `hand` moves a simulated leader; without one the
+/// loop of a simulated follower is paced by the wall clock (a real leader is never reported
+/// as held).
+fn follow_from<B: Bus>(
+    args: &FollowArgs,
+    leader_model: &Model,
+    (follower_robot, follower_model): (&Robot, &Model),
+    leader: &mut Rig<B>,
+    mut retarget: Retarget,
+    hand: Option<impl FnMut(f64, &mut Rig<B>) -> bool>,
+) -> Result<aplomb_rig::follow::FollowSummary> {
     eprintln!(
         "leader {} torque OFF (move it by hand); follower {} on {:?}; scale {:.4} (arm lengths {:.4} m → {:.4} m)",
         leader_model.name, follower_model.name, args.backend, retarget.scale, retarget.lengths[0], retarget.lengths[1]
     );
     std::fs::create_dir_all(&args.report).with_context(|| format!("creating {}", args.report.display()))?;
-    let summary = match args.backend {
+    Ok(match args.backend {
         RigBackend::Sim => {
-            let mut follower = SimFollower::new(&follower_robot, &args.effector)?;
+            let mut follower = SimFollower::new(follower_robot, &args.effector)?;
             let options = FollowOptions { rate: args.rate, duration: args.duration.unwrap_or(16.0) };
-            match args.leader_backend {
-                RigBackend::Sim => {
-                    follow_sim(&mut leader, &mut retarget, &mut follower, &options, demo_hand(&leader_model))?
-                }
-                // a real leader: paced by the wall clock, never reported as held
-                RigBackend::Dynamixel => {
+            match hand {
+                Some(hand) => follow_sim(leader, &mut retarget, &mut follower, &options, hand)?,
+                None => {
                     let start = Instant::now();
                     let period = 1.0 / args.rate;
                     let mut k = 0u64;
-                    follow_sim(&mut leader, &mut retarget, &mut follower, &options, |_, _| {
+                    follow_sim(leader, &mut retarget, &mut follower, &options, |_, _| {
                         k += 1;
                         let due = Duration::from_secs_f64(k as f64 * period);
                         if let Some(wait) = due.checked_sub(start.elapsed()) {
@@ -366,21 +418,20 @@ pub fn follow(args: FollowArgs) -> Result<()> {
                 }
             }
         }
-        RigBackend::Dynamixel => follow_hardware(&args, &follower_robot, &follower_model, &mut leader, retarget)?,
-    };
-    std::fs::write(args.report.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
-    print!("{}", summary.table());
-    Ok(())
+        RigBackend::Dynamixel | RigBackend::Feetech => {
+            follow_hardware(args, follower_robot, follower_model, leader, retarget)?
+        }
+    })
 }
 
-fn follow_hardware(
+fn follow_hardware<B: Bus>(
     args: &FollowArgs,
     robot: &Robot,
     model: &Model,
-    leader: &mut Rig<AnyBus>,
+    leader: &mut Rig<B>,
     retarget: Retarget,
 ) -> Result<aplomb_rig::follow::FollowSummary> {
-    use aplomb_control::{Bus, Controller};
+    use aplomb_control::Controller;
     use aplomb_runtime::hardware::{dynamixel_configs, open_dynamixel};
     use aplomb_runtime::realtime::{run_realtime, stop_on_signals, LoopOptions};
     use std::sync::atomic::AtomicBool;
@@ -395,8 +446,13 @@ fn follow_hardware(
     let ports = port_map(robot, &args.ports, "--port")?;
     let mut controller = Controller::new(model.clone(), spec)?;
     controller.set_posture(&ready_posture(model));
-    let mut dxl = open_dynamixel(&plans, dynamixel_configs(robot, model, &plans, &ports, args.baud)?)?;
-    let mut buses: Vec<&mut dyn Bus> = dxl.iter_mut().map(|b| b as &mut dyn Bus).collect();
+    let (mut dxl, mut feetech) = (Vec::new(), Vec::new());
+    match args.backend {
+        RigBackend::Feetech => feetech = crate::feetech::open_buses(robot, model, &plans, &ports, args.baud, None)?,
+        _ => dxl = open_dynamixel(&plans, dynamixel_configs(robot, model, &plans, &ports, args.baud)?)?,
+    }
+    let mut buses: Vec<&mut dyn Bus> =
+        dxl.iter_mut().map(|b| b as &mut dyn Bus).chain(feetech.iter_mut().map(|b| b as &mut dyn Bus)).collect();
     let stop = Arc::new(AtomicBool::new(false));
     stop_on_signals(stop.clone())?;
     let options = LoopOptions { rate: args.rate, duration: args.duration, ..LoopOptions::default() };

@@ -1,4 +1,5 @@
-//! `aplomb scan`: lists serial ports and finds the Dynamixel servos on them.
+//! `aplomb scan`: lists serial ports and finds the Dynamixel (or, with `--protocol feetech`,
+//! the Feetech) servos on them.
 //!
 //! For each port: its USB vendor/product where known and, for a Linux USB-serial adapter
 //! (FTDI: the U2D2), its latency timer, with a warning and the fix when it is above 1 ms (the
@@ -8,6 +9,10 @@
 //!
 //! Without `--port`, every USB serial port found is scanned (other ports are only listed:
 //! pinging a modem or a console is not harmless).
+//!
+//! Feetech servos (the SO-100/SO-101 arms' STS3215, on a CH34x adapter) answer at 1 Mbps
+//! from the factory; a servo found is printed with id, model, firmware and baud rate
+//! ([`crate::feetech::scan_port`]).
 
 use std::path::Path;
 use std::time::Duration;
@@ -17,32 +22,49 @@ use aplomb_hal_dynamixel::serialport::{self, SerialPortType};
 use aplomb_hal_dynamixel::table::{Model, BAUD_RATES};
 use aplomb_hal_dynamixel::{bus, Link, LinkConfig, SerialTransport};
 
+/// The servo protocols a scan speaks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Protocol {
+    /// Dynamixel Protocol 2.0.
+    Dynamixel,
+    /// Feetech SCS/STS.
+    Feetech,
+}
+
 /// Arguments of `aplomb scan`.
 #[derive(clap::Args)]
 pub struct Args {
     /// Scan only this port (a path such as /dev/ttyUSB0, or an emulator's pty).
     #[arg(long)]
     port: Option<String>,
-    /// Baud rate to scan at, or `all` for every Dynamixel rate (factory default: 57600).
-    #[arg(long, default_value = "57600")]
-    baud: String,
+    /// The servos' protocol.
+    #[arg(long, value_enum, default_value = "dynamixel")]
+    protocol: Protocol,
+    /// Baud rate to scan at, or `all` for every rate of the protocol (default: the factory
+    /// rate, Dynamixel 57600, Feetech 1000000).
+    #[arg(long)]
+    baud: Option<String>,
     /// Silence in ms after which a ping counts as unanswered.
     #[arg(long, default_value_t = 20)]
     timeout_ms: u64,
     /// Lowest id pinged.
     #[arg(long, default_value_t = 0)]
     first_id: u16,
-    /// Highest id pinged (at most 252).
-    #[arg(long, default_value_t = 252)]
+    /// Highest id pinged (at most 252 for Dynamixel, 253 for Feetech).
+    #[arg(long, default_value_t = 253)]
     last_id: u16,
 }
 
 /// Runs the command.
 pub fn run(args: Args) -> Result<()> {
-    let bauds: Vec<u32> = if args.baud.eq_ignore_ascii_case("all") {
+    let feetech = args.protocol == Protocol::Feetech;
+    let baud = args.baud.clone().unwrap_or_else(|| if feetech { "1000000" } else { "57600" }.to_string());
+    let bauds: Vec<u32> = if feetech {
+        crate::feetech::bauds(&baud)?
+    } else if baud.eq_ignore_ascii_case("all") {
         BAUD_RATES.to_vec()
     } else {
-        vec![args.baud.parse().with_context(|| format!("--baud {}: not a number or `all`", args.baud))?]
+        vec![baud.parse().with_context(|| format!("--baud {baud}: not a number or `all`"))?]
     };
     let ports = list_ports();
     let to_scan: Vec<String> = match &args.port {
@@ -52,9 +74,13 @@ pub fn run(args: Args) -> Result<()> {
     if to_scan.is_empty() {
         println!("no USB serial port to scan (use --port PATH to scan another)");
     }
-    let ids = args.first_id..=args.last_id.min(252);
+    let ids = args.first_id..=args.last_id.min(if feetech { 253 } else { 252 });
     let mut total = 0;
     for port in &to_scan {
+        if feetech {
+            total += crate::feetech::scan_port(port, &bauds, ids.clone(), args.timeout_ms);
+            continue;
+        }
         for &baud in &bauds {
             let transport = match SerialTransport::open(port, baud) {
                 Ok(transport) => transport,

@@ -28,7 +28,8 @@ fn the_so_arm_files_are_six_sts3215_on_one_feetech_bus_ids_1_to_6() {
         robot.compile().unwrap();
     }
     // The leader and the follower are twins: the same chain.
-    let (leader, follower) = (load("so101_leader.yaml").compile().unwrap(), load("so101_follower.yaml").compile().unwrap());
+    let (leader, follower) =
+        (load("so101_leader.yaml").compile().unwrap(), load("so101_follower.yaml").compile().unwrap());
     assert_eq!(leader.joint_name, follower.joint_name);
     assert_eq!(leader.body_translation0, follower.body_translation0);
 }
