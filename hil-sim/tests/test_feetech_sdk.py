@@ -150,3 +150,18 @@ def test_sync_write_then_sync_read(link):
     torque, result, error = packet.read1ByteTxRx(port, 6, ADDR_TORQUE_ENABLE)
     assert result == scs.COMM_SUCCESS and torque == 0
 
+
+def test_aplomb_scan_lists_the_emulated_servos(emulator, aplomb_bin):
+    """`aplomb scan --protocol feetech --port PTY` finds what the SDK finds, with model names."""
+    result = subprocess.run(
+        [str(aplomb_bin), "scan", "--protocol", "feetech", "--port", emulator, "--baud", "1000000"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    )
+    lines = [line for line in result.stdout.splitlines() if line.strip().startswith("id ")]
+    assert len(lines) == 6, result.stdout
+    for servo_id, line in zip(IDS, lines):
+        assert f"id {servo_id:3}" in line and "STS3215" in line and "777" in line, line
+    assert "1000000 baud: 6 servo(s)" in result.stdout, result.stdout
