@@ -1,8 +1,10 @@
 //! The Feetech side of the commands: opening a robot file's Feetech buses (`run`, `pose`,
-//! `follow`), a Feetech rig read by hand (`calibrate`, `record`, `follow`'s leader), and the
-//! scan of a port for Feetech servos (`scan --protocol feetech`).
+//! `follow`), a Feetech rig read by hand (`calibrate`, `record`, `follow`'s leader), LeRobot's
+//! calibration file as a calibration (`calibrate --from-lerobot`), and the scan of a port for
+//! Feetech servos (`scan --protocol feetech`).
 
 use std::collections::BTreeMap;
+use std::path::Path;
 use std::time::Duration;
 
 use anyhow::{bail, Result};
@@ -11,7 +13,7 @@ use aplomb_hal_feetech::table::{Model as FeetechModel, BAUD_RATES};
 use aplomb_hal_feetech::{bus, FeetechBus, Link, LinkConfig, SerialTransport};
 use aplomb_model::Model;
 use aplomb_rig::rig::neutral;
-use aplomb_rig::{Angles, Rig, RigError};
+use aplomb_rig::{Angles, JointCalibration, Rig, RigError};
 use aplomb_runtime::feetech::{feetech_configs, open_feetech};
 use aplomb_runtime::BusPlan;
 
@@ -96,4 +98,58 @@ pub fn scan_port(port: &str, bauds: &[u32], ids: core::ops::RangeInclusive<u16>,
         total += found.len();
     }
     total
+}
+
+/// The calibration of `robot` from LeRobot's calibration file of the arm at `file`
+/// ([`aplomb_hal_feetech::lerobot`]): each joint's motor by name, its id checked against the
+/// robot file's, LeRobot's zero (the middle of the range) at joint angle `reference[j]`, the
+/// range less `margin` as the limits. A motor inverted in LeRobot (drive mode 1) must be
+/// `direction: -1` in the robot file already: the file's direction is not rewritten.
+pub fn from_lerobot(
+    robot: &Robot,
+    model: &Model,
+    file: &Path,
+    reference: &[f64],
+    margin: f64,
+) -> Result<Vec<JointCalibration>> {
+    let name = file.display().to_string();
+    let text = std::fs::read_to_string(file).map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+    let motors = aplomb_hal_feetech::lerobot::parse(&text, &name)?;
+    let mut calibration = Vec::with_capacity(model.nq);
+    for (j, joint) in model.joint_name.iter().enumerate() {
+        let servo = robot.servo(joint).ok_or_else(|| anyhow::anyhow!("joint `{joint}` has no servo"))?;
+        let Some(ft) = FeetechModel::from_name(&servo.model) else {
+            bail!("joint `{joint}`: `{}` is not a Feetech model; LeRobot's file is for Feetech arms", servo.model);
+        };
+        if servo.gear_ratio != 1.0 {
+            bail!(
+                "joint `{joint}`: gear ratio {}: LeRobot's ranges are servo angles of a direct drive",
+                servo.gear_ratio
+            );
+        }
+        let Some(motor) = motors.get(joint) else {
+            bail!("{name}: no motor `{joint}` (it has {})", motors.keys().cloned().collect::<Vec<_>>().join(", "));
+        };
+        let one = BTreeMap::from([(joint.clone(), *motor)]);
+        let entry = aplomb_hal_feetech::lerobot::servo_entries(&one, &ft, |_| reference[j], &name)?[joint];
+        if entry.id as u32 != servo.id {
+            bail!("{name}: motor `{joint}` is id {}, the robot file's servo id {}", entry.id, servo.id);
+        }
+        if entry.direction != servo.direction {
+            bail!(
+                "{name}: motor `{joint}` has drive mode {} (direction {}); set `direction: {}` for it in the robot file",
+                motor.drive_mode,
+                entry.direction,
+                entry.direction
+            );
+        }
+        let [lo, hi] = entry.limits;
+        calibration.push(JointCalibration {
+            name: joint.clone(),
+            zero_offset: entry.zero_offset,
+            observed: Some(entry.limits),
+            limits: (hi - lo > 2.0 * margin).then_some([lo + margin, hi - margin]),
+        });
+    }
+    Ok(calibration)
 }

@@ -13,7 +13,7 @@ use aplomb_rig::calibrate::{capture_range, capture_reference, results, Calibrate
 use aplomb_rig::follow::{follow_sim, ready_posture, FollowOptions, LeaderHook, Retarget, SimFollower};
 use aplomb_rig::record::{capture, save_to_pose_set, Captured};
 use aplomb_rig::rig::{open_dynamixel, open_sim};
-use aplomb_rig::{write_calibration, Angles, AnyBus, CalibrationPlan, Rig};
+use aplomb_rig::{write_calibration, Angles, AnyBus, CalibrationPlan, JointCalibration, Rig};
 
 /// Where a rig's servos are.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -108,6 +108,11 @@ pub struct CalibrateArgs {
     /// Print the result, do not write the file.
     #[arg(long)]
     dry_run: bool,
+    /// Take the zero offsets and limits from LeRobot's calibration file of this arm (JSON,
+    /// Feetech servos) instead of moving the rig: no servo is opened. `--reference` then gives
+    /// the joint angles of LeRobot's zero, the middle of each recorded range.
+    #[arg(long, conflicts_with_all = ["wait", "range"])]
+    from_lerobot: Option<PathBuf>,
 }
 
 /// Runs `aplomb calibrate`.
@@ -115,6 +120,10 @@ pub fn calibrate(args: CalibrateArgs) -> Result<()> {
     let robot = Robot::from_yaml_file(&args.robot)?;
     let model = robot.compile()?;
     let reference = parse_reference(&model, &args.reference)?;
+    if let Some(file) = &args.from_lerobot {
+        let calibration = crate::feetech::from_lerobot(&robot, &model, file, &reference, args.margin)?;
+        return report_and_write(&args, &model, &calibration);
+    }
     let plan = CalibrationPlan::new(&robot, &model, &reference)?;
     match args.rig.backend {
         RigBackend::Feetech => {
@@ -162,6 +171,11 @@ fn calibrate_rig<B: Bus>(args: &CalibrateArgs, model: &Model, plan: &Calibration
         None
     };
     let calibration = results(plan, &zero, range.as_ref(), &options);
+    report_and_write(args, model, &calibration)
+}
+
+/// Prints a calibration and writes it into the robot file (unless a dry run, or not confirmed).
+fn report_and_write(args: &CalibrateArgs, model: &Model, calibration: &[JointCalibration]) -> Result<()> {
     println!("{:<16} {:>12} {:>22} {:>22}", "joint", "zero (rad)", "observed (rad)", "limits (rad)");
     for (j, c) in calibration.iter().enumerate() {
         let observed = c.observed.map_or("-".to_string(), |[lo, hi]| format!("[{:.4}, {:.4}]", lo + 0.0, hi + 0.0));
@@ -185,7 +199,7 @@ fn calibrate_rig<B: Bus>(args: &CalibrateArgs, model: &Model, plan: &Calibration
             return Ok(());
         }
     }
-    let written = write_calibration(&args.robot, &calibration)?;
+    let written = write_calibration(&args.robot, calibration)?;
     println!(
         "wrote {} ({} lines changed; the previous file is {})",
         written.path.display(),

@@ -1,8 +1,8 @@
 //! `aplomb run`, `pose`, `calibrate` and `record` on an emulated SO-101 (six STS3215 on a pty)
 //! through the unmodified command: the run's loop, an overload reaching the fault policy, the
-//! safe stop and telemetry; the zero offsets and
-//! limits calibration writes into the robot file for horns at known angles moved through known
-//! ranges; the poses recording reads.
+//! safe stop and telemetry; the zero offsets and limits calibration writes into the robot file
+//! for horns at known angles moved through known ranges, or from a LeRobot calibration file;
+//! the poses recording reads.
 
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
@@ -248,5 +248,40 @@ fn record_saves_the_poses_the_hand_holds() {
             assert!((got - q).abs() <= step(), "{pose}.{name}: {got} vs {q}");
         }
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `aplomb calibrate --from-lerobot`: LeRobot's calibration file of an SO-101 follower (the
+/// one hal-feetech's reader is checked on) into the robot file, without opening a servo.
+#[test]
+fn calibrate_takes_a_lerobot_calibration_file_into_the_robot_file() {
+    let dir = scratch("lerobot");
+    let path = dir.join("so101_follower.yaml");
+    std::fs::write(&path, std::fs::read_to_string(repo().join("configs/so101_follower.yaml")).unwrap()).unwrap();
+    let file = repo().join("crates/hal-feetech/tests/data/so101_follower_lerobot.json");
+    let lerobot: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    let child = aplomb(&["calibrate", path.to_str().unwrap(), "--from-lerobot", file.to_str().unwrap(), "--yes"]);
+    finish(child);
+    let robot = Robot::from_yaml_file(&path).unwrap();
+    let model = robot.compile().unwrap();
+    for (j, joint) in model.joint_name.iter().enumerate() {
+        let motor = &lerobot[joint];
+        let (min, max) = (motor["range_min"].as_f64().unwrap(), motor["range_max"].as_f64().unwrap());
+        // LeRobot's zero, the middle of the range, is joint 0; servo angle 0 is step 2048
+        let zero = ((min + max) / 2.0 - 2048.0) * step();
+        assert!((robot.servo(joint).unwrap().zero_offset - zero).abs() < 1e-6, "{joint}");
+        let [lo, hi] = model.joint_limits[j];
+        assert!((lo - (-(max - min) / 2.0 * step() + 0.05)).abs() < 1e-4, "{joint}: {lo}");
+        assert!((hi - ((max - min) / 2.0 * step() - 0.05)).abs() < 1e-4, "{joint}: {hi}");
+    }
+    // an inverted motor must be inverted in the robot file first
+    let inverted = dir.join("inverted.json");
+    let text = std::fs::read_to_string(&file).unwrap().replacen("\"drive_mode\": 0", "\"drive_mode\": 1", 1);
+    std::fs::write(&inverted, text).unwrap();
+    let output = aplomb(&["calibrate", path.to_str().unwrap(), "--from-lerobot", inverted.to_str().unwrap(), "--yes"])
+        .wait_with_output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success() && stderr.contains("set `direction: -1`"), "{stderr}");
     let _ = std::fs::remove_dir_all(&dir);
 }
