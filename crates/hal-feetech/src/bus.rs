@@ -195,9 +195,9 @@ impl<T: Transport> FeetechBus<T> {
     /// model, switches torque off, then writes only the EEPROM registers that differ from the
     /// configuration — Return Delay, Operating Mode 0 (position), the gains, Phase bit 4
     /// cleared where the model needs it ([`Model::clear_multi_turn_phase`]), the Homing
-    /// Offset when configured — between Lock 0 and Lock 1, and reads them back. Then the
-    /// acceleration, the angle limits, Unloading Condition, Torque Limit and Present Position.
-    /// Torque stays off until [`ServoBus::set_torque`].
+    /// Offset when configured — between Lock 0 and Lock 1, and reads them back. Then it
+    /// writes the acceleration and reads the angle limits, Unloading Condition, Torque Limit
+    /// and Present Position. Torque stays off until [`ServoBus::set_torque`].
     pub fn with_transport(transport: T, config: BusConfig) -> Result<Self, Error> {
         let link = Link::new(
             transport,
