@@ -68,6 +68,8 @@ pub enum Backend {
     Dynamixel,
     /// MIT-mode CAN motors.
     Can,
+    /// Feetech STS/SCS servos on serial ports (the SO-100/SO-101 arms).
+    Feetech,
 }
 
 impl From<Backend> for aplomb_runtime::Backend {
@@ -76,6 +78,7 @@ impl From<Backend> for aplomb_runtime::Backend {
             Backend::Sim => aplomb_runtime::Backend::Sim,
             Backend::Dynamixel => aplomb_runtime::Backend::Dynamixel,
             Backend::Can => aplomb_runtime::Backend::Can,
+            Backend::Feetech => aplomb_runtime::Backend::Feetech,
         }
     }
 }
@@ -107,7 +110,7 @@ pub struct RunArgs {
     /// Compute-time budget of one tick in ms, for the overrun count (default: the period).
     #[arg(long, value_parser = crate::numbers::millis)]
     budget_ms: Option<f64>,
-    /// Silence in ms after which a Dynamixel servo counts as not answering (default: the backend's).
+    /// Silence in ms after which a Dynamixel or Feetech servo counts as not answering (default: the backend's).
     #[arg(long, value_parser = crate::numbers::millis)]
     reply_timeout_ms: Option<f64>,
     /// Most telemetry kept on disk, MiB (JSON lines and CSV; older records rotate out).
