@@ -44,6 +44,19 @@ pub fn run(args: Args) -> Result<()> {
 fn check(path: &PathBuf) -> Result<String> {
     let robot = load_robot(path).map_err(anyhow::Error::new)?;
     let model = robot.compile().map_err(anyhow::Error::new)?;
+    // what the backends know: models and ids, named with their line as the loader does
+    let problems = aplomb_runtime::hardware::check_servos(&robot);
+    if !problems.is_empty() {
+        let text = std::fs::read_to_string(path).unwrap_or_default();
+        let lines: Vec<String> = problems
+            .iter()
+            .map(|(field, message)| match aplomb_description::locate_field(&text, field) {
+                Some(at) => format!("{}:{}:{}: {field}: {message}", path.display(), at.line, at.column),
+                None => format!("{}: {field}: {message}", path.display()),
+            })
+            .collect();
+        anyhow::bail!("{}", lines.join("\n"));
+    }
     let mut out = String::new();
     let w = &mut out;
     writeln!(w, "{}: robot `{}`", path.display(), model.name)?;

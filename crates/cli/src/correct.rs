@@ -59,27 +59,77 @@ fn load_motion(args: &Args) -> Result<Motion> {
     Ok(Bvh::from_str(&text, &name)?.to_motion(&map)?)
 }
 
+/// How far outside a joint's range a frame of the motion may be and still be corrected (its
+/// value clamped onto the limit, and said so), rad; beyond, the motion is refused.
+const LIMIT_SLACK: f64 = 0.5;
+
+/// Clamps `frames` (model order) into the joint limits, printing what was clamped; refuses a
+/// value further than [`LIMIT_SLACK`] outside (a unit or column mistake, not a posture).
+fn clamp_into_limits(model: &aplomb_model::Model, frames: &mut [Vec<f64>], file: &str) -> Result<()> {
+    let mut clamped = vec![(0usize, 0.0f64); model.nq];
+    for (f, frame) in frames.iter_mut().enumerate() {
+        for (j, q) in frame.iter_mut().enumerate() {
+            let [lo, hi] = model.joint_limits[j];
+            let excess = (lo - *q).max(*q - hi);
+            if excess > LIMIT_SLACK {
+                bail!(
+                    "{file}: frame {f}, joint `{}`: {q} rad is {excess:.3} rad outside its range [{lo}, {hi}] \
+                     (more than {LIMIT_SLACK} rad: refused)",
+                    model.joint_name[j]
+                );
+            }
+            if excess > 0.0 {
+                clamped[j] = (clamped[j].0 + 1, clamped[j].1.max(excess));
+                *q = q.clamp(lo, hi);
+            }
+        }
+    }
+    for (j, &(n, worst)) in clamped.iter().enumerate().filter(|(_, c)| c.0 > 0) {
+        eprintln!(
+            "{file}: joint `{}` clamped onto its limits in {n} frames (at most {worst:.4} rad outside)",
+            model.joint_name[j]
+        );
+    }
+    Ok(())
+}
+
 /// Runs the command.
 pub fn run(args: Args) -> Result<()> {
     let robot = load_robot(&args.robot).with_context(|| format!("cannot load {}", args.robot.display()))?;
     let model = robot.spec.compile().with_context(|| format!("cannot compile {}", args.robot.display()))?;
     let motion = load_motion(&args)?;
     motion.validate(&args.motion.display().to_string())?;
-    let spec: CorrectionSpec = serde_yaml::from_str(&read(&args.constraints)?)
-        .with_context(|| format!("{}: not a constraints file", args.constraints.display()))?;
+    let constraints_file = args.constraints.display().to_string();
+    let text = read(&args.constraints)?;
+    aplomb_description::check_yaml_nesting(&text, &constraints_file)?;
+    let value: serde_yaml::Value =
+        serde_yaml::from_str(&text).with_context(|| format!("{constraints_file}: not a constraints file"))?;
+    if let Some(at) = aplomb_description::first_non_finite(&value) {
+        bail!("{constraints_file}: {at}: expected a finite number, found NaN or infinity");
+    }
+    let spec: CorrectionSpec =
+        serde_yaml::from_value(value).with_context(|| format!("{constraints_file}: not a constraints file"))?;
     if !(args.tolerance.is_finite() && args.tolerance > 0.0) {
         bail!("--tolerance: expected an angle > 0 rad, found {}", args.tolerance);
     }
     let mut corrector = Corrector::new(&model, &spec).with_context(|| format!("{}", args.constraints.display()))?;
-    let coach = motion.to_model_order(&model.joint_name, &model.zero_configuration())?;
+    let mut coach = motion.to_model_order(&model.joint_name, &model.zero_configuration())?;
+    clamp_into_limits(&model, &mut coach, &args.motion.display().to_string())?;
     let offsets = base_offsets(&model, motion.base.as_deref(), motion.nframe());
     let out = corrector.correct(&model, &motion.time, &coach, &offsets);
 
+    // the corrected motion stays inside the limits whatever the correction did
+    let mut trainee = out.trainee.clone();
+    for frame in &mut trainee {
+        for (q, &[lo, hi]) in frame.iter_mut().zip(&model.joint_limits) {
+            *q = q.clamp(lo, hi);
+        }
+    }
     let corrected = Motion {
         joints: model.joint_name.clone(),
         time: motion.time.clone(),
         base: motion.base.clone(),
-        angles: out.trainee.clone(),
+        angles: trainee,
     };
     std::fs::write(&args.output, corrected.to_csv())
         .with_context(|| format!("cannot write {}", args.output.display()))?;

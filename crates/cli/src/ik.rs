@@ -275,13 +275,23 @@ fn read_task_file(path: &Path) -> Result<TaskFile> {
 }
 
 /// Parses a task file's text; YAML when `path` ends in `.yaml` or `.yml`, JSON otherwise.
+/// Every number must be finite (a NaN target would otherwise pass for a solved one).
 pub fn parse_task_file(text: &str, path: &Path) -> Result<TaskFile> {
     let yaml = matches!(path.extension().and_then(|e| e.to_str()), Some("yaml" | "yml"));
-    if yaml {
-        serde_yaml::from_str(text).map_err(|e| anyhow!("{}: {e}", path.display()))
+    let file = path.display().to_string();
+    aplomb_description::check_yaml_nesting(text, &file)?;
+    let value: serde_yaml::Value = if yaml {
+        serde_yaml::from_str(text).map_err(|e| anyhow!("{file}: {e}"))?
     } else {
-        serde_json::from_str(text).map_err(|e| anyhow!("{}: {e}", path.display()))
+        // JSON has no NaN or infinity; a number beyond f64 is refused by the parser
+        serde_json::from_str::<serde_json::Value>(text)
+            .map_err(|e| anyhow!("{file}: {e}"))
+            .and_then(|v| serde_yaml::to_value(v).map_err(|e| anyhow!("{file}: {e}")))?
+    };
+    if let Some(at) = aplomb_description::first_non_finite(&value) {
+        bail!("{file}: {at}: expected a finite number, found NaN or infinity");
     }
+    serde_yaml::from_value(value).map_err(|e| anyhow!("{file}: {e}"))
 }
 
 fn v3(a: [f64; 3]) -> Vector3<f64> {
@@ -517,6 +527,7 @@ fn output(model: &Model, q: &[f64], report: &IkReport, data: &Data) -> Output {
             Status::IterationBudget => "iteration_budget",
             Status::Singular => "singular",
             Status::Infeasible => "infeasible",
+            Status::NonFinite => "non_finite",
         },
         iterations: report.iterations,
         residuals: report.residuals().to_vec(),

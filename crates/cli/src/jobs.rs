@@ -42,7 +42,12 @@ fn run_and_report(robot: &Robot, scenario: &Scenario, report: &Path) -> Result<(
     print!("{}", summary_table(&run.summary));
     println!("report        {} ({:.1} s)", report.display(), started.elapsed().as_secs_f64());
     if !run.summary.passed() {
-        bail!("{} assertion(s) failed", run.summary.failures.len());
+        bail!(
+            "scenario `{}`: {} assertion(s) failed: {}",
+            scenario.name,
+            run.summary.failures.len(),
+            run.summary.failures.join("; ")
+        );
     }
     Ok(())
 }

@@ -619,7 +619,14 @@ impl Controller {
             self.record.push_event(Event::NonFinite);
             return false;
         }
-        report.status != Status::Infeasible || report.iterations > 0
+        match report.status {
+            Status::NonFinite => {
+                self.record.push_event(Event::NonFinite);
+                false
+            }
+            Status::Infeasible => report.iterations > 0,
+            _ => true,
+        }
     }
 
     /// The command of this mode (the solution with sag compensation through the soft start,

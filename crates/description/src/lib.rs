@@ -145,7 +145,14 @@ mod urdf;
 mod yaml;
 
 pub use error::{DescriptionError, ErrorKind};
-pub use nesting::{check_yaml_nesting, MAX_YAML_BYTES, MAX_YAML_DEPTH};
+pub use nesting::{check_yaml_nesting, first_non_finite, MAX_YAML_BYTES, MAX_YAML_DEPTH};
+
+/// The line and column of a field path (`servos.elbow.model`, `soles[0].polygon`) in the text
+/// of a YAML robot file, or of its innermost part found: for checks made after loading (a
+/// backend that does not know a servo model) to name the line as the loader's errors do.
+pub fn locate_field(text: &str, path: &str) -> Option<aplomb_model::SourceSpan> {
+    locate::locate(text, path)
+}
 
 /// The deepest nesting of XML elements a URDF or MJCF file may have (a `<body>` in a `<body>`
 /// … or `<frame>`s in `<frame>`s count one level each). Real robots stay far below (a
@@ -179,5 +186,6 @@ pub(crate) fn check_depth(doc: &roxmltree::Document, file: &str) -> Result<(), D
 }
 pub use export::{to_mjcf, write_mjcf, Geometry, MjcfOptions};
 pub use robot::{
-    load_robot, Backend, ContactSensor, Effector, Geom, Robot, Servo, Shape, Sole, Warning, FEETECH_MAX_ID, FEETECH_MODELS,
+    load_robot, Backend, ContactSensor, Effector, Geom, Robot, Servo, Shape, Sole, Warning, FEETECH_MAX_ID,
+    FEETECH_MODELS,
 };

@@ -75,6 +75,42 @@ pub fn check_yaml_nesting(text: &str, file: &str) -> Result<(), DescriptionError
     Ok(())
 }
 
+/// The path (`tasks[2].target[0]`) of the first number of `value` that is not finite (NaN,
+/// ±∞, `.nan`, `.inf`), if any: for files whose every number must be a measurement.
+pub fn first_non_finite(value: &serde_yaml::Value) -> Option<String> {
+    fn walk(value: &serde_yaml::Value, path: &mut String) -> bool {
+        match value {
+            serde_yaml::Value::Number(n) => n.as_f64().is_some_and(|x| !x.is_finite()),
+            serde_yaml::Value::Sequence(items) => items.iter().enumerate().any(|(k, v)| {
+                let len = path.len();
+                path.push_str(&format!("[{k}]"));
+                let found = walk(v, path);
+                if !found {
+                    path.truncate(len);
+                }
+                found
+            }),
+            serde_yaml::Value::Mapping(map) => map.iter().any(|(k, v)| {
+                let len = path.len();
+                let key = k.as_str().map_or_else(|| format!("{k:?}"), str::to_owned);
+                if !path.is_empty() {
+                    path.push('.');
+                }
+                path.push_str(&key);
+                let found = walk(v, path);
+                if !found {
+                    path.truncate(len);
+                }
+                found
+            }),
+            serde_yaml::Value::Tagged(t) => walk(&t.value, path),
+            _ => false,
+        }
+    }
+    let mut path = String::new();
+    walk(value, &mut path).then_some(path)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

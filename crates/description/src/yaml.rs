@@ -332,6 +332,17 @@ pub(crate) fn load(text: &str, file: &str, base: Option<&Path>) -> Result<Robot,
             let axis = j.axis.map_or(Vector3::z(), Vector3::from);
             let mut joint = JointSpec::new(j.name.as_deref().unwrap_or(name), kind, axis);
             joint.anchor = j.anchor.map_or(Vector3::zeros(), Vector3::from);
+            if let Some(l) = j.limits.filter(|l| l.iter().any(|x| !x.is_finite())) {
+                return Err(ctx.err(
+                    &format!("{jp}.limits"),
+                    format!("expected finite limits (leave `limits` out for an unlimited joint), found [{}, {}]", l[0], l[1]),
+                ));
+            }
+            for (field, value, max) in [("velocity_limit", j.velocity_limit, 1e4), ("effort_limit", j.effort_limit, 1e5)] {
+                if let Some(v) = value.filter(|v| !(v.is_finite() && *v > 0.0 && *v <= max)) {
+                    return Err(ctx.err(&format!("{jp}.{field}"), format!("expected a value in (0, {max}], found {v}")));
+                }
+            }
             joint.limits = j.limits;
             joint.velocity_limit = j.velocity_limit;
             joint.effort_limit = j.effort_limit;
@@ -423,6 +434,12 @@ pub(crate) fn load(text: &str, file: &str, base: Option<&Path>) -> Result<Robot,
         }
         if !s.z.is_finite() || s.polygon.iter().flatten().any(|x| !x.is_finite()) {
             return Err(ctx.err(&path, "expected finite numbers, found NaN or infinity"));
+        }
+        if s.z.abs() > MAX_SOLE_EXTENT || s.polygon.iter().flatten().any(|x| x.abs() > MAX_SOLE_EXTENT) {
+            return Err(ctx.err(
+                &format!("{path}.polygon"),
+                format!("expected vertices within {MAX_SOLE_EXTENT} m of the foot's origin"),
+            ));
         }
         if let Err(message) = check_sole_polygon(&s.polygon) {
             return Err(ctx.err(&format!("{path}.polygon"), message));
@@ -518,6 +535,12 @@ pub(crate) fn load(text: &str, file: &str, base: Option<&Path>) -> Result<Robot,
         if p.iter().any(|x| !x.is_finite()) {
             return Err(ctx.err(&format!("{path}.position"), "expected finite numbers, found NaN or infinity"));
         }
+        if p.iter().any(|x| x.abs() > MAX_SOLE_EXTENT) {
+            return Err(ctx.err(
+                &format!("{path}.position"),
+                format!("expected a point within {MAX_SOLE_EXTENT} m of its body's origin"),
+            ));
+        }
         robot.spec.frames.retain(|f| f.name != *name);
         robot.spec.frames.push(FrameSpec {
             name: name.clone(),
@@ -567,6 +590,10 @@ pub(crate) fn load(text: &str, file: &str, base: Option<&Path>) -> Result<Robot,
     }
     Ok(robot)
 }
+
+/// How far from its body's origin a sole vertex or an effector point may be, m: a foot or a
+/// hand is not ten metres across.
+pub const MAX_SOLE_EXTENT: f64 = 10.0;
 
 /// The largest calibration offset a servo entry takes, rad: beyond a few turns it is a typo,
 /// and a backend would turn it into commands far outside every joint's range.

@@ -60,6 +60,19 @@ impl Behaviour {
         Behaviour::Posture { gain, target, weights }
     }
 
+    /// `true` when every number of the behaviour (gain, targets, weights) is finite.
+    pub fn is_finite(&self) -> bool {
+        let all = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        match self {
+            Behaviour::JointLimitAvoidance { gain } | Behaviour::Manipulability { gain, .. } => gain.is_finite(),
+            Behaviour::Posture { gain, target, weights } => gain.is_finite() && all(target) && all(weights),
+            Behaviour::SupportTorque { gain, support_point } => {
+                gain.is_finite() && support_point.iter().all(|x| x.is_finite())
+            }
+            Behaviour::RestEffort { gain, rest } => gain.is_finite() && all(rest),
+        }
+    }
+
     pub(crate) fn needs_com(&self) -> bool {
         matches!(self, Behaviour::SupportTorque { .. } | Behaviour::RestEffort { .. })
     }

@@ -175,6 +175,9 @@ pub enum Status {
     /// Stopped short of a level's goal with its own Jacobian of full rank: the goal conflicts
     /// with higher priorities or with joint limits.
     Infeasible,
+    /// A task, the start posture or a behaviour held a non-finite number (NaN, ±∞), or an
+    /// iteration produced one: nothing was solved; `q` keeps its last finite value.
+    NonFinite,
 }
 
 /// The result of a solve: a status plus figures, never an error.
@@ -548,8 +551,19 @@ impl Solver {
         }
         let mut last_step = f64::INFINITY;
         let mut iterations = 0;
+        let inputs_finite = q.iter().all(|x| x.is_finite())
+            && self.levels.iter().flatten().all(Task::is_finite)
+            && self.behaviours.iter().all(Behaviour::is_finite);
         let status = loop {
+            if !inputs_finite {
+                break Status::NonFinite;
+            }
             self.evaluate(model, data, q);
+            let errors_finite =
+                (0..self.levels.len()).all(|k| self.err[k][..self.rows[k]].iter().all(|e| e.is_finite()));
+            if !errors_finite || self.residual.iter().any(|r| !r.is_finite()) {
+                break Status::NonFinite;
+            }
             let reached = self.residual.iter().all(|&r| r <= self.params.tolerance);
             let still = last_step <= self.params.step_tolerance;
             if reached && (!self.has_z || still) {
@@ -562,6 +576,9 @@ impl Solver {
                 break Status::IterationBudget;
             }
             self.compute_step(model, data, q);
+            if self.dq.iter().any(|d| !d.is_finite()) {
+                break Status::NonFinite;
+            }
             last_step = 0.0;
             for j in 0..self.nq {
                 let mut next = q[j] + self.dq[j];

@@ -219,6 +219,31 @@ pub struct Task {
 }
 
 impl Task {
+    /// `true` when every number the task asks for (targets, points, directions, weight) is
+    /// finite: a solve refuses a task that is not ([`crate::Status::NonFinite`]).
+    pub fn is_finite(&self) -> bool {
+        let v = |x: &Vector3<f64>| x.iter().all(|c| c.is_finite());
+        self.weight.is_finite()
+            && match &self.kind {
+                TaskKind::Frame { point, target_position, target_rotation, .. } => {
+                    v(point) && v(target_position) && target_rotation.iter().all(|c| c.is_finite())
+                }
+                TaskKind::PointOnLine { point, line_point, direction, .. } => v(point) && v(line_point) && v(direction),
+                TaskKind::PointOnPlane { point, plane_point, normal, .. } => v(point) && v(plane_point) && v(normal),
+                TaskKind::HalfSpace { point, boundary, thickness, .. } => {
+                    v(point)
+                        && thickness.is_finite()
+                        && match boundary {
+                            Boundary::Plane { point, normal } => v(point) && v(normal),
+                            Boundary::Cylinder { point, axis, radius, .. } => v(point) && v(axis) && radius.is_finite(),
+                            Boundary::Sphere { center, radius, .. } => v(center) && radius.is_finite(),
+                        }
+                }
+                TaskKind::Joint { target, .. } => target.is_finite(),
+                TaskKind::CenterOfMass { target, .. } => v(target),
+            }
+    }
+
     fn new(kind: TaskKind) -> Self {
         Self { kind, weight: 1.0, reference: None }
     }

@@ -271,6 +271,13 @@ impl Bvh {
             tk.at -= 1;
             return Err(tk.err(format!("expected a frame time > 0 s, found {frame_time}")));
         }
+        // the header's count is checked against what the file holds before anything is sized
+        // from it (a header of 1e15 frames must not ask for 1e15 rows)
+        let held = (tk.items.len() - tk.at) / nchannel.max(1);
+        if nframe > held as f64 {
+            tk.at -= 4;
+            return Err(tk.err(format!("the header says {nframe} frames of {nchannel} values, the file holds {held}")));
+        }
         let mut frames = Vec::with_capacity(nframe as usize);
         for f in 0..nframe as usize {
             let mut row = Vec::with_capacity(nchannel);

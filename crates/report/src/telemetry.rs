@@ -160,6 +160,7 @@ fn status_name(status: aplomb_ik::Status) -> &'static str {
         aplomb_ik::Status::IterationBudget => "iteration_budget",
         aplomb_ik::Status::Singular => "singular",
         aplomb_ik::Status::Infeasible => "infeasible",
+        aplomb_ik::Status::NonFinite => "non_finite",
     }
 }
 

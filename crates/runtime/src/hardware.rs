@@ -41,7 +41,7 @@ pub enum HardwareError {
         wanted: &'static str,
     },
     /// A servo model the backend does not know.
-    #[error("joint `{joint}`: unknown servo model `{model}` for this backend (Dynamixel: XM430-W350, XL430-W250, XL330-M288; CAN: the names of aplomb_hal_can::motor::MotorModel, e.g. dm-j4310, ak80-9; Feetech: STS3215, STS3250, SM8512BL, SCS0009)")]
+    #[error("joint `{joint}`: unknown servo model `{model}` for this backend (`aplomb check ROBOT` lists the models each backend knows)")]
     UnknownModel {
         /// The joint.
         joint: String,
@@ -90,6 +90,45 @@ pub enum HardwareError {
         /// What failed.
         message: String,
     },
+}
+
+/// Checks every servo entry against what its backend knows, without opening anything: the
+/// model names a model of that backend, the id fits its bus (Dynamixel 0–252: 253 is reserved
+/// and 254 is the broadcast id; CAN 1–0x7FF, the 11-bit identifiers). On failure, the field
+/// path (`servos.JOINT.model`) and the message, for every entry that fails.
+pub fn check_servos(robot: &Robot) -> Vec<(String, String)> {
+    let mut problems = Vec::new();
+    for (joint, servo) in &robot.servos {
+        let path = |field: &str| format!("servos.{joint}.{field}");
+        match servo.backend {
+            Backend::Dynamixel => {
+                if DxlModel::from_name(&servo.model).is_none() {
+                    let known: Vec<&str> = DxlModel::names().collect();
+                    problems.push((
+                        path("model"),
+                        format!("unknown Dynamixel model `{}` (known: {})", servo.model, known.join(", ")),
+                    ));
+                }
+                if servo.id > 252 {
+                    problems.push((path("id"), format!("expected a Dynamixel id 0–252, found {}", servo.id)));
+                }
+            }
+            Backend::Can => {
+                if MotorModel::from_name(&servo.model).is_none() {
+                    let known: Vec<&str> = MotorModel::ALL.iter().map(|m| m.name()).collect();
+                    problems.push((
+                        path("model"),
+                        format!("unknown CAN motor model `{}` (known: {})", servo.model, known.join(", ")),
+                    ));
+                }
+                if !(1..=0x7FF).contains(&servo.id) {
+                    problems.push((path("id"), format!("expected a CAN id 1–2047 (0x7FF), found {}", servo.id)));
+                }
+            }
+            _ => {}
+        }
+    }
+    problems
 }
 
 /// The port of every plan, in plan order; every bus needs one and every port names a bus.

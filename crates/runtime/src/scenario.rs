@@ -182,6 +182,9 @@ pub struct Assertions {
 /// The longest scenario, s: its records are kept in memory for the report.
 pub const MAX_DURATION: f64 = 3600.0;
 
+/// The farthest a scenario's target or offset may be, m: beyond, it is a typo, not a goal.
+pub const MAX_DISTANCE: f64 = 100.0;
+
 /// The most ticks of one scenario (duration × rate).
 pub const MAX_TICKS: usize = 250_000;
 
@@ -200,6 +203,12 @@ pub struct ScenarioError {
 impl Scenario {
     /// Parses and checks a scenario; `file` names it in errors.
     pub fn from_yaml_str(text: &str, file: &str) -> Result<Self, ScenarioError> {
+        // size and nesting first: the YAML parser is slow on deeply nested input
+        aplomb_description::check_yaml_nesting(text, file).map_err(|e| ScenarioError {
+            file: file.to_owned(),
+            location: e.span.map_or(String::new(), |s| format!(":{}:{}", s.line, s.column)),
+            message: e.message,
+        })?;
         let scenario: Scenario = serde_yaml::from_str(text).map_err(|e| ScenarioError {
             file: file.to_owned(),
             location: e.location().map_or(String::new(), |l| format!(":{}:{}", l.line(), l.column())),
@@ -220,13 +229,13 @@ impl Scenario {
         }
         let a = &scenario.assertions;
         for (name, limit) in &a.max_reach_error {
-            if !(limit.is_finite() && *limit >= 0.0) {
-                return fail(format!("assert.max_reach_error.{name}: expected a distance ≥ 0 m, found {limit}"));
+            if !(limit.is_finite() && (0.0..=1.0).contains(limit)) {
+                return fail(format!("assert.max_reach_error.{name}: expected a distance in [0, 1] m, found {limit}"));
             }
         }
         if let Some(m) = a.min_margin {
-            if !m.is_finite() {
-                return fail(format!("assert.min_margin: expected a finite distance in m, found {m}"));
+            if !(m.is_finite() && m.abs() <= 1.0) {
+                return fail(format!("assert.min_margin: expected a distance within ±1 m, found {m}"));
             }
         }
         if a.max_overruns.is_some() {
@@ -237,7 +246,7 @@ impl Scenario {
             );
         }
         for (k, e) in scenario.events.iter().enumerate() {
-            if !(e.at.is_finite() && e.at >= 0.0 && e.over.is_finite() && e.over >= 0.0) {
+            if !(e.at.is_finite() && e.at >= 0.0 && e.over.is_finite() && (0.0..=MAX_DURATION).contains(&e.over)) {
                 return fail(format!("events[{k}]: expected at ≥ 0 and over ≥ 0, found at {} over {}", e.at, e.over));
             }
             let kinds = [e.effector.is_some(), e.com.is_some(), e.stance.is_some(), e.posture.is_some()];
@@ -257,6 +266,17 @@ impl Scenario {
             let finite = e.offset.iter().chain(e.target.iter()).flatten().all(|x| x.is_finite());
             if !finite {
                 return fail(format!("events[{k}]: expected finite numbers"));
+            }
+            if e.at > scenario.duration {
+                return fail(format!(
+                    "events[{k}].at: {} s is after the end of the scenario ({} s): it would never happen",
+                    e.at, scenario.duration
+                ));
+            }
+            let com = e.com.iter().flat_map(|c| c.offset.iter().chain(c.target.iter())).flatten();
+            let far = e.offset.iter().chain(e.target.iter()).flatten().chain(com).any(|x| x.abs() > MAX_DISTANCE);
+            if far {
+                return fail(format!("events[{k}]: expected positions within {MAX_DISTANCE} m of the origin"));
             }
             if let Some(c) = &e.com {
                 if !c.offset.iter().chain(c.target.iter()).flatten().all(|x| x.is_finite()) {

@@ -1,0 +1,2 @@
+levels:
+  - [{kind: com, axes: xy, target: [.nan, 0]}]

@@ -1,0 +1,2 @@
+name: long
+duration: 1e9

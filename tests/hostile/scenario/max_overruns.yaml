@@ -1,0 +1,3 @@
+name: overruns
+duration: 2
+assert: {max_overruns: 0}

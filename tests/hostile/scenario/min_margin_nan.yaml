@@ -1,0 +1,3 @@
+name: nan margin
+duration: 2
+assert: {min_margin: .nan}

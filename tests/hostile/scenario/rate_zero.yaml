@@ -1,0 +1,3 @@
+name: rate
+duration: 2
+rate: 0
