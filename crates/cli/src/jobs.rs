@@ -163,10 +163,8 @@ fn run_hardware(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs, back
     };
     options.check().map_err(anyhow::Error::msg)?;
     let bus_options = BusOptions {
-        ports: crate::ports::port_map(robot, &args.buses.ports, "--port")?,
-        baud: args.buses.baud,
-        can_bitrate: args.buses.can_bitrate,
         reply_timeout: args.reply_timeout_ms.map(|ms| std::time::Duration::from_secs_f64(ms * 1e-3)),
+        ..args.buses.options(robot)?
     };
     // everything is checked before a port is opened
     let names = aplomb_runtime::names(&model, &spec, &plans);

@@ -18,6 +18,27 @@ pub struct BusArgs {
     /// Bitrate of the CAN buses, bit/s (a `--port` of a CAN bus is `slcan:PATH` or `socketcan:IFACE`).
     #[arg(long, default_value_t = 1_000_000)]
     pub can_bitrate: u32,
+    /// Dynamixel: switch torque off at start so that the EEPROM can be written (by default a
+    /// robot found standing with torque on keeps it, and different EEPROM settings are refused).
+    #[arg(long)]
+    pub torque_off_at_start: bool,
+    /// Dynamixel group read: fast (Fast Sync Read), sync, bulk, or auto (from every servo's firmware).
+    #[arg(long, default_value = "auto", value_parser = |s: &str| s.parse::<aplomb_hal_dynamixel::ReadMode>())]
+    pub read: aplomb_hal_dynamixel::ReadMode,
+}
+
+impl BusArgs {
+    /// The bus options of `robot` from these arguments (ports checked against its buses).
+    pub fn options(&self, robot: &Robot) -> Result<aplomb_runtime::BusOptions> {
+        Ok(aplomb_runtime::BusOptions {
+            ports: port_map(robot, &self.ports, "--port")?,
+            baud: self.baud,
+            can_bitrate: self.can_bitrate,
+            reply_timeout: None,
+            torque_off_at_start: self.torque_off_at_start,
+            read_mode: Some(self.read),
+        })
+    }
 }
 
 /// The bus → port map of `entries` (each `BUS=PATH`, or a bare `PATH` when the robot has one

@@ -69,19 +69,14 @@ pub fn run(mut args: Args) -> Result<ExitCode> {
 
 fn server(args: &Args) -> Result<ExitCode> {
     use aplomb_runtime::realtime::{stop_on_signals, LoopOptions, Stop};
-    use aplomb_runtime::{run_to_folder, BusOptions, Buses, SessionOptions};
+    use aplomb_runtime::{run_to_folder, Buses, SessionOptions};
     let Some(path) = &args.robot else { bail!("give a robot file, or --connect URL") };
     let robot = load_robot(path).map_err(anyhow::Error::new)?;
     let model = robot.compile().map_err(anyhow::Error::new)?;
     let (spec, plans) = aplomb_runtime::assemble(&robot, &model, ControlParams::default())?;
     let loop_options = LoopOptions { rate: args.rate, duration: args.duration, ..LoopOptions::default() };
     loop_options.check().map_err(anyhow::Error::msg)?;
-    let bus_options = BusOptions {
-        ports: crate::ports::port_map(&robot, &args.buses.ports, "--port")?,
-        baud: args.buses.baud,
-        can_bitrate: args.buses.can_bitrate,
-        reply_timeout: None,
-    };
+    let bus_options = args.buses.options(&robot)?;
     let names = aplomb_runtime::names(&model, &spec, &plans);
     let mut controller = Controller::new(model.clone(), spec.clone())?;
     let options = ServerOptions {

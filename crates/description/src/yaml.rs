@@ -335,10 +335,15 @@ pub(crate) fn load(text: &str, file: &str, base: Option<&Path>) -> Result<Robot,
             if let Some(l) = j.limits.filter(|l| l.iter().any(|x| !x.is_finite())) {
                 return Err(ctx.err(
                     &format!("{jp}.limits"),
-                    format!("expected finite limits (leave `limits` out for an unlimited joint), found [{}, {}]", l[0], l[1]),
+                    format!(
+                        "expected finite limits (leave `limits` out for an unlimited joint), found [{}, {}]",
+                        l[0], l[1]
+                    ),
                 ));
             }
-            for (field, value, max) in [("velocity_limit", j.velocity_limit, 1e4), ("effort_limit", j.effort_limit, 1e5)] {
+            for (field, value, max) in
+                [("velocity_limit", j.velocity_limit, 1e4), ("effort_limit", j.effort_limit, 1e5)]
+            {
                 if let Some(v) = value.filter(|v| !(v.is_finite() && *v > 0.0 && *v <= max)) {
                     return Err(ctx.err(&format!("{jp}.{field}"), format!("expected a value in (0, {max}], found {v}")));
                 }

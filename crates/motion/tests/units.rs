@@ -89,7 +89,8 @@ root: {bvh_joint: Hips, axes: [[Zposition, 1], [Xposition, -1], [Yposition, 1]],
     let e = Bvh::from_str(&broken, "walk.bvh").unwrap_err().to_string();
     assert_eq!(e, "walk.bvh:9: expected a channel (Xposition … Zrotation), found `Xrot`");
     let short = BVH.replace("0 80 4 0 0 0   0 -30 0   0 50 0\n", "0 80 4\n");
-    assert!(Bvh::from_str(&short, "walk.bvh").unwrap_err().to_string().contains("found the end of the file"));
+    let e = Bvh::from_str(&short, "walk.bvh").unwrap_err().to_string();
+    assert!(e.contains("frames of") && e.contains("the file holds"), "{e}");
     let wrong = BvhMapping {
         channels: vec![aplomb_motion::ChannelMap {
             bvh_joint: "LeftFoot".into(),

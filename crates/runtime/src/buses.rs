@@ -63,11 +63,25 @@ pub struct BusOptions {
     /// Silence after which a Dynamixel servo counts as not answering (the backend's default
     /// when `None`); at most 1 s.
     pub reply_timeout: Option<Duration>,
+    /// Dynamixel: switch torque off at start so that the EEPROM can be written. By default a
+    /// robot found with torque on keeps it (standing robots are not dropped), and a start-up
+    /// whose EEPROM settings differ from the servos' is refused, saying what differs.
+    pub torque_off_at_start: bool,
+    /// Dynamixel: force the group read (`None`: Fast Sync Read where every servo's firmware
+    /// has it, else Sync Read, else Bulk Read).
+    pub read_mode: Option<aplomb_hal_dynamixel::ReadMode>,
 }
 
 impl Default for BusOptions {
     fn default() -> Self {
-        Self { ports: BTreeMap::new(), baud: 1_000_000, can_bitrate: 1_000_000, reply_timeout: None }
+        Self {
+            ports: BTreeMap::new(),
+            baud: 1_000_000,
+            can_bitrate: 1_000_000,
+            reply_timeout: None,
+            torque_off_at_start: false,
+            read_mode: None,
+        }
     }
 }
 
@@ -145,8 +159,14 @@ impl Buses {
             }
             Backend::Dynamixel => {
                 let mut configs = dynamixel_configs(robot, model, plans, &options.ports, options.baud)?;
-                if let Some(t) = options.reply_timeout {
-                    configs.iter_mut().for_each(|c| c.reply_timeout = t);
+                for c in &mut configs {
+                    if let Some(t) = options.reply_timeout {
+                        c.reply_timeout = t;
+                    }
+                    if let Some(mode) = options.read_mode {
+                        c.read_mode = mode;
+                    }
+                    c.torque_off_at_start = options.torque_off_at_start;
                 }
                 let mut buses = open_dynamixel(plans, configs)?;
                 let boards = attach_contact_boards(robot, plans, &mut buses)?;

@@ -37,8 +37,12 @@ pub fn feetech_configs(
                     wanted: "feetech",
                 });
             }
-            let ft = FeetechModel::from_name(&servo.model)
-                .ok_or_else(|| HardwareError::UnknownModel { joint: joint.clone(), model: servo.model.clone() })?;
+            let ft = FeetechModel::from_name(&servo.model).ok_or_else(|| HardwareError::UnknownModel {
+                joint: joint.clone(),
+                model: servo.model.clone(),
+                backend: "Feetech",
+                known: crate::hardware::known_models(Backend::Feetech),
+            })?;
             let id = u8::try_from(id)
                 .ok()
                 .filter(|&i| i <= aplomb_hal_feetech::protocol::MAX_ID)

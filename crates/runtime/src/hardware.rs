@@ -11,6 +11,7 @@ use aplomb_hal_can::transport::AnyTransport;
 use aplomb_hal_can::CanBus;
 use aplomb_hal_dynamixel::table::Model as DxlModel;
 use aplomb_hal_dynamixel::{BoardReading, BusConfig, Calibration, DynamixelBus, ServoConfig};
+use aplomb_hal_feetech::table::Model as FeetechModel;
 use aplomb_model::Model;
 
 use crate::assemble::BusPlan;
@@ -41,12 +42,16 @@ pub enum HardwareError {
         wanted: &'static str,
     },
     /// A servo model the backend does not know.
-    #[error("joint `{joint}`: unknown servo model `{model}` for this backend (`aplomb check ROBOT` lists the models each backend knows)")]
+    #[error("joint `{joint}`: unknown {backend} servo model `{model}` (known: {known})")]
     UnknownModel {
         /// The joint.
         joint: String,
         /// The model string.
         model: String,
+        /// The backend's name.
+        backend: &'static str,
+        /// The models the backend knows, comma-separated.
+        known: String,
     },
     /// A servo id outside 0–252.
     #[error("joint `{joint}`: Dynamixel id {id} is outside 0–252")]
@@ -100,35 +105,39 @@ pub fn check_servos(robot: &Robot) -> Vec<(String, String)> {
     let mut problems = Vec::new();
     for (joint, servo) in &robot.servos {
         let path = |field: &str| format!("servos.{joint}.{field}");
-        match servo.backend {
-            Backend::Dynamixel => {
-                if DxlModel::from_name(&servo.model).is_none() {
-                    let known: Vec<&str> = DxlModel::names().collect();
-                    problems.push((
-                        path("model"),
-                        format!("unknown Dynamixel model `{}` (known: {})", servo.model, known.join(", ")),
-                    ));
-                }
-                if servo.id > 252 {
-                    problems.push((path("id"), format!("expected a Dynamixel id 0–252, found {}", servo.id)));
-                }
-            }
-            Backend::Can => {
-                if MotorModel::from_name(&servo.model).is_none() {
-                    let known: Vec<&str> = MotorModel::ALL.iter().map(|m| m.name()).collect();
-                    problems.push((
-                        path("model"),
-                        format!("unknown CAN motor model `{}` (known: {})", servo.model, known.join(", ")),
-                    ));
-                }
-                if !(1..=0x7FF).contains(&servo.id) {
-                    problems.push((path("id"), format!("expected a CAN id 1–2047 (0x7FF), found {}", servo.id)));
-                }
-            }
-            _ => {}
+        let (name, known_model, ids) = match servo.backend {
+            Backend::Dynamixel => ("Dynamixel", DxlModel::from_name(&servo.model).is_some(), 0..=252),
+            Backend::Can => ("CAN", MotorModel::from_name(&servo.model).is_some(), 1..=0x7FF),
+            Backend::Feetech => (
+                "Feetech",
+                FeetechModel::from_name(&servo.model).is_some(),
+                0..=u32::from(aplomb_hal_feetech::protocol::MAX_ID),
+            ),
+            Backend::Sim => continue,
+        };
+        if !known_model {
+            problems.push((
+                path("model"),
+                format!("unknown {name} model `{}` (known: {})", servo.model, known_models(servo.backend)),
+            ));
+        }
+        if !ids.contains(&servo.id) {
+            problems
+                .push((path("id"), format!("expected a {name} id {}–{}, found {}", ids.start(), ids.end(), servo.id)));
         }
     }
     problems
+}
+
+/// The models `backend` knows, comma-separated (empty for the simulated backend).
+pub fn known_models(backend: Backend) -> String {
+    let names: Vec<&str> = match backend {
+        Backend::Dynamixel => DxlModel::names().collect(),
+        Backend::Can => MotorModel::ALL.iter().map(|m| m.name()).collect(),
+        Backend::Feetech => FeetechModel::ALL.iter().map(|m| m.name).collect(),
+        Backend::Sim => Vec::new(),
+    };
+    names.join(", ")
 }
 
 /// The port of every plan, in plan order; every bus needs one and every port names a bus.
@@ -175,8 +184,12 @@ pub fn dynamixel_configs(
                     wanted: "dynamixel",
                 });
             }
-            let dxl = DxlModel::from_name(&servo.model)
-                .ok_or_else(|| HardwareError::UnknownModel { joint: joint.clone(), model: servo.model.clone() })?;
+            let dxl = DxlModel::from_name(&servo.model).ok_or_else(|| HardwareError::UnknownModel {
+                joint: joint.clone(),
+                model: servo.model.clone(),
+                backend: "Dynamixel",
+                known: known_models(Backend::Dynamixel),
+            })?;
             let id =
                 u8::try_from(id).ok().filter(|&i| i <= 252).ok_or(HardwareError::BadId { joint: joint.clone(), id })?;
             let calibration = Calibration {
@@ -243,8 +256,12 @@ pub fn can_configs(
                     wanted: "can",
                 });
             }
-            let motor = MotorModel::from_name(&servo.model)
-                .ok_or_else(|| HardwareError::UnknownModel { joint: joint.clone(), model: servo.model.clone() })?;
+            let motor = MotorModel::from_name(&servo.model).ok_or_else(|| HardwareError::UnknownModel {
+                joint: joint.clone(),
+                model: servo.model.clone(),
+                backend: "CAN",
+                known: known_models(Backend::Can),
+            })?;
             let mut config = MotorConfig::new(id, motor, servo.kp.unwrap_or(10.0), servo.kv.unwrap_or(0.5));
             config.zero_offset = servo.zero_offset;
             config.reversed = servo.direction < 0;

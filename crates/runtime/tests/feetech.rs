@@ -64,7 +64,7 @@ fn a_wrong_backend_a_missing_port_or_an_unknown_model_is_named_before_anything_o
     unknown.servos.get_mut("gripper").unwrap().model = "STS9999".into();
     let ports = BTreeMap::from([("arm".to_string(), "/nonexistent".to_string())]);
     let error = feetech_configs(&unknown, &model, &plans, &ports, 1_000_000).unwrap_err();
-    assert!(error.to_string().contains("`STS9999`") && error.to_string().contains("Feetech: STS3215"), "{error}");
+    assert!(error.to_string().contains("`STS9999`") && error.to_string().contains("known: STS3215"), "{error}");
     // a port that is not there is named with its bus
     let configs = feetech_configs(&follower, &model, &plans, &ports, 1_000_000).unwrap();
     let error = open_feetech(&plans, configs).err().unwrap();
