@@ -5,7 +5,7 @@
 //! `<position>` actuator) driving an inertia with viscous damping, friction (MuJoCo
 //! `frictionloss` semantics) and an external load torque the caller supplies, integrated at a
 //! fixed internal step with MuJoCo's semi-implicit Euler scheme (implicit joint damping). The
-//! readings carry what real servos add: encoder quantisation, optional noise from a seed,
+//! readings carry what real servos add: encoder quantisation, noise from a seed,
 //! command latency, hardware faults that latch and shut torque off, communication faults.
 //!
 //! It is **not** a multibody simulator: every servo is one joint with a fixed inertia. Coupling
@@ -16,7 +16,8 @@
 //! # Module tour
 //! - [`params`]: [`ServoParams`] (per servo; defaults = ROBOTIS OP3's actuator as modelled in
 //!   its MJCF: kp 21.1 N·m/rad, ±5 N·m, damping 1.084 N·m·s/rad, armature 0.045 kg·m²,
-//!   frictionloss 0.03 N·m, 4096 counts/rev) and [`SimParams`] (timestep, seed).
+//!   frictionloss 0.03 N·m, 4096 counts/rev, position noise of a quarter count drawn from
+//!   the seed) and [`SimParams`] (timestep, seed).
 //! - [`servo`]: [`ServoSimState`] (what a replay needs) and [`step_servo`], the physics of one
 //!   internal step as a free function.
 //! - [`SimBus`]: the bus — [`ServoBus`](aplomb_hal::ServoBus) and
@@ -77,5 +78,5 @@ pub mod servo;
 pub use bus::{CommFault, SimBus, SimError};
 pub use clock::ManualClock;
 pub use noise::SplitMix64;
-pub use params::{FrictionModel, ServoParams, SimParams};
+pub use params::{FrictionModel, ServoParams, SimParams, DEFAULT_POSITION_NOISE};
 pub use servo::{step_servo, ServoSimState};

@@ -82,7 +82,10 @@ pub struct ServoParams {
     /// 0 reports the exact velocity.
     pub velocity_resolution: f64,
     /// Standard deviation of Gaussian noise added to the reported position, in rad (before
-    /// quantisation). 0 draws no noise.
+    /// quantisation), drawn from [`SimParams::seed`]. 0 draws no noise. The default,
+    /// [`DEFAULT_POSITION_NOISE`] (a quarter of a count of the 4096-count encoder), makes a
+    /// still servo's reading flicker to the next count now and then, as encoders do; it is an
+    /// assumption, not a datasheet figure.
     pub position_noise: f64,
     /// Standard deviation of Gaussian noise added to the reported velocity, in rad/s.
     pub velocity_noise: f64,
@@ -117,6 +120,11 @@ pub struct ServoParams {
     pub firmware: u8,
 }
 
+/// The default [`ServoParams::position_noise`], rad: a quarter of a count of a 4096-count
+/// encoder (0.38 mrad). With it the reading of a servo at rest centred on a count changes by
+/// one count in about 5 % of the reads, and in up to half of them near a count's edge.
+pub const DEFAULT_POSITION_NOISE: f64 = 0.25 * core::f64::consts::TAU / 4096.0;
+
 impl Default for ServoParams {
     fn default() -> Self {
         Self {
@@ -130,7 +138,7 @@ impl Default for ServoParams {
             friction: FrictionModel::default(),
             encoder_counts: 4096,
             velocity_resolution: 0.0,
-            position_noise: 0.0,
+            position_noise: DEFAULT_POSITION_NOISE,
             velocity_noise: 0.0,
             latency: 0.0,
             overload_time: 2.0,
@@ -215,7 +223,8 @@ pub struct SimParams {
     /// Smaller is more accurate for stiff servos and costs proportionally more.
     pub timestep: f64,
     /// Seed of the deterministic noise generator; the same seed and call sequence give the same
-    /// readings bit for bit.
+    /// readings bit for bit, another seed other noise (the servos' default
+    /// [`ServoParams::position_noise`] is not 0, so the seed shows in every reading).
     pub seed: u64,
 }
 

@@ -6,8 +6,10 @@ use aplomb_hal_sim::{CommFault, FrictionModel, ServoParams, SimBus, SimError, Si
 
 const KP: f64 = 21.1;
 
+/// The default servo without friction and without reading noise: its reading is the exact
+/// position rounded to a count.
 fn no_friction() -> ServoParams {
-    ServoParams { frictionloss: 0.0, ..ServoParams::default() }
+    ServoParams { frictionloss: 0.0, position_noise: 0.0, ..ServoParams::default() }
 }
 
 fn read(bus: &mut SimBus) -> Vec<aplomb_hal::ServoReading> {
@@ -140,6 +142,40 @@ fn the_same_seed_gives_the_same_noisy_trajectory_and_another_seed_does_not() {
     };
     assert_eq!(run(7), run(7));
     assert_ne!(run(7), run(8));
+}
+
+#[test]
+fn with_the_default_servo_every_seed_gives_other_readings_and_each_seed_the_same_bit_for_bit() {
+    // the default servo's readings are noisy (a quarter count): a robot's simulated backend
+    // built on it differs from seed to seed; a still servo held half a count from a count's
+    // edge and another moving through counts, 100 reads each
+    let run = |seed: u64| {
+        let mut bus =
+            SimBus::uniform(SimParams { seed, ..SimParams::default() }, &[1, 2], ServoParams::default()).unwrap();
+        let count = std::f64::consts::TAU / 4096.0;
+        bus.place(0, 100.5 * count);
+        bus.write_targets(&[ServoCommand::position(100.5 * count), ServoCommand::position(0.3)]).unwrap();
+        let mut samples = Vec::new();
+        for _ in 0..100 {
+            bus.step(0.005, &[0.0, 0.0]).unwrap();
+            samples.extend(read(&mut bus).into_iter().map(|r| r.unwrap().position.to_bits()));
+        }
+        samples
+    };
+    let runs: Vec<Vec<u64>> = (1..=120).map(run).collect();
+    for (k, a) in runs.iter().enumerate() {
+        assert_eq!(*a, run(k as u64 + 1), "seed {} reproduces its readings", k + 1);
+    }
+    let mut distinct = runs.clone();
+    distinct.sort();
+    distinct.dedup();
+    assert_eq!(distinct.len(), 120, "120 seeds, {} distinct reading sequences", distinct.len());
+    // the still servo's reading flickers between the counts around it, and only those
+    let count = std::f64::consts::TAU / 4096.0;
+    let still: Vec<f64> = runs[0].iter().step_by(2).map(|&b| (f64::from_bits(b) / count).round()).collect();
+    let ones = still.iter().filter(|&&c| c == 101.0).count();
+    assert!(still.iter().all(|&c| c == 100.0 || c == 101.0), "{still:?}");
+    assert!((20..=80).contains(&ones), "{ones} of 100 reads on the upper count");
 }
 
 #[test]
