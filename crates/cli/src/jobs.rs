@@ -1,4 +1,5 @@
-//! `aplomb demo`, `aplomb run` (on the simulated backend or hardware) and `aplomb regress`.
+//! `aplomb demo`, `aplomb run` (on the simulated backend or hardware) and `aplomb regress` (on
+//! the simulated backend or hil-sim's MuJoCo plant).
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -7,7 +8,7 @@ use std::process::ExitCode;
 use anyhow::{bail, Context, Result};
 use aplomb_control::GuardParams;
 use aplomb_description::{load_robot, Robot};
-use aplomb_runtime::regress::{run_batch, scenario_files, BatchSummary};
+use aplomb_runtime::regress::{run_batch, Batch, BatchOptions, BatchSummary, Finished, Mujoco, Plant, Shard, Status};
 use aplomb_runtime::{run_sim, scenario::DEMO, summary_table, write_report, Scenario};
 
 /// The OP3-class humanoid of `configs/`, built into the binary.
@@ -223,27 +224,55 @@ pub fn report_session(
 pub struct RegressArgs {
     #[command(subcommand)]
     merge: Option<RegressCommand>,
-    /// Folder of scenario files (`*.yaml`), each naming its `robot:`.
+    /// Folder of scenario files (`*.yaml`, `*.yml`; subfolders too), each naming its `robot:`.
     dir: Option<PathBuf>,
-    /// Run only shard K of N (`K/N`, 1-based), for batch engines.
-    #[arg(long, value_parser = parse_shard, default_value = "1/1")]
-    shard: [usize; 2],
+    /// Run only shard K of N (`K/N`, 1-based). Default: from the environment (`APLOMB_SHARD=K/N`,
+    /// a Kubernetes Indexed Job's JOB_COMPLETION_INDEX with APLOMB_SHARD_COUNT, a Slurm array's
+    /// SLURM_ARRAY_TASK_ID, GitLab's CI_NODE_INDEX, CircleCI's, Buildkite's), else the whole batch.
+    #[arg(long, value_parser = Shard::parse)]
+    shard: Option<Shard>,
+    /// Only the folder's own files, not its subfolders'.
+    #[arg(long)]
+    no_recurse: bool,
+    /// Where the scenarios run: the simulated backend, or hil-sim's MuJoCo plant behind the
+    /// Dynamixel emulator (real time; the nightly tier).
+    #[arg(long, value_enum, default_value = "sim")]
+    plant: PlantArg,
+    /// hil-sim's folder, for `--plant mujoco` (default: $APLOMB_HIL_SIM, else the hil-sim/ of the
+    /// repository the binary was built in, else of the current folder or an ancestor).
+    #[arg(long)]
+    hil_sim: Option<PathBuf>,
     /// Where to write the JSON summary.
     #[arg(long, default_value = "reports/regress/summary.json")]
     json: PathBuf,
     /// Where to write the JUnit XML report.
     #[arg(long, default_value = "reports/regress/junit.xml")]
     junit: PathBuf,
-    /// Worker threads (0: one per core).
+    /// Where a failing scenario keeps its report folder (summary, telemetry, plots), at
+    /// CASES/FILE/ with FILE its path in the batch.
+    #[arg(long, default_value = "reports/regress/cases")]
+    cases: PathBuf,
+    /// Worker threads (0: one per core on the simulated backend, one with MuJoCo, whose runs
+    /// are real time).
     #[arg(long, default_value_t = 0)]
     threads: usize,
 }
 
+/// The plant of `aplomb regress`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum PlantArg {
+    /// The in-process simulated backend.
+    Sim,
+    /// hil-sim's MuJoCo plant through the Dynamixel emulator.
+    Mujoco,
+}
+
 #[derive(clap::Subcommand)]
 enum RegressCommand {
-    /// Merge the JSON summaries of shards into one summary and JUnit report.
+    /// Merge the JSON summaries of every shard of one batch into one summary and JUnit report;
+    /// refuses a missing, duplicated or mismatched shard.
     Merge {
-        /// Partial JSON summaries.
+        /// The shards' JSON summaries.
         #[arg(required = true)]
         parts: Vec<PathBuf>,
         /// Where to write the merged JSON summary.
@@ -255,59 +284,135 @@ enum RegressCommand {
     },
 }
 
-fn parse_shard(text: &str) -> Result<[usize; 2], String> {
-    let (k, n) = text.split_once('/').ok_or_else(|| format!("expected K/N, found `{text}`"))?;
-    let (k, n): (usize, usize) =
-        (k.parse().map_err(|_| format!("bad K in `{text}`"))?, n.parse().map_err(|_| format!("bad N in `{text}`"))?);
-    if n == 0 || k == 0 || k > n {
-        return Err(format!("expected 1 ≤ K ≤ N, found {k}/{n}"));
-    }
-    Ok([k, n])
-}
-
 /// Runs every scenario of a folder, or merges shard reports.
 pub fn regress(args: RegressArgs) -> Result<()> {
     let summary = match args.merge {
         Some(RegressCommand::Merge { parts, json, junit }) => {
             let mut summaries = Vec::new();
             for part in &parts {
-                let text = std::fs::read_to_string(part).with_context(|| format!("reading {}", part.display()))?;
-                summaries.push(
-                    serde_json::from_str(&text)
-                        .with_context(|| format!("{}: not a regress summary", part.display()))?,
-                );
+                let label = part.display().to_string();
+                let text = std::fs::read_to_string(part).with_context(|| format!("reading {label}"))?;
+                summaries.push((label.clone(), BatchSummary::from_json(&text, &label).map_err(anyhow::Error::msg)?));
             }
             let merged = BatchSummary::merge(summaries).map_err(anyhow::Error::msg)?;
             write_batch(&merged, &json, &junit)?;
             merged
         }
         None => {
-            let Some(dir) = args.dir else { bail!("give a folder of scenarios, or `merge` and partial reports") };
-            let files = scenario_files(&dir, args.shard).with_context(|| format!("reading {}", dir.display()))?;
-            if files.is_empty() {
-                bail!("{}: no scenario files (*.yaml) in shard {}/{}", dir.display(), args.shard[0], args.shard[1]);
+            let Some(dir) = args.dir else { bail!("give a folder of scenarios, or `merge` and the shards' summaries") };
+            let (shard, source) = match args.shard {
+                Some(shard) => (shard, "--shard".to_string()),
+                None => Shard::from_env(|name| std::env::var(name).ok())
+                    .map_err(anyhow::Error::msg)?
+                    .unwrap_or((Shard::WHOLE, "whole batch".into())),
+            };
+            let plant = match args.plant {
+                PlantArg::Sim => Plant::Sim,
+                PlantArg::Mujoco => {
+                    let exe = std::env::current_exe().context("finding the aplomb binary")?;
+                    let cwd = std::env::current_dir().context("reading the current folder")?;
+                    let from_env = std::env::var_os("APLOMB_HIL_SIM").filter(|v| !v.is_empty()).map(PathBuf::from);
+                    Plant::Mujoco(
+                        Mujoco::locate(args.hil_sim.as_deref(), from_env, &exe, &cwd).map_err(anyhow::Error::msg)?,
+                    )
+                }
+            };
+            let batch = Batch::scan(&dir, !args.no_recurse).with_context(|| format!("reading {}", dir.display()))?;
+            if batch.files.files.is_empty() {
+                bail!(
+                    "{}: no scenario files (*.yaml, *.yml){}",
+                    dir.display(),
+                    if args.no_recurse { "" } else { " in it or its subfolders" }
+                );
             }
-            let summary = run_batch(&files, args.threads, args.shard, |done, total| {
-                progress_line(done as f64 / total as f64);
-            });
-            eprintln!();
+            let threads = match (args.threads, &plant) {
+                (0, Plant::Mujoco(_)) => 1,
+                (n, _) => n,
+            };
+            let files = batch.shard(shard).len();
+            eprintln!(
+                "aplomb regress: {files} of {} scenarios (shard {shard}, {source}) on {}",
+                batch.files.files.len(),
+                plant.name()
+            );
+            let options = BatchOptions { threads, plant: &plant, cases: Some(&args.cases) };
+            let progress = Progress::new();
+            let summary = run_batch(&batch, shard, &source, &options, |f| progress.show(&f));
+            progress.end();
             write_batch(&summary, &args.json, &args.junit)?;
             summary
         }
     };
     for s in &summary.scenarios {
-        println!(
-            "{} {}{}",
-            if s.passed { "PASS" } else { "FAIL" },
-            s.file,
-            if s.passed { String::new() } else { format!(": {}", s.failures.join("; ")) }
-        );
+        let why = if s.status == Status::Passed { String::new() } else { format!(": {}", s.messages.join("; ")) };
+        let report = s.report.as_ref().map_or(String::new(), |r| format!(" (report: {r})"));
+        println!("{} {}{why}{report}", s.status.label(), s.file);
     }
-    println!("{} passed, {} failed", summary.passed, summary.failed);
-    if summary.failed > 0 {
-        bail!("{} scenario(s) failed", summary.failed);
+    println!(
+        "{} passed, {} failed, {} errors, {} skipped ({:.1} s)",
+        summary.passed, summary.failed, summary.errors, summary.skipped, summary.wall_time
+    );
+    if !summary.ok() {
+        bail!("{} scenario(s) failed, {} could not run", summary.failed, summary.errors);
     }
     Ok(())
+}
+
+/// Progress of a batch on standard error: a bar redrawn in place on a terminal; otherwise (a
+/// CI log, a file) one line per finished scenario, as it finishes.
+struct Progress {
+    terminal: bool,
+    failed: std::sync::atomic::AtomicUsize,
+}
+
+impl Progress {
+    fn new() -> Self {
+        use std::io::IsTerminal as _;
+        Self { terminal: std::io::stderr().is_terminal(), failed: 0.into() }
+    }
+
+    fn show(&self, f: &Finished) {
+        use std::sync::atomic::Ordering;
+        let eta = f.elapsed / f.done as f64 * (f.total - f.done) as f64;
+        let mut err = std::io::stderr().lock();
+        if self.terminal {
+            if f.result.status != Status::Passed && f.result.status != Status::Skipped {
+                self.failed.fetch_add(1, Ordering::Relaxed);
+            }
+            let width = 30;
+            let filled = f.done * width / f.total.max(1);
+            let _ = write!(
+                err,
+                "\r[{}{}] {}/{}, {} not passed, {:.0} s, ETA {:.0} s ",
+                "#".repeat(filled),
+                "-".repeat(width - filled),
+                f.done,
+                f.total,
+                self.failed.load(Ordering::Relaxed),
+                f.elapsed,
+                eta
+            );
+        } else {
+            let _ = writeln!(
+                err,
+                "[{}/{}] {} {} ({:.1} s); elapsed {:.1} s, ETA {:.0} s",
+                f.done,
+                f.total,
+                f.result.status.label(),
+                f.result.file,
+                f.result.wall_time,
+                f.elapsed,
+                eta
+            );
+        }
+        let _ = err.flush();
+    }
+
+    fn end(&self) {
+        if self.terminal {
+            eprintln!();
+        }
+    }
 }
 
 fn write_batch(summary: &BatchSummary, json: &Path, junit: &Path) -> Result<()> {

@@ -30,7 +30,7 @@ enum Command {
     Demo(jobs::DemoArgs),
     /// Run a robot with a scenario (progress, summary, report folder).
     Run(jobs::RunArgs),
-    /// Run every scenario of a folder on the simulated backend (JSON + JUnit reports; shards; merge).
+    /// Run every scenario of a folder on the simulated backend or in MuJoCo (JSON + JUnit reports; shards; merge).
     Regress(jobs::RegressArgs),
     /// Validate robot files and print their tree, dof, mass, buses and null-space dimensions.
     Check(check::Args),

@@ -7,7 +7,9 @@
 //! - [`Scenario`] — timed goals, stance changes, posture keyframes and assertions
 //!   (YAML); [`run_sim`] plays one on the simulated backend and judges it;
 //!   [`write_report`] writes its summary, lossless telemetry and plots.
-//! - [`regress`] — every scenario of a folder, in parallel, sharded, merged.
+//! - [`regress`] — every scenario of a folder and its subfolders, in parallel, on the
+//!   simulated backend or through hil-sim's MuJoCo plant, sharded (from the command line or a
+//!   batch engine's environment) and merged, with a JSON summary and a JUnit report.
 //! - [`realtime`] — the fixed-rate loop for hardware: deadlines, skipped ticks, jitter and
 //!   compute statistics against a tick budget, lossless telemetry off the hot path, the safe
 //!   stop on signals, and a [`realtime::LoopHook`] around each tick for what comes from

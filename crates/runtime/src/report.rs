@@ -54,7 +54,7 @@ pub fn summary_table(summary: &RunSummary) -> String {
     }
     let _ = writeln!(s, "guard         engaged {} times", summary.guard_engaged);
     let _ = writeln!(s, "faults        {}", summary.faults.len());
-    let [p50, p99, max] = summary.tick_time;
+    let crate::run::TickTime { p50, p99, max } = summary.tick_time;
     let _ = writeln!(
         s,
         "tick compute  p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs; {} overruns",

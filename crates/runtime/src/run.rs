@@ -70,9 +70,26 @@ pub struct RunSummary {
     /// Ticks whose compute time exceeded the period (reported, never asserted).
     pub overruns: usize,
     /// Compute time per tick, s: median, 99th percentile, maximum.
-    pub tick_time: [f64; 3],
+    pub tick_time: TickTime,
     /// Assertions that failed.
     pub failures: Vec<String>,
+}
+
+/// The compute time of one tick over a run, s: median, 99th percentile and maximum.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TickTime {
+    /// Median, s.
+    pub p50: f64,
+    /// 99th percentile, s.
+    pub p99: f64,
+    /// Maximum, s.
+    pub max: f64,
+}
+
+impl From<[f64; 3]> for TickTime {
+    fn from([p50, p99, max]: [f64; 3]) -> Self {
+        Self { p50, p99, max }
+    }
 }
 
 impl RunSummary {
@@ -259,7 +276,7 @@ fn summarise(
         guard_engaged,
         faults,
         overruns,
-        tick_time: crate::stats::percentiles(&times),
+        tick_time: crate::stats::percentiles(&times).into(),
         failures,
     }
 }
