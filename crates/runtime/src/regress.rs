@@ -752,6 +752,17 @@ mod tests {
     }
 
     #[test]
+    fn a_summary_reads_back_exactly_as_written() {
+        // a figure the default float parser of serde_json reads one ulp off
+        let mut summary = part(&["a.yaml"], 1, 1);
+        summary.scenarios[0].min_margin = Some(0.000_389_170_559_275_670_36);
+        let text = serde_json::to_string(&summary).unwrap();
+        assert_eq!(BatchSummary::from_json(&text, "s.json").unwrap(), summary);
+        let old = text.replace(FORMAT, "aplomb-regress-summary/0");
+        assert!(BatchSummary::from_json(&old, "s.json").unwrap_err().contains("format `aplomb-regress-summary/0`"));
+    }
+
+    #[test]
     fn an_empty_shard_is_a_pass_with_zero_tests() {
         let dir = folder("empty", &[("a.yaml", "name: a\nduration: 1\n")]);
         let batch = Batch::scan(&dir, true).unwrap();
