@@ -61,7 +61,10 @@ pub struct Scenario {
     /// Control rate in Hz.
     #[serde(default = "default_rate")]
     pub rate: f64,
-    /// Seed of the simulated backend's noise.
+    /// Seed of the simulated backend's noise: the servos' reading noise
+    /// (`aplomb_hal_sim::ServoParams::position_noise`, a quarter count by default). Another
+    /// seed gives other readings; the same seed reproduces the run bit for bit (all but the
+    /// measured compute times).
     #[serde(default)]
     pub seed: u64,
     /// Servo sag compensation on (default) or off.

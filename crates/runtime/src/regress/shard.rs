@@ -124,7 +124,7 @@ impl Shard {
         );
         let fail = |why: String| Err(format!("SLURM_ARRAY_TASK_ID={id}: {why}; set APLOMB_SHARD=K/N instead"));
         let (k, n, from) = match (min, max, count) {
-            (Some(min), Some(max), _) if max >= min && id >= min && (id - min) % step == 0 => {
+            (Some(min), Some(max), _) if max >= min && id >= min && (id - min).is_multiple_of(step) => {
                 let n = (max - min) / step + 1;
                 if count.is_some_and(|c| c != n) {
                     return fail(format!(
