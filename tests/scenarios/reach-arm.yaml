@@ -1,4 +1,5 @@
-# The hobby arm reaches a point 4 cm in front of and 3 cm below its tool's start.
+# The hobby arm reaches a point 4 cm in front of and 3 cm below its tool's start. The arm
+# has no left and right: in its plane of symmetry this scenario is its own mirror.
 name: arm reach
 robot: ../../configs/so_arm100.yaml
 duration: 4.0

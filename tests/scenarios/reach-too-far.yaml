@@ -1,5 +1,6 @@
-# Fails on purpose: the left hand cannot reach 40 cm forward on one foot, and the
-# assertion asks for 5 mm. A regression run must report it and exit non-zero.
+# Fails on purpose: the left hand cannot reach 40 cm forward, and the assertion asks for
+# 5 mm. A regression run must report it and exit non-zero. Its mirror is
+# reach-too-far-mirror.yaml.
 name: reach beyond the arm
 robot: ../../configs/op3.yaml
 duration: 4.0

@@ -1,4 +1,5 @@
-# The OP3-class humanoid stands on both feet: no fault, a wide margin.
+# The OP3-class humanoid stands on both feet: no fault, a wide margin. It is its own
+# left/right mirror.
 name: stand on both feet
 robot: ../../configs/op3.yaml
 duration: 3.0

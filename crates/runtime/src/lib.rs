@@ -19,8 +19,11 @@
 //!
 //! It is where files, clocks and threads meet the synchronous [`aplomb_control::Controller`].
 //! It is not the controller (`aplomb-control`), not a backend (the `aplomb-hal-*` crates) and
-//! not a physics engine: its simulated robot cannot fall (each servo carries the gravity load
-//! of the model at the simulated posture, the support foot fixed); falling is hil-sim's.
+//! not a physics engine: its simulated robot ([`SimRobot`]) is quasi-static — each servo
+//! carries the gravity load of the model at the simulated posture, the weight shared between
+//! the soles on the floor, the tree rooted at the sole that carries it — and it falls by
+//! tipping as a point mass over the support edge its CoM crosses; dynamics (momentum, foot
+//! compliance, impacts) are hil-sim's, with MuJoCo.
 //!
 //! # Example
 //! A scenario on the simulated backend, judged by its assertions:

@@ -108,6 +108,9 @@ pub struct ScenarioResult {
     pub final_reach_error: BTreeMap<String, f64>,
     /// Smallest margin after the soft start, m (`null` without soles or without a run).
     pub min_margin: Option<f64>,
+    /// Time at which the robot fell, s (`null` when it stood).
+    #[serde(default)]
+    pub fell: Option<f64>,
     /// Balance-guard engagements.
     pub guard_engaged: usize,
     /// Faults, errors and holds.
@@ -132,6 +135,7 @@ impl ScenarioResult {
             ticks: 0,
             final_reach_error: BTreeMap::new(),
             min_margin: None,
+            fell: None,
             guard_engaged: 0,
             faults: 0,
             overruns: 0,
@@ -600,6 +604,7 @@ fn run_on_sim(
         ticks: s.ticks,
         final_reach_error: s.final_reach_error.clone(),
         min_margin: s.min_margin.is_finite().then_some(s.min_margin),
+        fell: s.fell,
         guard_engaged: s.guard_engaged,
         faults: s.faults.len(),
         overruns: s.overruns,

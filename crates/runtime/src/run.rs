@@ -71,8 +71,10 @@ pub struct RunSummary {
     pub overruns: usize,
     /// Compute time per tick, s: median, 99th percentile, maximum.
     pub tick_time: TickTime,
-    /// Assertions that failed.
+    /// Assertions that failed (first, when it fell, the fall).
     pub failures: Vec<String>,
+    /// Simulated time at which the robot fell, s (the run ends there).
+    pub fell: Option<f64>,
 }
 
 /// The compute time of one tick over a run, s: median, 99th percentile and maximum.
@@ -126,9 +128,8 @@ pub fn run_sim(robot: &Robot, scenario: &Scenario, mut progress: impl FnMut(f64)
     let q0: Vec<f64> = spec.rest.clone();
     let servo_params = |j: usize| crate::sim::servo_params(robot, &model, j);
     let sim_params = SimParams { seed: scenario.seed, ..SimParams::default() };
-    let mut sim =
-        SimRobot::new(model.clone(), plans, sim_params, servo_params, &q0, stance.root, stance_soles(&spec, 0))
-            .map_err(|e| RunError::Sim(e.to_string()))?;
+    let mut sim = SimRobot::new(model.clone(), plans, sim_params, servo_params, &q0, stance.root, all_soles(&spec))
+        .map_err(|e| RunError::Sim(e.to_string()))?;
     let names = names(&model, &spec, &plans_copy);
     let mut controller = Controller::new(model.clone(), spec.clone())?;
 
@@ -148,6 +149,11 @@ pub fn run_sim(robot: &Robot, scenario: &Scenario, mut progress: impl FnMut(f64)
         if k % (nticks / 100).max(1) == 0 {
             progress(k as f64 / nticks as f64);
         }
+        // a fallen robot ends the run: what follows would be the controller driving a robot
+        // lying on the floor
+        if sim.fall().is_some() {
+            break;
+        }
     }
     progress(1.0);
 
@@ -158,13 +164,17 @@ pub fn run_sim(robot: &Robot, scenario: &Scenario, mut progress: impl FnMut(f64)
             final_reach_error.insert(e.name.clone(), (at - t).norm());
         }
     }
-    let summary = summarise(scenario, &model.name, &records, &names, final_reach_error, spec.balance, dt);
+    let mut summary = summarise(scenario, &model.name, &records, &names, final_reach_error, spec.balance, dt);
+    if let Some(fall) = sim.fall() {
+        summary.fell = Some(fall.time);
+        summary.failures.insert(0, format!("fell at {:.2} s: {}", fall.time, fall.reason));
+    }
     Ok(Run { summary, records, names, limits: model.joint_limits.clone() })
 }
 
-/// The soles of stance `k` as (body, vertices in the body frame), for the simulated contacts.
-fn stance_soles(spec: &ControllerSpec, k: usize) -> Vec<(usize, Vec<Vector3<f64>>)> {
-    spec.stances[k].soles.iter().map(|&s| (spec.soles[s].body, spec.soles[s].vertices.clone())).collect()
+/// Every sole of the robot as (body, vertices in the body frame), for the simulated floor.
+pub(crate) fn all_soles(spec: &ControllerSpec) -> Vec<(usize, Vec<Vector3<f64>>)> {
+    spec.soles.iter().map(|s| (s.body, s.vertices.clone())).collect()
 }
 
 fn check_names(scenario: &Scenario, spec: &ControllerSpec, model: &aplomb_model::Model) -> Result<(), RunError> {
@@ -278,6 +288,7 @@ fn summarise(
         overruns,
         tick_time: crate::stats::percentiles(&times).into(),
         failures,
+        fell: None,
     }
 }
 

@@ -9,7 +9,7 @@
 //!   - {at: 1.5, com: {sole: right}, over: 2.0}        # move the CoM above the right sole
 //!   - {at: 3.6, stance: right}                          # stand on the right foot
 //!   - {at: 3.7, effector: l_foot, offset: [0, 0, 0.02], over: 0.5}
-//!   - {at: 4.0, effector: l_hand, offset: [0.06, 0.05, 0.03], over: 3.0}
+//!   - {at: 4.0, effector: l_hand, offset: [0.04, 0.0, 0.02], over: 3.0}
 //!   - {at: 4.0, posture: {l_knee: 0.3}, over: 1.0}      # posture keyframe (null space)
 //! assert:
 //!   max_reach_error: {l_hand: 0.005}   # m, at the end
@@ -366,8 +366,8 @@ pub struct Player {
 struct Resolved {
     effector: Option<usize>,
     stance: Option<usize>,
-    /// The soles of the stance (body, vertices) for the simulated robot's contacts.
-    stance_soles: Vec<(BodyId, Vec<Vector3<f64>>)>,
+    /// The sole bodies of the stance, for the simulated robot's root.
+    stance_soles: Vec<BodyId>,
     /// The sole a CoM goal is over (body, vertices).
     com_sole: Option<(BodyId, Vec<Vector3<f64>>)>,
     /// The joints of a posture keyframe with their target.
@@ -399,7 +399,9 @@ impl Player {
                 Resolved {
                     effector: e.effector.as_deref().and_then(|n| spec.effectors.iter().position(|x| x.name == n)),
                     stance,
-                    stance_soles: stance.map(soles_of).unwrap_or_default(),
+                    stance_soles: stance
+                        .map(|k| spec.stances[k].soles.iter().map(|&s| spec.soles[s].body).collect())
+                        .unwrap_or_default(),
                     com_sole: e
                         .com
                         .as_ref()
@@ -485,7 +487,7 @@ impl Player {
             if let (Some(index), true) = (resolved.stance, first) {
                 controller.set_stance(index);
                 if let Some(sim) = sim.as_deref_mut() {
-                    sim.set_soles(resolved.stance_soles.clone());
+                    sim.set_stance(&resolved.stance_soles);
                 }
             }
             if !resolved.posture.is_empty() {

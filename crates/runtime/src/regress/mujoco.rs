@@ -304,6 +304,7 @@ pub fn judge(
         ticks,
         final_reach_error,
         min_margin,
+        fell: report["fall"]["time"].as_f64(),
         guard_engaged,
         faults: faults.len(),
         overruns: summary["loop"]["overruns"].as_u64().unwrap_or(0) as usize,

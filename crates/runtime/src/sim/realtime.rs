@@ -36,7 +36,7 @@ pub fn sim_buses(
     rate: f64,
 ) -> Result<Vec<SimPlant>, String> {
     let stance = &spec.stances[0];
-    let soles = stance.soles.iter().map(|&s| (spec.soles[s].body, spec.soles[s].vertices.clone())).collect();
+    let soles = crate::run::all_soles(spec);
     let servo_params = |j: usize| crate::sim::servo_params(robot, model, j);
     let sim = SimRobot::new(
         model.clone(),
