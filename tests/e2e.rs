@@ -118,10 +118,11 @@ fn regress_reports_the_failing_scenario_keeps_its_report_and_shards_merge_to_the
     assert!(!full.status.success(), "a failing scenario must fail the run");
     let stdout = text(&full.stdout);
     assert!(stdout.contains("FAIL reach-too-far.yaml: final reach error of `l_hand`"), "{stdout}");
-    assert!(stdout.contains("2 passed, 1 failed, 0 errors, 0 skipped"), "{stdout}");
+    assert!(stdout.contains("FAIL reach-too-far-mirror.yaml: final reach error of `r_hand`"), "{stdout}");
+    assert!(stdout.contains("4 passed, 2 failed, 0 errors, 0 skipped"), "{stdout}");
     let junit = std::fs::read_to_string(dir.join("all.xml")).unwrap();
-    assert_eq!(junit.matches("<testcase").count(), 3);
-    assert_eq!(junit.matches("<failure type=\"assertion\"").count(), 1);
+    assert_eq!(junit.matches("<testcase").count(), 6);
+    assert_eq!(junit.matches("<failure type=\"assertion\"").count(), 2);
     // the failing scenario keeps its telemetry and plots; the passing ones keep nothing
     let kept = dir.join("cases/reach-too-far.yaml");
     for file in
@@ -129,9 +130,11 @@ fn regress_reports_the_failing_scenario_keeps_its_report_and_shards_merge_to_the
     {
         assert!(kept.join(file).is_file(), "{file} kept");
     }
+    assert!(dir.join("cases/reach-too-far-mirror.yaml/summary.json").is_file());
     assert!(!dir.join("cases/stand.yaml").exists() && !dir.join("cases/reach-arm.yaml").exists());
     let all = read_json(&dir.join("all.json"));
-    assert_eq!(all["scenarios"][1]["report"].as_str(), Some(kept.to_str().unwrap()));
+    let too_far = all["scenarios"].as_array().unwrap().iter().find(|s| s["file"] == "reach-too-far.yaml").unwrap();
+    assert_eq!(too_far["report"].as_str(), Some(kept.to_str().unwrap()));
     for key in ["p50", "p99", "max"] {
         assert!(all["scenarios"][0]["tick_time"][key].as_f64().unwrap() > 0.0, "tick_time.{key}");
     }
@@ -163,7 +166,7 @@ fn regress_reports_the_failing_scenario_keeps_its_report_and_shards_merge_to_the
     };
     let merged = merge(&[&path("1of2.json"), &path("2of2.json")]);
     assert!(!merged.status.success(), "the merge keeps the failure");
-    assert!(text(&merged.stdout).contains("2 passed, 1 failed"), "{}", text(&merged.stdout));
+    assert!(text(&merged.stdout).contains("4 passed, 2 failed"), "{}", text(&merged.stdout));
     assert_eq!(
         strip_timing(read_json(&dir.join("merged.json"))),
         strip_timing(all),
@@ -175,7 +178,9 @@ fn regress_reports_the_failing_scenario_keeps_its_report_and_shards_merge_to_the
     let half = merge(&[&path("1of2.json")]);
     assert!(!half.status.success() && !dir.join("merged.json").exists());
     assert!(
-        text(&half.stderr).contains("shard 2/2 is missing (its files: reach-too-far.yaml)"),
+        text(&half.stderr).contains(
+            "shard 2/2 is missing (its files: reach-one-foot-mirror.yaml, reach-too-far-mirror.yaml, stand.yaml)"
+        ),
         "{}",
         text(&half.stderr)
     );
@@ -193,21 +198,21 @@ fn an_empty_shard_passes_with_zero_tests_and_the_shard_can_come_from_the_environ
         "regress",
         "tests/scenarios",
         "--shard",
-        "5/5",
+        "9/9",
         "--json",
-        &path("5.json"),
+        &path("9.json"),
         "--junit",
-        &path("5.xml"),
+        &path("9.xml"),
         "--cases",
         &path("cases"),
     ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     assert!(text(&out.stdout).contains("0 passed, 0 failed, 0 errors, 0 skipped"), "{}", text(&out.stdout));
-    assert!(std::fs::read_to_string(dir.join("5.xml"))
+    assert!(std::fs::read_to_string(dir.join("9.xml"))
         .unwrap()
         .contains(r#"tests="0" failures="0" errors="0" skipped="0""#));
 
-    // a Slurm array task 2 of --array=1-3 runs the second file only
+    // a Slurm array task 2 of --array=1-3 runs shard 2/3: the second and fifth files
     let out = command()
         .args([
             "regress",
@@ -222,10 +227,11 @@ fn an_empty_shard_passes_with_zero_tests_and_the_shard_can_come_from_the_environ
         .envs([("SLURM_ARRAY_TASK_ID", "2"), ("SLURM_ARRAY_TASK_MIN", "1"), ("SLURM_ARRAY_TASK_MAX", "3")])
         .output()
         .unwrap();
-    assert!(!out.status.success(), "reach-too-far.yaml is the second file and fails");
+    assert!(!out.status.success(), "reach-too-far.yaml is the fifth file and fails");
     let summary = read_json(&dir.join("slurm.json"));
-    assert_eq!(summary["scenarios"].as_array().unwrap().len(), 1);
-    assert_eq!(summary["scenarios"][0]["file"], "reach-too-far.yaml");
+    let files: Vec<&str> =
+        summary["scenarios"].as_array().unwrap().iter().map(|s| s["file"].as_str().unwrap()).collect();
+    assert_eq!(files, ["reach-one-foot-mirror.yaml", "reach-too-far.yaml"]);
     assert_eq!(summary["shards"][0]["source"], "SLURM_ARRAY_TASK_ID=2, SLURM_ARRAY_TASK_MIN=1, SLURM_ARRAY_TASK_MAX=3");
 }
 
@@ -281,16 +287,20 @@ fn without_a_terminal_regress_prints_a_line_per_scenario_as_it_finishes() {
     let mut lines = std::io::BufReader::new(child.stderr.take().unwrap()).lines();
     let _ = lines.next(); // what runs where
     let first = lines.next().unwrap().unwrap();
-    // one file finished, two more to run on one thread: the process is still at work
+    // one file finished, five more to run on one thread: the process is still at work
     let running = child.try_wait().unwrap().is_none();
     let rest: Vec<String> = lines.map(|l| l.unwrap()).collect();
     let _ = child.wait();
-    assert!(first.starts_with("[1/3] PASS reach-arm.yaml (") && first.contains("ETA"), "{first}");
+    assert!(first.starts_with("[1/6] PASS reach-arm.yaml (") && first.contains("ETA"), "{first}");
     assert!(running, "the first line came only when the batch had ended");
-    assert!(
-        rest[0].starts_with("[2/3] FAIL reach-too-far.yaml") && rest[1].starts_with("[3/3] PASS stand.yaml"),
-        "{rest:?}"
-    );
+    let order = [
+        "[2/6] PASS reach-one-foot-mirror.yaml",
+        "[3/6] PASS reach-one-foot.yaml",
+        "[4/6] FAIL reach-too-far-mirror.yaml",
+        "[5/6] FAIL reach-too-far.yaml",
+        "[6/6] PASS stand.yaml",
+    ];
+    assert!(order.iter().zip(&rest).all(|(want, line)| line.starts_with(want)), "{rest:?}");
 }
 
 #[test]

@@ -54,9 +54,9 @@ def main() -> None:
         def out(name: str) -> list[str]:
             return ["--json", str(tmp / f"{name}.json"), "--junit", str(tmp / f"{name}.xml"), "--cases", str(tmp / "cases")]
 
-        rows: dict[str, list[float]] = {k: [] for k in ("tests/scenarios (3 files)", "200, one shard", "200, two shards side by side", "merge of the two")}
+        rows: dict[str, list[float]] = {k: [] for k in ("tests/scenarios (6 files)", "200, one shard", "200, two shards side by side", "merge of the two")}
         for _ in range(args.rounds):
-            rows["tests/scenarios (3 files)"].append(timed([[aplomb, "regress", "tests/scenarios", *out("ts")]]))
+            rows["tests/scenarios (6 files)"].append(timed([[aplomb, "regress", "tests/scenarios", *out("ts")]]))
             rows["200, one shard"].append(timed([[aplomb, "regress", str(batch), *out("whole")]]))
             rows["200, two shards side by side"].append(
                 timed([[aplomb, "regress", str(batch), "--shard", f"{k}/2", "--threads", "1", *out(f"part{k}")] for k in (1, 2)])

@@ -168,12 +168,12 @@ def test_the_junit_reports_are_valid_against_the_ant_and_jenkins_schemas(schemas
 def test_junitparser_reads_what_the_summary_says(sim_batch):
     run, summary, junit = sim_batch
     assert run.returncode != 0
-    assert (summary["passed"], summary["failed"], summary["errors"], summary["skipped"]) == (2, 1, 2, 0), run.stdout
+    assert (summary["passed"], summary["failed"], summary["errors"], summary["skipped"]) == (4, 2, 2, 0), run.stdout
     xml = junitparser.JUnitXml.fromfile(str(junit))
     suites = list(xml)
     assert len(suites) == 1
     suite = suites[0]
-    assert (suite.tests, suite.failures, suite.errors, suite.skipped) == (5, 1, 2, 0)
+    assert (suite.tests, suite.failures, suite.errors, suite.skipped) == (8, 2, 2, 0)
     assert suite.hostname == socket.gethostname()
     started = datetime.datetime.fromtimestamp(summary["shards"][0]["started"], datetime.timezone.utc)
     assert suite.timestamp == started.strftime("%Y-%m-%dT%H:%M:%S")
