@@ -118,6 +118,13 @@ pub struct Controller {
     stance: usize,
     polygon: SupportPolygon,
     balance: BalanceReport,
+    /// The CoM of the previous estimate, and its filtered velocity (world frame).
+    com_before: Option<Vector3<f64>>,
+    com_velocity: Vector3<f64>,
+    /// The margin of the extrapolated CoM.
+    xcom: BalanceReport,
+    /// The CoM target is being clamped into the support.
+    com_clamped: bool,
     readings: Vec<Vec<ServoReading>>,
     commands: Vec<Vec<ServoCommand>>,
     bus_errors: Vec<u32>,
@@ -202,6 +209,10 @@ impl Controller {
             pending_dropped: 0,
             polygon: SupportPolygon::new(),
             balance: BalanceReport::default(),
+            com_before: None,
+            com_velocity: Vector3::zeros(),
+            xcom: BalanceReport::default(),
+            com_clamped: false,
             solvers,
             stance: 0,
             model,
@@ -536,13 +547,81 @@ impl Controller {
         }
         build_polygon(&mut self.polygon, &self.data, &self.spec.soles, &stance.soles, contacts);
         self.balance = self.polygon.margin(&self.data.com);
-        self.record.set_estimate(&self.data.com, &self.balance, self.polygon.hull(), contacts.is_some());
+        self.extrapolate_com();
+        self.record.set_estimate(&self.data.com, &self.balance, &self.xcom, self.polygon.hull(), contacts.is_some());
         for (k, e) in self.spec.effectors.iter().enumerate() {
             let at = self.data.point_in_world(e.body, &e.point);
             self.record.reach_error[k] = self.targets[k].map_or(f64::NAN, |t| (t - at).norm());
             self.record.effector_position[k] = at.into();
             self.record.effector_target[k] = self.targets[k].map_or([f64::NAN; 3], Into::into);
         }
+    }
+
+    /// The extrapolated centre of mass ξ = c + ċ/ω₀, ω₀ = √(g / h), and its margin: ċ is the
+    /// finite difference of the estimated CoM, low-pass filtered, h the CoM's height above
+    /// the root sole (Hof, Gazendam & Sinke 2005: with ξ inside the support, the CoM can be
+    /// stopped over it; see the crate docs).
+    fn extrapolate_com(&mut self) {
+        let c = self.data.com;
+        if let (Some(before), true) = (self.com_before, self.dt > 0.0) {
+            let raw = (c - before) / self.dt;
+            let tau = self.spec.params.guard.velocity_filter;
+            self.com_velocity += (raw - self.com_velocity) * (self.dt / (tau + self.dt));
+        }
+        self.com_before = Some(c);
+        let root = self.spec.stances[self.stance].root;
+        let floor = self.spec.soles.iter().find(|s| s.body == root).map_or(self.data.body_position[root].z, |s| {
+            let (r, p) = (self.data.body_rotation[root], self.data.body_position[root]);
+            s.vertices.iter().map(|v| (r * v + p).z).sum::<f64>() / s.vertices.len().max(1) as f64
+        });
+        let omega = (-GRAVITY.z / (c.z - floor).max(0.05)).sqrt();
+        let xi = Vector3::new(c.x + self.com_velocity.x / omega, c.y + self.com_velocity.y / omega, c.z);
+        self.xcom = self.polygon.margin(&xi);
+    }
+
+    /// The margin the guard judges by: the static one, or the smaller of it and the
+    /// extrapolated CoM's.
+    fn guard_margin(&self) -> f64 {
+        if self.spec.params.guard.extrapolate {
+            self.balance.margin.min(self.xcom.margin)
+        } else {
+            self.balance.margin
+        }
+    }
+
+    /// The CoM target, moved inside the support polygon shrunk by the guard's
+    /// `com_target_margin` when the guard is on (towards the polygon's centre); an event when
+    /// the clamping begins.
+    fn safe_com_target(&mut self, centre: Vector2<f64>) -> Option<Vector2<f64>> {
+        let target = self.com_target?;
+        let guard = self.spec.params.guard;
+        let on =
+            self.spec.balance && guard.enabled && self.guard_forced != Some(false) && guard.com_target_margin > 0.0;
+        let margin_at = |p: &Vector2<f64>| self.polygon.margin(&Vector3::new(p.x, p.y, 0.0)).margin;
+        if !on || self.balance.vertices < 3 || margin_at(&target) >= guard.com_target_margin {
+            self.com_clamped = false;
+            return Some(target);
+        }
+        // the point nearest the target on the segment from the centre that keeps the margin
+        let clamped = if margin_at(&centre) <= guard.com_target_margin {
+            centre
+        } else {
+            let (mut inside, mut outside) = (0.0, 1.0);
+            for _ in 0..30 {
+                let s = 0.5 * (inside + outside);
+                if margin_at(&(centre + s * (target - centre))) >= guard.com_target_margin {
+                    inside = s;
+                } else {
+                    outside = s;
+                }
+            }
+            centre + inside * (target - centre)
+        };
+        if !self.com_clamped {
+            self.com_clamped = true;
+            self.push_event(Event::ComTargetClamped { from: target.into(), to: clamped.into() });
+        }
+        Some(clamped)
     }
 
     /// The priority cascade from the measured posture, in the ordering the balance guard
@@ -558,7 +637,7 @@ impl Controller {
         }
         self.set_task_targets();
         let guard = self.spec.params.guard;
-        let stays_engaged = self.guard_active && self.balance.margin < guard.release_margin;
+        let stays_engaged = self.guard_active && self.guard_margin() < guard.release_margin;
         let want = match (self.spec.balance, self.guard_forced) {
             (false, _) => false,
             (true, Some(forced)) => forced,
@@ -575,7 +654,7 @@ impl Controller {
                 } else {
                     (guard.engage_margin, guard.engage_tilt)
                 };
-                let want = self.balance.margin.min(predicted) < margin_threshold || tilt > tilt_threshold;
+                let want = self.guard_margin().min(predicted) < margin_threshold || tilt > tilt_threshold;
                 if !want {
                     self.set_guard(false);
                     return self.usable(&report);
@@ -603,7 +682,7 @@ impl Controller {
     fn set_guard(&mut self, engaged: bool) {
         if engaged != self.guard_active {
             self.guard_active = engaged;
-            let margin = self.balance.margin;
+            let margin = self.guard_margin();
             self.record.push_event(if engaged {
                 Event::GuardEngaged { margin }
             } else {
@@ -736,11 +815,12 @@ impl Controller {
         } else {
             Vector2::new(self.data.com.x, self.data.com.y)
         };
+        let com = self.safe_com_target(centre).unwrap_or(centre);
         let targets = Targets {
             reach: &self.targets,
             orientations: &self.orientations,
             locks: &self.locks,
-            com: self.com_target.unwrap_or(centre),
+            com,
             trunk: capped_tilt(&self.data.body_rotation[TRUNK], self.spec.params.guard.engage_tilt),
         };
         self.solvers[self.stance].set_targets(&targets);

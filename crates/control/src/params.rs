@@ -79,6 +79,15 @@ pub struct GuardParams {
     pub engage_tilt: f64,
     /// Release only when the reach's tilt is back below this, rad (≤ `engage_tilt`).
     pub release_tilt: f64,
+    /// Judge the balance by the extrapolated centre of mass too (ξ = c + ċ/ω₀): the guard
+    /// engages on the smaller of the static margin and the margin of ξ, so that a CoM moving
+    /// fast towards an edge engages it before the CoM gets there.
+    pub extrapolate: bool,
+    /// Time constant of the low-pass filter on the CoM velocity, s.
+    pub velocity_filter: f64,
+    /// A CoM target closer to the support's edge than this (or outside it), m, is moved
+    /// inside by this much (towards the polygon's centre), with an event; 0 turns it off.
+    pub com_target_margin: f64,
 }
 
 impl Default for GuardParams {
@@ -89,6 +98,9 @@ impl Default for GuardParams {
             release_margin: 0.015,
             engage_tilt: 22f64.to_radians(),
             release_tilt: 18f64.to_radians(),
+            extrapolate: true,
+            velocity_filter: 0.03,
+            com_target_margin: 0.015,
         }
     }
 }
@@ -153,6 +165,12 @@ impl ControlParams {
                 "guard: engage_tilt {} rad must be in (0, π] and release_tilt {} rad at most engage_tilt",
                 g.engage_tilt, g.release_tilt
             ));
+        }
+        if !(g.velocity_filter.is_finite() && (0.0..=1.0).contains(&g.velocity_filter)) {
+            return Err(format!("guard.velocity_filter: expected 0–1 s, found {}", g.velocity_filter));
+        }
+        if !(g.com_target_margin.is_finite() && (0.0..=0.5).contains(&g.com_target_margin)) {
+            return Err(format!("guard.com_target_margin: expected 0–0.5 m, found {}", g.com_target_margin));
         }
         if !(self.posture_gain.is_finite() && self.posture_gain >= 0.0) {
             return Err(format!("posture_gain: expected a finite number ≥ 0, found {}", self.posture_gain));

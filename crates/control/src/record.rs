@@ -114,6 +114,14 @@ pub enum Event {
         /// The margin that triggered it, m.
         margin: f64,
     },
+    /// The centre-of-mass target asked for was too close to the support's edge (or outside
+    /// it): the guard moved it inside (reported when the clamping begins).
+    ComTargetClamped {
+        /// The target asked for, world x-y, m.
+        from: [f64; 2],
+        /// The target used, world x-y, m.
+        to: [f64; 2],
+    },
     /// The balance guard put the reach tasks back above the centre of mass.
     GuardReleased {
         /// The margin at release, m.
@@ -170,6 +178,11 @@ pub struct TickRecord {
     pub com: [f64; 3],
     /// Signed balance margin, m (positive inside the support polygon).
     pub margin: f64,
+    /// The extrapolated centre of mass ξ = c + ċ/ω₀, world x-y, m (see the crate docs).
+    pub xcom: [f64; 2],
+    /// Signed margin of the extrapolated CoM to the support polygon, m: the margin of
+    /// stability.
+    pub xcom_margin: f64,
     /// Whether the support polygon came from measured contacts (else from the soles).
     pub measured_contacts: bool,
     /// Support polygon hull, world x-y, m.
@@ -213,6 +226,8 @@ impl TickRecord {
             joint_error: vec![None; nq],
             com: [0.0; 3],
             margin: f64::NAN,
+            xcom: [f64::NAN; 2],
+            xcom_margin: f64::NAN,
             measured_contacts: false,
             support: Vec::with_capacity(aplomb_balance::MAX_POINTS),
             reach_error: vec![f64::NAN; neffector],
@@ -246,6 +261,8 @@ impl TickRecord {
             joint_error,
             com,
             margin,
+            xcom,
+            xcom_margin,
             measured_contacts,
             support,
             reach_error,
@@ -272,6 +289,8 @@ impl TickRecord {
         self.joint_error.clone_from(joint_error);
         self.com = *com;
         self.margin = *margin;
+        self.xcom = *xcom;
+        self.xcom_margin = *xcom_margin;
         self.measured_contacts = *measured_contacts;
         self.support.clone_from(support);
         self.reach_error.clone_from(reach_error);
@@ -308,11 +327,14 @@ impl TickRecord {
         &mut self,
         com: &Vector3<f64>,
         balance: &BalanceReport,
+        xcom: &BalanceReport,
         hull: &[[f64; 2]],
         measured: bool,
     ) {
         self.com = [com.x, com.y, com.z];
         self.margin = balance.margin;
+        self.xcom = xcom.com_xy;
+        self.xcom_margin = xcom.margin;
         self.measured_contacts = measured;
         self.support.clear();
         self.support.extend_from_slice(hull);

@@ -23,14 +23,15 @@ pub struct PlotOptions {
 pub fn write_plots(dir: &Path, records: &[TickRecord], names: &Names, options: &PlotOptions) -> io::Result<()> {
     let t: Vec<f64> = records.iter().map(|r| r.time).collect();
     let margin: Vec<f64> = records.iter().map(|r| r.margin * 1e3).collect();
+    let xcom: Vec<f64> = records.iter().map(|r| r.xcom_margin * 1e3).collect();
     fs::write(
         dir.join("margin.svg"),
         line_chart(
-            "Balance margin of the CoM projection",
+            "Balance margin of the CoM projection and of the extrapolated CoM",
             "time (s)",
             "margin (mm)",
             &t,
-            &[("margin", &margin)],
+            &[("CoM", &margin), ("extrapolated CoM", &xcom)],
             &[("guard engages", options.engage_margin * 1e3), ("edge", 0.0)],
         ),
     )?;

@@ -82,6 +82,12 @@ pub struct Line<'a> {
     /// Signed balance margin, m.
     #[serde(serialize_with = "finite")]
     pub margin: f64,
+    /// Signed margin of the extrapolated CoM, m.
+    #[serde(serialize_with = "finite")]
+    pub xcom_margin: f64,
+    /// The extrapolated CoM, world x-y, m.
+    #[serde(serialize_with = "finite_pair")]
+    pub xcom: [f64; 2],
     /// Whole-body centre of mass, world frame, m.
     pub com: [f64; 3],
     /// Support polygon hull, world x-y, m.
@@ -127,6 +133,8 @@ impl<'a> Line<'a> {
             guard: record.guard_active,
             stance: names.stance(record.stance),
             margin: record.margin,
+            xcom_margin: record.xcom_margin,
+            xcom: record.xcom,
             com: record.com,
             support: &record.support,
             measured_contacts: record.measured_contacts,
@@ -162,6 +170,10 @@ fn status_name(status: aplomb_ik::Status) -> &'static str {
         aplomb_ik::Status::Infeasible => "infeasible",
         aplomb_ik::Status::NonFinite => "non_finite",
     }
+}
+
+fn finite_pair<S: serde::Serializer>(pair: &[f64; 2], s: S) -> Result<S::Ok, S::Error> {
+    pair.map(Finite).serialize(s)
 }
 
 fn finite<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
@@ -317,6 +329,11 @@ impl Serialize for EventView<'_> {
                 map.serialize_entry("kind", "guard_released")?;
                 map.serialize_entry("margin", &Finite(margin))?;
             }
+            Event::ComTargetClamped { from, to } => {
+                map.serialize_entry("kind", "com_target_clamped")?;
+                map.serialize_entry("from", &from.map(Finite))?;
+                map.serialize_entry("to", &to.map(Finite))?;
+            }
             Event::PolicyStarted { reason } => {
                 map.serialize_entry("kind", "policy_started")?;
                 map.serialize_entry("reason", &Reason { names, reason })?;
@@ -405,6 +422,13 @@ pub fn describe(names: &Names, event: &Event) -> String {
         Event::NonFinite => "the solver produced a non-finite value; nothing of it was sent".into(),
         Event::GuardEngaged { margin } => format!("balance guard engaged at margin {:.1} mm", margin * 1e3),
         Event::GuardReleased { margin } => format!("balance guard released at margin {:.1} mm", margin * 1e3),
+        Event::ComTargetClamped { from, to } => format!(
+            "CoM target ({:.1}, {:.1}) mm clamped to ({:.1}, {:.1}) mm inside the support",
+            from[0] * 1e3,
+            from[1] * 1e3,
+            to[0] * 1e3,
+            to[1] * 1e3
+        ),
         Event::PolicyStarted { reason } => format!("fault policy started: {}", describe_reason(names, reason)),
         Event::ModeChanged { mode } => format!("mode {}", mode.name()),
         Event::StanceChanged { stance } => format!("stance `{}`", names.stance(stance)),
@@ -429,7 +453,7 @@ pub fn write_json_line<W: Write>(out: &mut W, names: &Names, record: &TickRecord
 }
 
 /// The CSV form of the records: one header, then one row per record: `tick, time, mode,
-/// guard, stance, margin, com_x, com_y, com_z`, then `reach_error_E` per effector,
+/// guard, stance, margin, xcom_margin, com_x, com_y, com_z`, then `reach_error_E` per effector,
 /// `q_measured_J` and `q_command_J` per joint, and the number of events.
 pub struct CsvWriter<W: Write> {
     out: csv::Writer<W>,
@@ -441,7 +465,9 @@ impl<W: Write> CsvWriter<W> {
     pub fn new(out: W, names: &Names) -> io::Result<Self> {
         let mut out = csv::Writer::from_writer(out);
         let mut header: Vec<String> =
-            ["tick", "time", "mode", "guard", "stance", "margin", "com_x", "com_y", "com_z"].map(String::from).into();
+            ["tick", "time", "mode", "guard", "stance", "margin", "xcom_margin", "com_x", "com_y", "com_z"]
+                .map(String::from)
+                .into();
         header.extend(names.effectors.iter().map(|e| format!("reach_error_{e}")));
         header.extend(names.joints.iter().map(|j| format!("q_measured_{j}")));
         header.extend(names.joints.iter().map(|j| format!("q_command_{j}")));
@@ -461,6 +487,7 @@ impl<W: Write> CsvWriter<W> {
             (r.guard_active as u8).to_string(),
             names.stance(r.stance).to_string(),
             number(r.margin),
+            number(r.xcom_margin),
         ]);
         self.row.extend(r.com.iter().map(|&x| number(x)));
         self.row.extend(r.reach_error.iter().chain(&r.q_measured).chain(&r.q_command).map(|&x| number(x)));
@@ -532,9 +559,10 @@ mod tests {
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 4);
         let width = lines[0].split(',').count();
-        assert_eq!(width, 9 + 1 + 2 + 2 + 1);
+        assert_eq!(width, 10 + 1 + 2 + 2 + 1);
         assert!(lines.iter().all(|l| l.split(',').count() == width), "{text}");
         assert!(lines[0].contains("q_measured_r_ank_roll") && lines[0].contains("reach_error_hand"));
+        assert_eq!(lines[0].split(',').nth(6), Some("xcom_margin"));
         assert_eq!(lines[2].split(',').nth(5), Some(""), "a NaN margin is an empty cell");
     }
 }

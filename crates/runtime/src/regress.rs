@@ -108,6 +108,10 @@ pub struct ScenarioResult {
     pub final_reach_error: BTreeMap<String, f64>,
     /// Smallest margin after the soft start, m (`null` without soles or without a run).
     pub min_margin: Option<f64>,
+    /// Smallest margin of the extrapolated CoM after the soft start, m (the controller's
+    /// estimate; `null` without soles or without a run).
+    #[serde(default)]
+    pub min_xcom_margin: Option<f64>,
     /// Time at which the robot fell, s (`null` when it stood).
     #[serde(default)]
     pub fell: Option<f64>,
@@ -135,6 +139,7 @@ impl ScenarioResult {
             ticks: 0,
             final_reach_error: BTreeMap::new(),
             min_margin: None,
+            min_xcom_margin: None,
             fell: None,
             guard_engaged: 0,
             faults: 0,
@@ -604,6 +609,7 @@ fn run_on_sim(
         ticks: s.ticks,
         final_reach_error: s.final_reach_error.clone(),
         min_margin: s.min_margin.is_finite().then_some(s.min_margin),
+        min_xcom_margin: s.min_xcom_margin.is_finite().then_some(s.min_xcom_margin),
         fell: s.fell,
         guard_engaged: s.guard_engaged,
         faults: s.faults.len(),

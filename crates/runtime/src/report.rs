@@ -50,9 +50,18 @@ pub fn summary_table(summary: &RunSummary) -> String {
         let _ = writeln!(s, "reach error   {name}: {:.2} mm (final, measured on the simulated robot)", e * 1e3);
     }
     if summary.min_margin.is_finite() {
-        let _ = writeln!(s, "min margin    {:.1} mm (after the soft start)", summary.min_margin * 1e3);
+        let _ = writeln!(
+            s,
+            "min margin    {:.1} mm static, {:.1} mm extrapolated CoM (after the soft start)",
+            summary.min_margin * 1e3,
+            summary.min_xcom_margin * 1e3
+        );
     }
-    let _ = writeln!(s, "guard         engaged {} times", summary.guard_engaged);
+    let _ = writeln!(
+        s,
+        "guard         engaged {} times, {} CoM targets clamped",
+        summary.guard_engaged, summary.com_target_clamped
+    );
     let _ = writeln!(s, "faults        {}", summary.faults.len());
     let crate::run::TickTime { p50, p99, max } = summary.tick_time;
     let _ = writeln!(

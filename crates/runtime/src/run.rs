@@ -63,8 +63,12 @@ pub struct RunSummary {
     pub final_reach_error: BTreeMap<String, f64>,
     /// Smallest balance margin after the soft start, m (NaN for robots without soles).
     pub min_margin: f64,
+    /// Smallest margin of the extrapolated CoM after the soft start, m (NaN without soles).
+    pub min_xcom_margin: f64,
     /// Balance-guard engagements.
     pub guard_engaged: usize,
+    /// CoM targets the guard moved inside the support.
+    pub com_target_clamped: usize,
     /// Faults, errors and holds, as text, in order.
     pub faults: Vec<String>,
     /// Ticks whose compute time exceeded the period (reported, never asserted).
@@ -241,12 +245,15 @@ fn summarise(
 ) -> RunSummary {
     let running: Vec<&TickRecord> = records.iter().filter(|r| r.mode == Mode::Running).collect();
     let min_margin = if balance { running.iter().map(|r| r.margin).fold(f64::INFINITY, f64::min) } else { f64::NAN };
+    let min_xcom_margin =
+        if balance { running.iter().map(|r| r.xcom_margin).fold(f64::INFINITY, f64::min) } else { f64::NAN };
     let mut faults = Vec::new();
-    let mut guard_engaged = 0;
+    let (mut guard_engaged, mut com_target_clamped) = (0, 0);
     for r in records {
         for e in &r.events {
             match e {
                 Event::GuardEngaged { .. } => guard_engaged += 1,
+                Event::ComTargetClamped { .. } => com_target_clamped += 1,
                 Event::GuardReleased { .. } | Event::ModeChanged { .. } | Event::StanceChanged { .. } => {}
                 other => faults.push(format!("t={:.3} s: {}", r.time, aplomb_report::describe(names, other))),
             }
@@ -283,7 +290,9 @@ fn summarise(
         rate: scenario.rate,
         final_reach_error,
         min_margin,
+        min_xcom_margin,
         guard_engaged,
+        com_target_clamped,
         faults,
         overruns,
         tick_time: crate::stats::percentiles(&times).into(),

@@ -69,3 +69,64 @@ fn standing_on_the_left_foot_roots_the_robot_there() {
     let last = run.records.last().unwrap();
     assert!(last.support.len() >= 4 && last.support.iter().all(|p| p[1] > 0.0), "{:?}", last.support);
 }
+
+/// On both feet or on one, the guard on: a CoM target beyond the edge is moved inside the
+/// support shrunk by the guard's `com_target_margin`, the guard engages on the extrapolated
+/// CoM before the static margin gets low, and the robot stands with its CoM inside.
+#[test]
+fn with_the_guard_on_leans_beyond_the_edges_stop_inside_and_stand() {
+    let robot = op3();
+    let shrink = aplomb_control::GuardParams::default().com_target_margin;
+    let one_foot = "  - {at: 0.5, com: {sole: right}, over: 1.2}\n  - {at: 1.8, stance: right}\n  \
+                    - {at: 1.9, effector: l_foot, offset: [0, 0, 0.02], over: 0.4}\n";
+    println!("\n  stance  target (m)       clamped  engaged  min margin (mm)  min ξ margin (mm)  final margin (mm)");
+    for (stance, x, y) in [
+        ("double", 0.0, 0.12),
+        ("double", 0.0, -0.12),
+        ("double", 0.10, 0.0),
+        ("double", -0.10, 0.0),
+        ("double", 0.09, 0.09),
+        ("right", 0.0, -0.12),
+        ("right", 0.10, -0.05),
+    ] {
+        let prefix = if stance == "right" { one_foot } else { "" };
+        let text = format!(
+            "name: guarded lean\nduration: 7.0\nrate: 100\nbalance_guard: true\nevents:\n{prefix}  \
+             - {{at: 2.5, com: {{target: [{x}, {y}]}}, over: 1.5}}\n"
+        );
+        let run = run_sim(&robot, &Scenario::from_yaml_str(&text, "lean.yaml").unwrap(), |_| {}).unwrap();
+        let s = &run.summary;
+        let last = run.records.last().unwrap();
+        println!(
+            "  {stance:7} ({x:5.2}, {y:5.2})  {:7}  {:7}  {:15.1}  {:17.1}  {:17.1}",
+            s.com_target_clamped,
+            s.guard_engaged,
+            s.min_margin * 1e3,
+            s.min_xcom_margin * 1e3,
+            last.margin * 1e3
+        );
+        assert!(s.fell.is_none() && s.passed(), "{stance} ({x}, {y}): {:?}", s.failures);
+        assert!(s.com_target_clamped >= 1, "{stance} ({x}, {y}): the target was not clamped");
+        assert!(last.margin > shrink - 0.002, "{stance} ({x}, {y}): ends {:.1} mm inside", last.margin * 1e3);
+        assert!(s.min_margin > 0.0, "{stance} ({x}, {y})");
+        assert!(s.faults.is_empty(), "{:?}", s.faults);
+    }
+}
+
+/// The extrapolated CoM leads the CoM by its velocity over ω₀ = √(g/h): equal to it at rest,
+/// ahead of it in the direction of a lean.
+#[test]
+fn the_extrapolated_com_leads_the_com_by_its_velocity() {
+    let run = run_sim(&op3(), &lean(0.0, 0.05), |_| {}).unwrap();
+    let (at_rest, leaning) = (&run.records[150], &run.records[300]);
+    assert!((at_rest.xcom[1] - at_rest.com[1]).abs() < 1e-3, "{:?} {:?}", at_rest.xcom, at_rest.com);
+    // mid-lean (t = 3 s, the smoothstep's fastest): the velocity from the CoM track itself
+    let k = 300;
+    let (c0, c1) = (&run.records[k - 5], &run.records[k + 5]);
+    let velocity = (c1.com[1] - c0.com[1]) / (c1.time - c0.time);
+    let omega = (9.81 / (leaning.com[2] - 0.0)).sqrt();
+    let lead = leaning.xcom[1] - leaning.com[1];
+    println!("lean: CoM velocity {velocity:.4} m/s, ξ − c {lead:.4} m, ċ/ω₀ {:.4} m", velocity / omega);
+    assert!(velocity > 0.01);
+    assert!((lead - velocity / omega).abs() < 0.25 * velocity / omega, "{lead} vs {}", velocity / omega);
+}

@@ -208,7 +208,8 @@ impl Mujoco {
 }
 
 /// Event kinds that are not faults: the controller's own changes, and the normal stop.
-const NOT_FAULTS: [&str; 5] = ["guard_engaged", "guard_released", "mode_changed", "stance_changed", "torque_off"];
+const NOT_FAULTS: [&str; 6] =
+    ["guard_engaged", "guard_released", "com_target_clamped", "mode_changed", "stance_changed", "torque_off"];
 
 /// The verdict of a plant run from the plant's `report`, the controller's `summary.json`,
 /// its telemetry (JSON lines) and its log.
