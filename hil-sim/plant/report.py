@@ -177,13 +177,14 @@ def sag(aligned: Aligned, ticks: list[int]) -> dict:
     return dict(sorted(worst.items(), key=lambda kv: -abs(kv[1])))
 
 
-def negative_run(aligned: Aligned, ticks: list[int], period: float) -> float:
-    """Longest time aplomb's margin stays below 0 over consecutive `ticks`, s: from the first
-    negative tick of a run to the last, plus one period (the controller's clock, so a skipped
-    cycle inside a run counts for the time it lasted)."""
+def negative_run(aligned: Aligned, ticks: list[int], period: float, key: str = "margin") -> float:
+    """Longest time aplomb's margin (`key`: `margin`, static, or `xcom_margin`, of the
+    extrapolated CoM) stays below 0 over consecutive `ticks`, s: from the first negative tick
+    of a run to the last, plus one period (the controller's clock, so a skipped cycle inside a
+    run counts for the time it lasted)."""
     longest, start, last = 0.0, None, None
     for k in ticks:
-        m = aligned.telemetry[k]["margin"]
+        m = aligned.telemetry[k].get(key)
         t = aligned.telemetry[k]["time"]
         if m is not None and m < 0.0:
             start = t if start is None else start
@@ -275,6 +276,14 @@ def analyse(result, checkpoints=(), sole_names=("left", "right"), sole_pose0=Non
         "margins": margins(aligned, upright),
         "margins_active": margins(aligned, active),
         "negative_margin_s": negative_run(aligned, active, period),
+        "negative_xcom_margin_s": negative_run(aligned, active, period, "xcom_margin"),
+        "guard_engagements": sum(
+            1 for k in active for e in aligned.telemetry[k].get("events", []) if e.get("kind") == "guard_engaged"
+        ),
+        "min_xcom_margin": min(
+            (aligned.telemetry[k]["xcom_margin"] for k in upright if aligned.telemetry[k].get("xcom_margin") is not None),
+            default=None,
+        ),
         "guard_engaged": any(aligned.telemetry[k]["guard"] for k in active),
         "hand": [],
         "sag_max_rad": sag(aligned, active),

@@ -44,6 +44,18 @@ ONE_FOOT_CHECKPOINTS = [
 # lean sweep: CoM target x in m (controller frame); the ankle axis is at x = -0.024 m, the CoM
 # at z = 0.274 m and the ankle at z = 0.0305 m at rest, the toes at x = 0.0635 m
 LEAN_TARGETS = [0.036, 0.046, 0.054, 0.064, 0.072]
+# the sweep in the other directions (CoM target x, y in m): backward, sideways, diagonal; the
+# soles' outer edges are at y = ±0.0865 m, the heels at x = -0.0635 m
+LEAN_OTHER = [(-0.040, 0.0), (-0.070, 0.0), (0.0, 0.060), (0.0, -0.105), (0.040, 0.060)]
+# guarded leans to targets beyond the edges: four directions on both feet, two on one foot
+GUARDED_LEANS = [
+    ("both feet", 0.100, 0.0),
+    ("both feet", -0.100, 0.0),
+    ("both feet", 0.0, 0.120),
+    ("both feet", 0.0, -0.120),
+    ("right foot", 0.0, -0.120),
+    ("right foot", -0.100, -0.047),
+]
 ANKLE_X, ANKLE_Z, COM_Z = -0.024, 0.0305, 0.274
 
 
@@ -269,6 +281,84 @@ def lean_sweep(binaries, reports_dir):
         )
         runs.append((x, run_scenario(binaries, reports_dir, f"lean-{x:.3f}", scenario)))
     return runs
+
+
+@pytest.fixture(scope="session")
+def lean_other(binaries, reports_dir):
+    runs = []
+    for x, y in LEAN_OTHER:
+        tag = f"lean-{x:.3f}-{y:.3f}"
+        scenario = scenario_copy(
+            reports_dir / f"scenarios-{tag}", "lean.yaml", {"target: [0.050, 0.0]": f"target: [{x:.3f}, {y:.3f}]"}
+        )
+        runs.append(((x, y), run_scenario(binaries, reports_dir, tag, scenario)))
+    return runs
+
+
+def test_the_extrapolated_margin_predicts_the_falls_of_leans_in_every_direction(lean_sweep, lean_other):
+    """Unguarded leans forward, backward, sideways and diagonally: a fall is predicted when a
+    margin stays below 0 for 20 ms; the extrapolated CoM's margin against the static one."""
+    runs = [((x, 0.0), r) for x, r in lean_sweep] + lean_other
+    tables = {"static": {"TP": 0, "FP": 0, "FN": 0, "TN": 0}, "extrapolated": {"TP": 0, "FP": 0, "FN": 0, "TN": 0}}
+    print("\n  target (m)         MuJoCo          static: min (mm) < 0 for (s)  extrapolated: min (mm) < 0 for (s)")
+    for (x, y), report in runs:
+        fell = report["fall"]["time"] is not None
+        for name, key in (("static", "negative_margin_s"), ("extrapolated", "negative_xcom_margin_s")):
+            predicted = report[key] >= 0.02 - 1e-9
+            tables[name][("T" if predicted == fell else "F") + ("P" if predicted else "N")] += 1
+        mj = f"falls {report['fall']['time']:.2f} s" if fell else "stands"
+        xm = report["min_xcom_margin"]
+        print(
+            f"  ({x:6.3f}, {y:6.3f})  {mj:14}  {report['margins']['min_aplomb'] * 1e3:8.1f}  {report['negative_margin_s']:6.2f}"
+            f"                {(xm if xm is not None else float('nan')) * 1e3:8.1f}  {report['negative_xcom_margin_s']:6.2f}"
+        )
+    print(f"  confusion, static rule: {tables['static']}; extrapolated: {tables['extrapolated']}")
+    t = tables["extrapolated"]
+    assert t["TP"] >= 1 and t["TN"] >= 1, f"the sweep does not straddle the tipping point: {t}"
+    assert t["FP"] == 0 and t["FN"] == 0, tables
+
+
+@pytest.fixture(scope="session")
+def guarded_leans(binaries, reports_dir):
+    runs = []
+    for stance, x, y in GUARDED_LEANS:
+        tag = f"guarded-{stance.replace(' ', '-')}-{x:.3f}-{y:.3f}"
+        name = "lean.yaml" if stance == "both feet" else "lean_one_foot.yaml"
+        scenario = scenario_copy(
+            reports_dir / f"scenarios-{tag}",
+            name,
+            {"target: [0.050, 0.0]": f"target: [{x:.3f}, {y:.3f}]", "balance_guard: false": "balance_guard: true"},
+        )
+        runs.append(((stance, x, y), run_scenario(binaries, reports_dir, tag, scenario)))
+    return runs
+
+
+def test_guarded_leans_beyond_the_edges_stand_in_mujoco(guarded_leans):
+    """With the guard on, a CoM target beyond the support's edge is clamped inside and the
+    robot stands, in four directions on both feet and two on one foot."""
+    print("\n  stance      target (m)        MuJoCo   min margin MuJoCo (mm)  aplomb (mm)  ξ (mm)  engaged  clamped")
+    for (stance, x, y), report in guarded_leans:
+        clamped = sum(
+            1 for r in report["result"].telemetry for e in r.get("events", []) if e.get("kind") == "com_target_clamped"
+        )
+        fell = report["fall"]["time"] is not None
+        m = report["margins"]
+        xm = report["min_xcom_margin"]
+        print(
+            f"  {stance:10}  ({x:6.3f}, {y:6.3f})  {'falls' if fell else 'stands':7}  {m['min_mujoco'] * 1e3:22.1f}"
+            f"  {m['min_aplomb'] * 1e3:11.1f}  {(xm if xm is not None else float('nan')) * 1e3:6.1f}"
+            f"  {report['guard_engagements']:7}  {clamped:7}"
+        )
+    for (stance, x, y), report in guarded_leans:
+        errors = report["ticks_with_read_errors"]
+        assert report["fall"]["time"] is None, f"{stance} ({x}, {y}): {report['fall']} ({errors} read-error ticks)"
+        # the CoM stops inside the soles shrunk by the guard's 15 mm (MuJoCo's margin over the
+        # last second, against MuJoCo's contacts, with 5 mm for the servos' compliance)
+        aligned = rep.Aligned.of(report["result"].telemetry, report["result"].truth)
+        active = aligned.active()
+        end = aligned.truth[active[-1]]["time"]
+        last = [aligned.truth[k]["margin"] for k in active if aligned.truth[k]["time"] > end - 1.0]
+        assert last and min(m for m in last if m is not None) > 0.010, f"{stance} ({x}, {y}): ends at {last[-1]}"
 
 
 def test_lean_sweep_negative_margin_predicts_the_falls(lean_sweep):

@@ -123,6 +123,10 @@ pub struct Controller {
     com_velocity: Vector3<f64>,
     /// The margin of the extrapolated CoM.
     xcom: BalanceReport,
+    /// The stance's soles at their measured pose: where a CoM target is safe (the measured
+    /// contacts shrink towards an edge as a foot starts to roll; a target kept inside them
+    /// would follow the edge out).
+    soles_polygon: SupportPolygon,
     /// The CoM target is being clamped into the support.
     com_clamped: bool,
     readings: Vec<Vec<ServoReading>>,
@@ -212,6 +216,7 @@ impl Controller {
             com_before: None,
             com_velocity: Vector3::zeros(),
             xcom: BalanceReport::default(),
+            soles_polygon: SupportPolygon::new(),
             com_clamped: false,
             solvers,
             stance: 0,
@@ -546,6 +551,7 @@ impl Controller {
             share_gravity_torques(&self.model, &self.data, &GRAVITY, held, &at, share, &mut self.tau);
         }
         build_polygon(&mut self.polygon, &self.data, &self.spec.soles, &stance.soles, contacts);
+        build_polygon(&mut self.soles_polygon, &self.data, &self.spec.soles, &stance.soles, None);
         self.balance = self.polygon.margin(&self.data.com);
         self.extrapolate_com();
         self.record.set_estimate(&self.data.com, &self.balance, &self.xcom, self.polygon.hull(), contacts.is_some());
@@ -589,27 +595,38 @@ impl Controller {
         }
     }
 
-    /// The CoM target, moved inside the support polygon shrunk by the guard's
-    /// `com_target_margin` when the guard is on (towards the polygon's centre); an event when
-    /// the clamping begins.
-    fn safe_com_target(&mut self, centre: Vector2<f64>) -> Option<Vector2<f64>> {
+    /// The CoM target, moved inside the stance's soles (at their measured pose) shrunk by the
+    /// guard's `com_target_margin` when the guard is on (towards the soles' centre); an event
+    /// when the clamping begins. The shrink grows by the extrapolated CoM's lead on the CoM
+    /// (|ξ − c| = |ċ|/ω₀): a CoM moving fast towards the edge is held back further, so that it
+    /// is slowed before it gets there, and comes out to the margin as it slows.
+    fn safe_com_target(&mut self) -> Option<Vector2<f64>> {
         let target = self.com_target?;
         let guard = self.spec.params.guard;
         let on =
             self.spec.balance && guard.enabled && self.guard_forced != Some(false) && guard.com_target_margin > 0.0;
-        let margin_at = |p: &Vector2<f64>| self.polygon.margin(&Vector3::new(p.x, p.y, 0.0)).margin;
-        if !on || self.balance.vertices < 3 || margin_at(&target) >= guard.com_target_margin {
-            self.com_clamped = false;
+        let soles = &self.soles_polygon;
+        let margin_at = |p: &Vector2<f64>| soles.margin(&Vector3::new(p.x, p.y, 0.0)).margin;
+        let c = Vector2::new(self.data.com.x, self.data.com.y);
+        let lead = (Vector2::from(self.xcom.com_xy) - c).norm();
+        let keep = guard.com_target_margin + if lead.is_finite() { lead } else { 0.0 };
+        let at_target = margin_at(&target);
+        if !on || soles.hull().len() < 3 || at_target >= keep {
+            // hysteresis of 2 mm: a target hovering at the limit is one clamping, not many
+            if !on || at_target >= keep + 0.002 {
+                self.com_clamped = false;
+            }
             return Some(target);
         }
         // the point nearest the target on the segment from the centre that keeps the margin
-        let clamped = if margin_at(&centre) <= guard.com_target_margin {
+        let centre = polygon_centre(soles.hull());
+        let clamped = if margin_at(&centre) <= keep {
             centre
         } else {
             let (mut inside, mut outside) = (0.0, 1.0);
             for _ in 0..30 {
                 let s = 0.5 * (inside + outside);
-                if margin_at(&(centre + s * (target - centre))) >= guard.com_target_margin {
+                if margin_at(&(centre + s * (target - centre))) >= keep {
                     inside = s;
                 } else {
                     outside = s;
@@ -815,7 +832,7 @@ impl Controller {
         } else {
             Vector2::new(self.data.com.x, self.data.com.y)
         };
-        let com = self.safe_com_target(centre).unwrap_or(centre);
+        let com = self.safe_com_target().unwrap_or(centre);
         let targets = Targets {
             reach: &self.targets,
             orientations: &self.orientations,

@@ -1,7 +1,7 @@
 //! The synchronous controller of aplomb.
 //!
-//! One [`Controller::tick`] is sense → start → estimate → solve → act → record, each phase
-//! a method, in that order in `controller.rs`:
+//! One [`Controller::tick`] is sense → start → estimate → solve (its targets first) → act →
+//! record, each phase a method, in that order in `controller.rs`:
 //! - **sense**: one group read per bus; every servo's reading is fresh data or a recorded
 //!   error, never a stale value taken for fresh. A position is taken only when it is finite
 //!   and within `reading_tolerance` of the joint's range (beyond it is a calibration error or
@@ -18,12 +18,26 @@
 //!   margin, and the gravity torques (in double support the held foot carries its share of
 //!   the weight by the lever rule on the CoM, or none when the measured contacts leave it
 //!   unloaded; not by the measured split, since in a closed chain of servos the compensation
-//!   itself sets the split and reading it back only echoes the last command);
+//!   itself sets the split and reading it back only echoes the last command), and the margin
+//!   of the *extrapolated* CoM: ξ = c + ċ/ω₀ with ω₀ = √(g/h), ċ the estimated CoM's
+//!   finite-difference velocity through a first-order low-pass (`velocity_filter`), h the
+//!   CoM's height above the root sole. For an inverted pendulum on its support, ξ is the
+//!   point the CoM comes to rest over if the support's centre of pressure is put there: with ξ
+//!   inside the polygon the CoM can be stopped inside, with ξ outside it cannot (Hof,
+//!   Gazendam & Sinke, *The condition for dynamic stability*, J. Biomech. 38, 2005). The
+//!   static margin is blind to a CoM moving fast towards an edge until it is there;
+//! - **targets**: with the guard on, a CoM target closer than `com_target_margin` plus the
+//!   lead |ξ − c| to the edge of the stance's soles (at their measured pose; not of the
+//!   measured contacts, which shrink towards the edge as a foot starts to roll and would pull
+//!   the target out with them) is moved inside towards the soles' centre
+//!   ([`Event::ComTargetClamped`]): a target beyond the edge is never asked of the solver, and
+//!   a CoM moving fast is held back further, which slows it before the edge;
 //! - **solve**: the priority cascade (held feet > locks > reach > centre of mass, or held
 //!   feet > locks > centre of mass > trunk tilt > reach while the balance guard is engaged —
 //!   the paper's eq. 16 and 17 orderings) from the measured posture, a few iterations per
-//!   tick, posture attraction in the null space. The guard engages when the margin —
-//!   measured, or the one the reach-first solution would have — falls low, or when that
+//!   tick, posture attraction in the null space. The guard engages when the margin — the
+//!   smaller of the static and the extrapolated one (`extrapolate`), or the static margin the
+//!   reach-first solution would have — falls low, or when that
 //!   solution would tilt the trunk (the root link) beyond a limit: with the CoM alone above
 //!   it, a reach far beyond the robot still folds the trunk over in the CoM's null space (the
 //!   CoM held, the robot on its feet, the trunk at 90°), so the guard also holds the trunk's
