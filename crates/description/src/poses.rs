@@ -16,7 +16,12 @@
 //! [`PoseSet::load`] reads and parses (a missing file is an empty set);
 //! [`PoseSet::validate`] checks the contents against a [`Model`]; [`PoseSet::save`]
 //! writes to a temporary file in the same folder and renames it over the old one, so a
-//! reader never sees half a file.
+//! reader never sees half a file. [`PoseSet::merge_pose_into_file`] adds or replaces one
+//! pose in the file *as it is on disk now*, editing only the lines of that pose: poses,
+//! sequences and comments written by hand survive; a layout it cannot edit safely (the
+//! `poses` section as a one-line flow mapping, anchors, a file that does not parse or does
+//! not fit the robot) is refused with the file, the line and the reason, and the file is left
+//! as it was. Angles are written rounded to 1e-4 rad ([`round_value`]), never `-0`.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -145,6 +150,16 @@ pub enum PoseSetError {
         /// The sequence.
         sequence: String,
     },
+    /// `save` could not merge the pose into the file as it is on disk; the file is unchanged.
+    #[error("{file}:{line}: cannot merge the pose into the file: {message}")]
+    Merge {
+        /// The pose file.
+        file: String,
+        /// One-based line (0 when not at a line).
+        line: usize,
+        /// Why.
+        message: String,
+    },
     /// A pose or sequence name is empty or has characters outside `[A-Za-z0-9_.-]`.
     #[error("{file}: {section}.{name:?}: expected a name of letters, digits, `_`, `-` or `.`")]
     BadName {
@@ -193,24 +208,56 @@ impl PoseSet {
     /// Writes the pose set to `path`: a temporary file next to it, then a rename over it.
     /// The file starts with [`HEADER`]; poses and sequences are sorted by name, one a line.
     pub fn save(&self, path: impl AsRef<Path>) -> Result<(), PoseSetError> {
+        write_atomic(path.as_ref(), &self.to_yaml_string())
+    }
+
+    /// Adds or replaces pose `name` (rounded by [`round_value`]) in the pose file at `path` as
+    /// it is on disk now, and returns the pose set the file then holds (validated against
+    /// `model`). Only the lines of that pose change; a missing file (and its folder) is
+    /// created. Refused with [`PoseSetError::Merge`] (the file left as it was) when the file
+    /// does not parse, does not fit the robot, or is laid out in a way this edit cannot change
+    /// safely; every edit is checked by reading the new text back.
+    pub fn merge_pose_into_file(
+        path: impl AsRef<Path>,
+        name: &str,
+        pose: &Pose,
+        model: &Model,
+    ) -> Result<PoseSet, PoseSetError> {
         let path = path.as_ref();
-        let io = |action, source| PoseSetError::Io { file: path.to_owned(), action, source };
-        let file_name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        let tmp = path.with_file_name(format!(".{file_name}.tmp{}", std::process::id()));
-        let text = self.to_yaml_string();
-        let written = (|| {
-            let mut f = std::fs::File::create(&tmp)?;
-            f.write_all(text.as_bytes())?;
-            f.sync_all()
-        })();
-        if let Err(e) = written {
-            let _ = std::fs::remove_file(&tmp);
-            return Err(io("write", e));
+        let file = path.display().to_string();
+        let merge = |line: usize, message: String| PoseSetError::Merge { file: file.clone(), line, message };
+        if !valid_name(name) {
+            return Err(PoseSetError::BadName { file: file.clone(), section: "poses", name: name.into() });
         }
-        std::fs::rename(&tmp, path).map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            io("rename", e)
-        })
+        let pose: Pose = pose.iter().map(|(j, &v)| (j.clone(), round_value(v))).collect();
+        validate_pose(model, &pose).map_err(|e| e.into_pose_set_error(&file, name, &model.name))?;
+        let text = match std::fs::read_to_string(path) {
+            Ok(text) => text,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
+            Err(source) => return Err(PoseSetError::Io { file: path.to_owned(), action: "read", source }),
+        };
+        let on_disk = PoseSet::from_yaml_str(&text, &file)
+            .map_err(|e| merge(0, format!("the file as it is now does not parse ({e}); fix it, then save again")))?;
+        on_disk.validate_file(model, &file).map_err(|e| {
+            merge(0, format!("the file as it is now does not fit the robot ({e}); fix it, then save again"))
+        })?;
+        let mut expected = on_disk;
+        expected.insert_pose(name, pose.clone());
+        let edited = merge_pose_text(&text, name, &pose).map_err(|(line, m)| merge(line, m))?;
+        let back =
+            PoseSet::from_yaml_str(&edited, &file).map_err(|e| merge(0, format!("the edit would not parse: {e}")))?;
+        if back != expected {
+            return Err(merge(0, "the edited file would not hold the pose set expected (an unusual layout)".into()));
+        }
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|source| PoseSetError::Io {
+                file: path.to_owned(),
+                action: "create the folder of",
+                source,
+            })?;
+        }
+        write_atomic(path, &edited)?;
+        Ok(back)
     }
 
     /// The pose set as the YAML text [`save`](Self::save) writes.
@@ -224,7 +271,7 @@ impl PoseSet {
                 let _ = write!(out, "  {}: {{", yaml_key(name));
                 for (i, (joint, angle)) in pose.iter().enumerate() {
                     let sep = if i == 0 { "" } else { ", " };
-                    let _ = write!(out, "{sep}{}: {}", yaml_key(joint), yaml_float(*angle));
+                    let _ = write!(out, "{sep}{}: {}", yaml_key(joint), yaml_float(round_value(*angle)));
                 }
                 out.push_str("}\n");
             }
@@ -237,8 +284,12 @@ impl PoseSet {
                 let _ = write!(out, "  {}: [", yaml_key(name));
                 for (i, step) in steps.iter().enumerate() {
                     let sep = if i == 0 { "" } else { ", " };
-                    let _ =
-                        write!(out, "{sep}{{pose: {}, duration: {}}}", yaml_key(&step.pose), yaml_float(step.duration));
+                    let _ = write!(
+                        out,
+                        "{sep}{{pose: {}, duration: {}}}",
+                        yaml_key(&step.pose),
+                        yaml_float(round_value(step.duration))
+                    );
                 }
                 out.push_str("]\n");
             }
@@ -347,6 +398,168 @@ pub fn validate_pose(model: &Model, pose: &Pose) -> Result<(), PoseFault> {
     Ok(())
 }
 
+/// A value as the pose file stores it: rounded to 1e-4 (rad, m or s), `-0` written as `0`.
+pub fn round_value(x: f64) -> f64 {
+    let r = (x * 1e4).round() / 1e4;
+    if r == 0.0 {
+        0.0
+    } else {
+        r
+    }
+}
+
+/// Writes `text` to a temporary file beside `path`, then renames it over `path`.
+fn write_atomic(path: &Path, text: &str) -> Result<(), PoseSetError> {
+    let io = |action, source| PoseSetError::Io { file: path.to_owned(), action, source };
+    let file_name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{file_name}.tmp{}", std::process::id()));
+    let written = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(text.as_bytes())?;
+        f.sync_all()
+    })();
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(io("write", e));
+    }
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        io("rename", e)
+    })
+}
+
+/// A pose as a one-line flow mapping, values rounded.
+fn pose_flow(pose: &Pose) -> String {
+    let entries: Vec<String> =
+        pose.iter().map(|(j, &v)| format!("{}: {}", yaml_key(j), yaml_float(round_value(v)))).collect();
+    format!("{{{}}}", entries.join(", "))
+}
+
+fn indent_of(line: &str) -> usize {
+    line.len() - line.trim_start_matches(' ').len()
+}
+
+fn is_filler(line: &str) -> bool {
+    let t = line.trim();
+    t.is_empty() || t.starts_with('#')
+}
+
+/// The key of a `key: value` line (quotes removed) and the rest after the colon.
+fn key_and_rest(line: &str) -> Option<(String, &str)> {
+    let t = line.trim_start_matches(' ');
+    let (key, rest) = if let Some(q) = t.strip_prefix('"') {
+        let end = q.find('"')?;
+        (q[..end].to_string(), q[end + 1..].strip_prefix(':')?)
+    } else if let Some(q) = t.strip_prefix('\'') {
+        let end = q.find('\'')?;
+        (q[..end].to_string(), q[end + 1..].strip_prefix(':')?)
+    } else {
+        let colon = t.find(": ").or_else(|| t.trim_end().ends_with(':').then(|| t.trim_end().len() - 1))?;
+        (t[..colon].trim_end().to_string(), &t[colon + 1..])
+    };
+    Some((key, rest))
+}
+
+/// The comment at the end of a value (from ` #`), if any, outside quotes and braces.
+fn trailing_comment(rest: &str) -> &str {
+    let (mut quote, mut previous) = (None, ' ');
+    for (i, c) in rest.char_indices() {
+        match quote {
+            Some(q) if c == q => quote = None,
+            Some(_) => {}
+            None if c == '"' || c == '\'' => quote = Some(c),
+            None if c == '#' && previous.is_whitespace() => return rest[i..].trim_end(),
+            None => {}
+        }
+        previous = c;
+    }
+    ""
+}
+
+/// The text of a pose file with pose `name` set to `pose`, every other line as it was; or
+/// the line (one-based) and why it cannot be edited.
+fn merge_pose_text(text: &str, name: &str, pose: &Pose) -> Result<String, (usize, String)> {
+    let mut lines: Vec<String> = text.split_inclusive('\n').map(str::to_string).collect();
+    if let Some(last) = lines.last_mut() {
+        if !last.ends_with('\n') {
+            last.push('\n');
+        }
+    }
+    for (k, line) in lines.iter().enumerate() {
+        let t = line.trim_start();
+        if t.starts_with("---") || t.starts_with("%") {
+            return Err((k + 1, "documents and directives are not edited".into()));
+        }
+        let value = line.split_once(':').map(|(_, v)| v.trim_start()).unwrap_or("");
+        if !is_filler(line) && (value.starts_with('&') || value.starts_with('*') || value.starts_with('!')) {
+            return Err((k + 1, "anchors, aliases and tags are not edited".into()));
+        }
+    }
+    let entry = format!("{}: {}", yaml_key(name), pose_flow(pose));
+    let top = lines.iter().position(|l| indent_of(l) == 0 && key_and_rest(l).is_some_and(|(k, _)| k == "poses"));
+    let Some(top) = top else {
+        // no `poses` section yet: one at the end
+        let mut out = if text.trim().is_empty() { HEADER.to_string() } else { lines.concat() };
+        let _ = write!(out, "poses:\n  {entry}\n");
+        return Ok(out);
+    };
+    let rest = key_and_rest(&lines[top]).map(|(_, r)| r.to_string()).unwrap_or_default();
+    let value = rest.trim();
+    let comment = trailing_comment(&rest);
+    let value = value[..value.len() - comment.len()].trim();
+    if !value.is_empty() {
+        if value == "{}" {
+            let comment = if comment.is_empty() { String::new() } else { format!("  {comment}") };
+            lines[top] = format!("poses:{comment}\n  {entry}\n");
+            return Ok(lines.concat());
+        }
+        return Err((
+            top + 1,
+            "`poses` is written as a one-line mapping: write one pose a line (as `save` does) to let it merge".into(),
+        ));
+    }
+    // the section: the lines after `poses:` up to the next line at indent 0
+    let end =
+        (top + 1..lines.len()).find(|&k| !is_filler(&lines[k]) && indent_of(&lines[k]) == 0).unwrap_or(lines.len());
+    let Some(first) = (top + 1..end).find(|&k| !is_filler(&lines[k])) else {
+        lines.insert(top + 1, format!("  {entry}\n"));
+        return Ok(lines.concat());
+    };
+    let width = indent_of(&lines[first]);
+    let pad = " ".repeat(width);
+    let mut at = None;
+    for (k, line) in lines.iter().enumerate().take(end).skip(first) {
+        if is_filler(line) || indent_of(line) != width {
+            continue;
+        }
+        let Some((key, _)) = key_and_rest(line) else {
+            return Err((k + 1, "expected `name: {joint: angle, …}` in `poses`".into()));
+        };
+        if key == name {
+            at = Some(k);
+        }
+    }
+    match at {
+        Some(k) => {
+            // the pose's own lines: its key line and the deeper lines below it
+            let stop = (k + 1..end).find(|&i| !is_filler(&lines[i]) && indent_of(&lines[i]) <= width).unwrap_or(end);
+            let stop = (k + 1..stop).rev().find(|&i| !is_filler(&lines[i])).map_or(k + 1, |i| i + 1);
+            let rest = key_and_rest(&lines[k]).map(|(_, r)| r.to_string()).unwrap_or_default();
+            let comment = trailing_comment(&rest);
+            let comment = if comment.is_empty() { String::new() } else { format!("  {comment}") };
+            // comment lines among a block pose's lines stay, above it
+            let mut kept: Vec<String> = lines[k + 1..stop].iter().filter(|l| is_filler(l)).cloned().collect();
+            kept.push(format!("{pad}{entry}{comment}\n"));
+            lines.splice(k..stop, kept);
+        }
+        None => {
+            let last = (first..end).rev().find(|&k| !is_filler(&lines[k])).unwrap_or(first);
+            lines.insert(last + 1, format!("{pad}{entry}\n"));
+        }
+    }
+    Ok(lines.concat())
+}
+
 /// A mapping key as YAML: plain when it is a valid name that YAML would not read as
 /// something else, double-quoted (JSON escaping, which YAML accepts) otherwise.
 fn yaml_key(name: &str) -> String {
@@ -441,11 +654,20 @@ sequences:
         let text = std::fs::read_to_string(&path).unwrap();
         assert!(text.starts_with(HEADER), "{text}");
         let back = PoseSet::load(&path).unwrap();
-        assert_eq!(back, lib);
-        assert_eq!(back.poses["odd-one.2"]["l_el"].to_bits(), (0.1f64 + 0.2).to_bits());
+        // values are written rounded to 1e-4, -0 as 0
+        let mut rounded = lib.clone();
+        for pose in rounded.poses.values_mut() {
+            for v in pose.values_mut() {
+                *v = round_value(*v);
+            }
+        }
+        assert_eq!(back, rounded);
+        assert_eq!(back.poses["odd-one.2"]["l_el"].to_bits(), 0.3f64.to_bits());
+        assert_eq!(back.poses["odd-one.2"]["l_sho_pitch"].to_bits(), 0.0f64.to_bits(), "no -0");
+        assert!(!text.contains("-0.0") && text.contains("l_el: 0.3333"), "{text}");
         // serde_yaml reads it the same way as our own writer meant it
         let via_serde: PoseSet = serde_yaml::from_str(&text).unwrap();
-        assert_eq!(via_serde, lib);
+        assert_eq!(via_serde, rounded);
         // no temporary file left behind
         let leftovers: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
         assert_eq!(leftovers.len(), 1, "{leftovers:?}");
@@ -525,6 +747,80 @@ sequences:
         std::fs::write(&path, "poses:\n  a: {knee: 0.1}\n").unwrap();
         let err = PoseSet::load_validated(&path, &model()).unwrap_err().to_string();
         assert!(err.starts_with(&format!("{}: poses.a.knee", path.display())), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    const HAND_EDITED: &str = "# aplomb pose set: joint angles in rad, durations in s
+# my arm poses, edited by hand
+poses:
+  rest: {l_sho_pitch: 0.0, l_el: 0.0}  # the start
+  # added by hand
+  hand:
+    l_sho_pitch: 0.5
+    l_el: 0.25
+sequences:
+  wave: [{pose: rest, duration: 1.0}, {pose: hand, duration: 1.5}]  # keep me
+";
+
+    #[test]
+    fn merging_keeps_hand_edits_and_comments_and_rounds() {
+        let dir = temp_dir("merge");
+        let path = dir.join("poses.yaml");
+        std::fs::write(&path, HAND_EDITED).unwrap();
+        let m = model();
+        let pose: Pose = [("l_sho_pitch".to_string(), 0.123456), ("l_el".to_string(), -0.00001)].into();
+        let merged = PoseSet::merge_pose_into_file(&path, "new", &pose, &m).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        for kept in ["# my arm poses, edited by hand", "# the start", "# added by hand", "# keep me", "hand:"] {
+            assert!(text.contains(kept), "`{kept}` lost:\n{text}");
+        }
+        assert!(text.contains("  new: {l_el: 0.0, l_sho_pitch: 0.1235}\n"), "{text}");
+        assert!(!text.contains("-0.0,") && !text.contains("-0.0}"), "{text}");
+        assert_eq!(merged.poses["hand"]["l_el"], 0.25);
+        assert_eq!(merged.sequences["wave"].len(), 2);
+        assert_eq!(merged, PoseSet::load(&path).unwrap());
+        // replacing a pose: its own lines change, its comment stays
+        let pose: Pose = [("l_el".to_string(), 0.5)].into();
+        PoseSet::merge_pose_into_file(&path, "rest", &pose, &m).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.contains("  rest: {l_el: 0.5}  # the start\n"), "{text}");
+        // a block pose becomes one line; the comments around it stay
+        PoseSet::merge_pose_into_file(&path, "hand", &pose, &m).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.contains("  # added by hand\n  hand: {l_el: 0.5}\n  new: {"), "{text}");
+        let back = PoseSet::load(&path).unwrap();
+        assert_eq!(back.poses.len(), 3);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn merging_refuses_what_it_cannot_edit_and_leaves_the_file() {
+        let dir = temp_dir("merge-refused");
+        let m = model();
+        let pose: Pose = [("l_el".to_string(), 0.1)].into();
+        for (text, line, why) in [
+            ("poses: {rest: {l_el: 0.0}}\n", 1, "one-line mapping"),
+            ("poses:\n  rest: {l_el: zero}\n", 0, "does not parse"),
+            ("poses:\n  rest: {knee: 0.0}\n", 0, "does not fit the robot"),
+            ("poses:\n  rest: &b {l_el: 0.0}\n  other: *b\n", 2, "anchors"),
+        ] {
+            let path = dir.join("p.yaml");
+            std::fs::write(&path, text).unwrap();
+            let err = PoseSet::merge_pose_into_file(&path, "new", &pose, &m).unwrap_err();
+            let msg = err.to_string();
+            assert!(matches!(err, PoseSetError::Merge { line: l, .. } if l == line), "{text}: {msg}");
+            assert!(msg.contains(why) && msg.starts_with(&format!("{}:{line}: ", path.display())), "{msg}");
+            assert_eq!(std::fs::read_to_string(&path).unwrap(), text, "the file was left as it was");
+        }
+        // a missing file and its folder are created
+        let path = dir.join("poses").join("arm.yaml");
+        let merged = PoseSet::merge_pose_into_file(&path, "first", &pose, &m).unwrap();
+        assert_eq!(merged.poses["first"]["l_el"], 0.1);
+        assert!(std::fs::read_to_string(&path).unwrap().starts_with(HEADER));
+        // an empty `poses: {}` gets its first entry
+        std::fs::write(&path, "poses: {}\nsequences: {}\n").unwrap();
+        PoseSet::merge_pose_into_file(&path, "a", &pose, &m).unwrap();
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), "poses:\n  a: {l_el: 0.1}\nsequences: {}\n");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
