@@ -1,22 +1,28 @@
-//! Teleoperated posing of servo robots: the pose server on the control loop, its JSON-lines
-//! protocol over WebSocket and plain TCP, and the pose set.
+//! Teleoperated posing of servo robots: the pose server on the control loop, its page, its
+//! JSON-lines protocol over WebSocket and plain TCP, and the pose set.
 //!
-//! What it is: [`protocol`] — the requests and replies; [`server`] — the network side
-//! (validation, the pose set of `aplomb_description::poses`) and [`server::PoseHook`], the
-//! `LoopHook` that applies commands inside `run_realtime`'s tick without blocking or
-//! allocating, with the watchdog hold; [`client`] — a small blocking client. What it is not: a motion planner, a calibration tool
-//! or a recorder (those live in `aplomb-rig`), and not a scheduler (`aplomb-runtime` runs the
-//! loop).
+//! What it is: [`protocol`] — the requests, replies and the limits of the transport;
+//! [`server`] — the network side (validation, the pose set of `aplomb_description::poses`,
+//! `save` merged into the file on disk) and [`server::PoseHook`], the `LoopHook` that applies
+//! commands inside `run_realtime`'s tick without blocking or allocating, with the watchdog
+//! per client; the connections (one port for the page, WebSocket and TCP; sizes capped before
+//! buffering; the authentication deadline and failed-token limits; an accept loop that backs
+//! off when descriptors run out); the page itself (HTML, CSS and JavaScript embedded in the
+//! binary: the robot in 3-D on a canvas with its own projection, handles to drag, locks,
+//! posture sliders, the guard, the pose set); [`client`] — a small blocking client. What it is
+//! not: a motion planner, a calibration tool or a recorder (those live in `aplomb-rig`), and
+//! not a scheduler (`aplomb-runtime` runs the loop).
 //!
 //! # Posing from a terminal
 //! ```text
-//! aplomb pose configs/op3.yaml --backend sim --poses poses.yaml     # or --backend dynamixel --port …
-//! aplomb pose --connect ws://127.0.0.1:8765                           # then type, one per line:
+//! aplomb pose configs/op3.yaml --backend sim --poses configs/poses/op3.yaml   # or --backend dynamixel --port …
+//! # the page: http://127.0.0.1:8765/
+//! aplomb pose --connect ws://127.0.0.1:8765                           # or type, one per line:
 //!   lock r_hand                      # the right hand keeps its position
 //!   nudge l_hand 0 -0.01 0.02        # the left hand moves 1 cm in, 2 cm up (m, world frame)
 //!   posture head_pan 0.2             # the null-space posture reference moves
-//!   save wave_up                     # the measured posture becomes a pose of the pose set
-//!   play wave                        # a sequence of the pose set (edit poses.yaml, then `reload`)
+//!   save wave_up                     # once settled, the posture becomes a pose of the pose file
+//!   play wave                        # a sequence of the pose set (edit the file, then `reload`)
 //! ```
 //! Every line can also be a JSON request (see [`protocol`]); the client pings to keep the
 //! watchdog fed. Binding beyond loopback needs `--token` (or `APLOMB_POSE_TOKEN`).
@@ -45,5 +51,8 @@
 #![deny(missing_docs)]
 
 pub mod client;
+mod net;
 pub mod protocol;
 pub mod server;
+mod view;
+mod web;

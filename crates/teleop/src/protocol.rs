@@ -9,7 +9,9 @@
 //! |---|---|
 //! | `{"op":"auth","token":T}` | required first when the server was started with a token |
 //! | `{"op":"ping"}` | nothing; keeps the watchdog fed |
-//! | `{"op":"status"}` | mode, joints, effectors (position, rotation, targets, lock), guard, sequence, latency |
+//! | `{"op":"status"}` | mode and hold reason, margin, CoM, stance, support polygon, guard, joints, posture, effectors (position, rotation, targets, lock), sequence, watchdog, latency |
+//! | `{"op":"model"}` | the robot as the page draws it: bodies (parent, mass, CoM), joints (body, axis, anchor, limits), soles (body, vertices), effectors (body, point), stances, limits of requests |
+//! | `{"op":"subscribe","rate":R}` / `{"op":"unsubscribe"}` | unsolicited `{"event":"state",…}` lines at R Hz (1–60, 30 by default): the status as arrays in the model's order plus every body's pose; a subscription does not feed the watchdog |
 //! | `{"op":"set","effector":E,"position":[x,y,z],"orientation":[w,x,y,z]}` | target of E (either or both); the orientation is a unit quaternion world_from_body of E's body |
 //! | `{"op":"nudge","effector":E,"translate":[dx,dy,dz],"rotate":[rx,ry,rz]}` | moves E's target (or its measured pose) by a translation and a rotation vector, world frame |
 //! | `{"op":"release","effector":E}` | E has no target any more |
@@ -17,7 +19,7 @@
 //! | `{"op":"posture","joints":{J:delta,…}}` | moves the null-space posture reference of joints J by delta rad |
 //! | `{"op":"posture","pose":P,"fraction":f}` | moves the posture reference a fraction f ∈ (0, 1] (default 1) of the way to pose P of the pose set |
 //! | `{"op":"guard","mode":"auto"\|"on"\|"off"}` | the balance guard decides by the margin / is forced on / off |
-//! | `{"op":"save","name":P}` | the measured posture becomes pose P of the pose set, written to its file |
+//! | `{"op":"save","name":P}` | once the commands sent before it are applied and the robot has settled (at most 3 s), the measured posture becomes pose P, merged into the pose file as it is on disk now (poses and comments added by hand kept; angles rounded to 1e-4 rad); the reply says whether it settled |
 //! | `{"op":"reload"}` | reads the pose file again (validated against the robot) |
 //! | `{"op":"play","sequence":S}` / `{"op":"stop"}` | plays sequence S of the pose set / stops where it is |
 //!
@@ -25,10 +27,23 @@
 //! CODE one of [`ErrorCode`]. A request with an error changes nothing. Limits (largest
 //! nudge, farthest target) are the server's [`Limits`](crate::server::Limits).
 //!
-//! Watchdog: once a client has moved anything, some request (a `ping` will do) must arrive
-//! at least every `watchdog` seconds (0.5 s by default); otherwise, or when that client
-//! disconnects, the robot holds its pose: every effector target becomes the measured pose,
-//! the posture reference the measured posture, and a playing sequence stops.
+//! Watchdog, per client: once a client has moved anything, some request of *that* client (a
+//! `ping` will do) must arrive at least every `watchdog` seconds (0.5 s by default; another
+//! client's requests do not count); otherwise, or when that client disconnects, the robot
+//! holds its pose: every effector target becomes the measured pose, the posture reference the
+//! measured posture, and a playing sequence stops. The client held by its silence and every
+//! subscriber get an unsolicited `{"event":"hold","cause":"silence"|"disconnect","yours":…,
+//! "time":…,"message":…}` line, and every client's next reply carries the same object as
+//! `"hold"` (once per hold).
+//!
+//! Limits of the transport: a request (a line, a WebSocket message or frame) is at most
+//! [`MAX_REQUEST`] bytes, refused before it is buffered; with a token, a connection reads at
+//! most [`PRE_AUTH_BYTES`] before a successful `auth` and is closed when it has not
+//! authenticated within the server's `auth_timeout`; a wrong token is answered after a delay
+//! that grows with each failure, the connection is closed after [`MAX_AUTH_FAILURES`], and an
+//! address with [`MAX_ADDRESS_FAILURES`] failures within a minute is refused for that minute.
+//! Browsers' WebSocket connections are accepted from the server's own page only (the
+//! `Origin` must name the host the page was served from).
 
 use std::collections::BTreeMap;
 
@@ -119,6 +134,16 @@ pub enum Request {
     Ping {},
     /// The state of the robot and the server.
     Status {},
+    /// The robot's model, as the page draws it.
+    Model {},
+    /// Stream the state at `rate` Hz.
+    Subscribe {
+        /// Messages per second, 1–60 (30 by default).
+        #[serde(default)]
+        rate: Option<f64>,
+    },
+    /// Stop the state stream.
+    Unsubscribe {},
     /// Set an effector target.
     Set {
         /// Effector name.
@@ -195,6 +220,16 @@ pub enum Request {
 
 /// Largest request accepted, in bytes.
 pub const MAX_REQUEST: usize = 16 * 1024;
+
+/// Bytes a connection may send before it has authenticated (servers with a token).
+pub const PRE_AUTH_BYTES: usize = 4096;
+
+/// Failed `auth` requests after which a connection is closed.
+pub const MAX_AUTH_FAILURES: u32 = 3;
+
+/// Failed `auth` requests from one address within a minute after which that address is
+/// refused for the rest of the minute.
+pub const MAX_ADDRESS_FAILURES: usize = 10;
 
 /// Parses one request: its `id` (when the text is an object that has one) and the request
 /// or why it is malformed.

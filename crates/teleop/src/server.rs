@@ -1,15 +1,19 @@
-//! The pose server: the network side (tokio: WebSocket and plain TCP on one port, request
-//! validation, the pose set) and the loop side ([`PoseHook`], a
+//! The pose server: the network side (tokio: the page, WebSocket and plain TCP on one port,
+//! request validation, the pose set) and the loop side ([`PoseHook`], a
 //! [`LoopHook`](aplomb_runtime::realtime::LoopHook) that applies commands inside the tick).
 //!
 //! Requests are validated on the network side against the model, the effectors, the pose set
 //! and the last published state; only valid commands cross to the loop, through a bounded
 //! channel that the loop drains with `try_recv`. The loop never blocks and never allocates:
 //! commands are small `Copy` values or a boxed plan that the loop hands back to the network
-//! side for dropping. The loop publishes its state into a shared snapshot with `try_lock`
-//! (skipped for a tick when the network side holds it) and acknowledges each command after
-//! the tick that applied it has written the servos, with the time from reception to that
-//! write (the latency figures of `status`).
+//! side for dropping. The loop publishes its state (joints, every body's pose, CoM, margin,
+//! support polygon, targets, the watchdog of each client) into a preallocated snapshot with
+//! `try_lock` (skipped for a tick when the network side holds it) and acknowledges each
+//! command after the tick that applied it has written the servos, with the time from
+//! reception to that write (the latency figures of `status`).
+//!
+//! The watchdog is the loop's, per client: each command carries its client's slot, and a
+//! client that has moved something must itself be heard from within the watchdog period.
 
 use std::collections::HashMap;
 use std::net::SocketAddr;
@@ -17,20 +21,20 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TryRecvError};
 use std::sync::{Arc, Mutex};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use aplomb_control::smoothstep;
 use aplomb_control::{Controller, ControllerSpec, Mode, TickRecord};
 use aplomb_model::Model;
 use aplomb_runtime::realtime::LoopHook;
-use futures_util::{SinkExt as _, StreamExt as _};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use serde_json::{json, Value};
-use tokio::io::{AsyncBufReadExt as _, AsyncWriteExt as _, BufReader};
-use tokio::net::{TcpListener, TcpStream};
+use tokio::net::TcpListener;
 use tokio::sync::{mpsc, oneshot};
 
+use crate::net::{self, NetConfig};
 use crate::protocol::{error_reply, ok_reply, parse, ErrorCode, GuardMode, Refusal, Request};
+use crate::view;
 use aplomb_description::poses::{valid_name, validate_pose, Pose, PoseFault, PoseSet, PoseSetError};
 
 /// Bounds a request must respect.
@@ -52,17 +56,21 @@ impl Default for Limits {
     }
 }
 
-/// How the server is set up.
+/// How the server is set up; [`ServerOptions::check`] refuses values out of range.
 #[derive(Clone, Debug)]
 pub struct ServerOptions {
-    /// Address to listen on (WebSocket and plain TCP on the same port); port 0 picks one.
+    /// Address to listen on (the page, WebSocket and plain TCP on the same port); port 0
+    /// picks one.
     pub bind: SocketAddr,
     /// Token a client must send (`auth`) first. Required unless `bind` is a loopback address.
     pub token: Option<String>,
-    /// The pose set file (missing: an empty set, created on the first `save`).
+    /// The pose set file (missing: an empty set, created with its folder on the first `save`).
     pub pose_file: PathBuf,
-    /// Seconds of silence after which the robot holds its pose; 0 switches the watchdog off.
+    /// Seconds of silence of a client that moved something after which the robot holds its
+    /// pose; 0 switches the watchdog off; at most 3600.
     pub watchdog: f64,
+    /// With a token: seconds a connection has to authenticate before it is closed (0.05–600).
+    pub auth_timeout: f64,
     /// Request bounds.
     pub limits: Limits,
 }
@@ -74,8 +82,41 @@ impl Default for ServerOptions {
             token: None,
             pose_file: PathBuf::from("poses.yaml"),
             watchdog: 0.5,
+            auth_timeout: 5.0,
             limits: Limits::default(),
         }
+    }
+}
+
+impl ServerOptions {
+    /// The default pose file of a robot: `poses/<robot>.yaml` (so that robots never share
+    /// one).
+    pub fn default_pose_file(robot: &str) -> PathBuf {
+        let name: String =
+            robot.chars().map(|c| if c.is_ascii_alphanumeric() || c == '_' || c == '-' { c } else { '_' }).collect();
+        PathBuf::from("poses").join(format!("{}.yaml", if name.is_empty() { "robot" } else { &name }))
+    }
+
+    /// Checks every option; the message names the option as the command line spells it.
+    pub fn check(&self) -> Result<(), String> {
+        if !(self.watchdog.is_finite() && (0.0..=3600.0).contains(&self.watchdog)) {
+            return Err(format!("--watchdog {}: expected a time in [0, 3600] s (0: off)", self.watchdog));
+        }
+        if !(self.auth_timeout.is_finite() && (0.05..=600.0).contains(&self.auth_timeout)) {
+            return Err(format!("auth timeout {}: expected a time in [0.05, 600] s", self.auth_timeout));
+        }
+        let l = &self.limits;
+        for (name, x) in [
+            ("max_nudge", l.max_nudge),
+            ("max_nudge_rotation", l.max_nudge_rotation),
+            ("max_target_distance", l.max_target_distance),
+            ("max_posture_step", l.max_posture_step),
+        ] {
+            if !(x.is_finite() && x > 0.0 && x <= 10.0) {
+                return Err(format!("limits.{name} {x}: expected a number in (0, 10]"));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -86,6 +127,9 @@ pub enum ServerError {
     /// Binding beyond loopback without a token.
     #[error("pose server: binding to {0} (not a loopback address) needs a token")]
     TokenRequired(SocketAddr),
+    /// An option is out of range.
+    #[error("pose server: {0}")]
+    Options(String),
     /// The listener could not be bound.
     #[error("pose server: cannot listen on {addr}: {source}")]
     Bind {
@@ -113,43 +157,107 @@ pub struct Plan {
     pub release: bool,
 }
 
+/// The most clients connected at once (WebSocket and TCP sessions; page downloads do not
+/// count).
+pub const MAX_CLIENTS: usize = 64;
+
 /// A command for the loop, already validated.
 #[derive(Debug)]
 enum Command {
     Ping,
-    Set { effector: usize, position: Option<Vector3<f64>>, rotation: Option<Matrix3<f64>> },
-    Nudge { effector: usize, translate: Vector3<f64>, rotate: Vector3<f64> },
-    Release { effector: usize },
-    Lock { effector: usize, orientation: bool },
-    Unlock { effector: usize },
-    PostureNudge { joint: usize, delta: f64 },
+    Set {
+        effector: usize,
+        position: Option<Vector3<f64>>,
+        rotation: Option<Matrix3<f64>>,
+    },
+    Nudge {
+        effector: usize,
+        translate: Vector3<f64>,
+        rotate: Vector3<f64>,
+    },
+    Release {
+        effector: usize,
+    },
+    Lock {
+        effector: usize,
+        orientation: bool,
+    },
+    Unlock {
+        effector: usize,
+    },
+    PostureNudge {
+        joint: usize,
+        delta: f64,
+    },
     Guard(Option<bool>),
     Play(Box<Plan>),
     Stop,
-    Hold,
+    /// The client disconnected: hold if it had moved something.
+    Gone,
 }
 
 impl Command {
     fn moves(&self) -> bool {
-        !matches!(self, Command::Ping | Command::Guard(_) | Command::Hold | Command::Stop)
+        !matches!(self, Command::Ping | Command::Guard(_) | Command::Gone | Command::Stop)
     }
 }
 
 struct Envelope {
     seq: u64,
+    client: usize,
     received: Instant,
     command: Command,
 }
 
+/// Why the watchdog held the robot.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum HoldCause {
+    /// A client that had moved something went silent for longer than the watchdog.
+    Silence,
+    /// A client that had moved something disconnected.
+    Disconnect,
+}
+
+impl HoldCause {
+    /// The cause as it appears in messages.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            HoldCause::Silence => "silence",
+            HoldCause::Disconnect => "disconnect",
+        }
+    }
+}
+
+/// A watchdog hold: when, why, and whose silence or departure.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HoldNotice {
+    /// Loop time, s.
+    pub time: f64,
+    /// Why.
+    pub cause: HoldCause,
+    /// The client's slot.
+    pub client: usize,
+}
+
+/// The loop's watch over one client.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ClientWatch {
+    /// The client moved something that is still in force.
+    pub armed: bool,
+    /// Loop time it was last heard from, s.
+    pub last_heard: f64,
+}
+
 /// What the loop sends back: an acknowledgement (seq > 0) with the latency from reception to
-/// the servo write, and/or a plan to drop off the loop.
-struct Ack {
+/// the servo write, a plan to drop off the loop, or a watchdog hold.
+pub(crate) struct Ack {
     seq: u64,
     latency: f64,
     dispose: Option<Box<Plan>>,
+    held: Option<HoldNotice>,
 }
 
-/// What the loop publishes once per tick.
+/// What the loop publishes once per tick (preallocated; the loop only copies into it).
 #[derive(Clone, Debug)]
 pub struct Snapshot {
     /// Loop time of the last published tick, s.
@@ -158,10 +266,26 @@ pub struct Snapshot {
     pub mode: Mode,
     /// Whether the balance guard is engaged.
     pub guard_active: bool,
+    /// The guard as forced by a `guard` request (`None`: auto).
+    pub guard_forced: Option<bool>,
+    /// Active stance (index into the controller's stances).
+    pub stance: usize,
+    /// Signed balance margin, m (NaN without a support polygon).
+    pub margin: f64,
+    /// Whole-body centre of mass, world frame, m.
+    pub com: [f64; 3],
+    /// Support polygon, world x-y, m.
+    pub support: Vec<[f64; 2]>,
     /// Measured joints, rad (nq).
     pub q: Vec<f64>,
+    /// Commands sent, rad (nq).
+    pub q_command: Vec<f64>,
     /// Posture reference of the null-space attraction, rad (nq).
     pub posture: Vec<f64>,
+    /// Every body's position, world frame, m (nbody), at the measured posture.
+    pub body_position: Vec<Vector3<f64>>,
+    /// Every body's rotation world_from_body (nbody).
+    pub body_rotation: Vec<Matrix3<f64>>,
     /// Measured effector positions, world frame, m.
     pub position: Vec<Vector3<f64>>,
     /// Measured rotations world_from_body of the effectors' bodies.
@@ -176,6 +300,10 @@ pub struct Snapshot {
     pub playing: Option<(usize, usize)>,
     /// Watchdog holds so far.
     pub holds: u64,
+    /// The last watchdog hold.
+    pub last_hold: Option<HoldNotice>,
+    /// The watchdog's view of each client slot.
+    pub clients: [ClientWatch; MAX_CLIENTS],
     /// Commands applied so far.
     pub applied: u64,
     /// Whether a tick has been published yet.
@@ -183,13 +311,21 @@ pub struct Snapshot {
 }
 
 impl Snapshot {
-    fn new(nq: usize, ne: usize) -> Self {
+    fn new(nq: usize, ne: usize, nbody: usize) -> Self {
         Self {
             time: 0.0,
             mode: Mode::WaitingForStates,
             guard_active: false,
+            guard_forced: None,
+            stance: 0,
+            margin: f64::NAN,
+            com: [0.0; 3],
+            support: Vec::with_capacity(aplomb_balance::MAX_POINTS),
             q: vec![0.0; nq],
+            q_command: vec![0.0; nq],
             posture: vec![0.0; nq],
+            body_position: vec![Vector3::zeros(); nbody],
+            body_rotation: vec![Matrix3::identity(); nbody],
             position: vec![Vector3::zeros(); ne],
             rotation: vec![Matrix3::identity(); ne],
             target: vec![None; ne],
@@ -197,6 +333,8 @@ impl Snapshot {
             locked: vec![false; ne],
             playing: None,
             holds: 0,
+            last_hold: None,
+            clients: [ClientWatch::default(); MAX_CLIENTS],
             applied: 0,
             valid: false,
         }
@@ -211,17 +349,18 @@ pub struct PoseHook {
     acks: SyncSender<Ack>,
     shared: Arc<Mutex<Snapshot>>,
     watchdog: f64,
-    last_heard: f64,
-    armed: bool,
+    clients: [ClientWatch; MAX_CLIENTS],
     posture: Vec<f64>,
     from: Vec<f64>,
     locked: Vec<bool>,
+    guard_forced: Option<bool>,
     plan: Option<Box<Plan>>,
     step: usize,
     step_start: f64,
     step_duration: f64,
     velocity: Vec<f64>,
     holds: u64,
+    last_hold: Option<HoldNotice>,
     applied: u64,
     done: [(u64, Instant); MAX_PER_TICK],
     ndone: usize,
@@ -237,12 +376,8 @@ impl std::fmt::Debug for PoseHook {
 }
 
 impl PoseHook {
-    fn now_heard(&mut self, now: f64) {
-        self.last_heard = now;
-    }
-
     fn dispose(&mut self, plan: Box<Plan>) {
-        let _ = self.acks.try_send(Ack { seq: 0, latency: 0.0, dispose: Some(plan) });
+        let _ = self.acks.try_send(Ack { seq: 0, latency: 0.0, dispose: Some(plan), held: None });
     }
 
     fn stop_plan(&mut self) {
@@ -299,7 +434,9 @@ impl PoseHook {
         (data.point_in_world(effector.body, &effector.point), data.body_rotation[effector.body])
     }
 
-    fn hold(&mut self, controller: &mut Controller) {
+    /// Undoes every client's commands: targets become the measured pose, the posture reference
+    /// the measured posture, a sequence stops; every client is disarmed.
+    fn hold(&mut self, controller: &mut Controller, notice: HoldNotice) {
         self.stop_plan();
         for e in 0..self.locked.len() {
             let (p, r) = Self::measured(controller, e);
@@ -316,11 +453,15 @@ impl PoseHook {
             *p = q[j].clamp(lo, hi);
         }
         controller.set_posture(&self.posture);
-        self.armed = false;
+        for watch in &mut self.clients {
+            watch.armed = false;
+        }
         self.holds += 1;
+        self.last_hold = Some(notice);
+        let _ = self.acks.try_send(Ack { seq: 0, latency: 0.0, dispose: None, held: Some(notice) });
     }
 
-    fn apply(&mut self, controller: &mut Controller, command: Command, now: f64) {
+    fn apply(&mut self, controller: &mut Controller, command: Command, now: f64, client: usize) {
         match command {
             Command::Ping => {}
             Command::Set { effector, position, rotation } => {
@@ -364,7 +505,10 @@ impl PoseHook {
                 self.posture[joint] = (self.posture[joint] + delta).clamp(lo, hi);
                 controller.set_posture(&self.posture);
             }
-            Command::Guard(forced) => controller.force_guard(forced),
+            Command::Guard(forced) => {
+                self.guard_forced = forced;
+                controller.force_guard(forced);
+            }
             Command::Play(plan) => {
                 self.stop_plan();
                 // a sequence: the posture drives; free effectors let go, locked ones stay
@@ -383,18 +527,37 @@ impl PoseHook {
                 }
             }
             Command::Stop => self.stop_plan(),
-            Command::Hold => self.hold(controller),
+            Command::Gone => {
+                if let Some(watch) = self.clients.get_mut(client) {
+                    let armed = watch.armed;
+                    *watch = ClientWatch::default();
+                    if armed && self.watchdog > 0.0 {
+                        self.hold(controller, HoldNotice { time: now, cause: HoldCause::Disconnect, client });
+                    }
+                }
+            }
         }
     }
 
     fn publish(&mut self, controller: &Controller, now: f64) {
         let Ok(mut s) = self.shared.try_lock() else { return };
         let record = controller.record();
+        let data = controller.data();
         s.time = now;
         s.mode = controller.mode();
         s.guard_active = record.guard_active;
+        s.guard_forced = self.guard_forced;
+        s.stance = controller.stance();
+        s.margin = record.margin;
+        s.com = record.com;
+        s.support.clear();
+        let room = record.support.len().min(s.support.capacity());
+        s.support.extend_from_slice(&record.support[..room]);
         s.q.copy_from_slice(&record.q_measured);
+        s.q_command.copy_from_slice(&record.q_command);
         s.posture.copy_from_slice(&self.posture);
+        s.body_position.copy_from_slice(&data.body_position);
+        s.body_rotation.copy_from_slice(&data.body_rotation);
         for e in 0..self.locked.len() {
             let (p, r) = Self::measured(controller, e);
             s.position[e] = p;
@@ -410,6 +573,8 @@ impl PoseHook {
         }
         s.playing = self.plan.as_ref().map(|p| (self.step, p.steps.len()));
         s.holds = self.holds;
+        s.last_hold = self.last_hold;
+        s.clients = self.clients;
         s.applied = self.applied;
         s.valid = true;
     }
@@ -428,18 +593,23 @@ impl LoopHook for PoseHook {
     fn before_tick(&mut self, controller: &mut Controller, now: f64, _stop: &aplomb_runtime::realtime::Stop) {
         if !self.initialised {
             self.posture.copy_from_slice(&controller.spec().rest);
-            self.last_heard = now;
+            for watch in &mut self.clients {
+                watch.last_heard = now;
+            }
             self.initialised = true;
         }
         self.ndone = 0;
         while self.ndone < MAX_PER_TICK {
             match self.commands.try_recv() {
                 Ok(envelope) => {
-                    self.now_heard(now);
-                    if envelope.command.moves() {
-                        self.armed = true;
+                    let client = envelope.client;
+                    if let Some(watch) = self.clients.get_mut(client) {
+                        watch.last_heard = now;
+                        if envelope.command.moves() {
+                            watch.armed = true;
+                        }
                     }
-                    self.apply(controller, envelope.command, now);
+                    self.apply(controller, envelope.command, now, client);
                     self.applied += 1;
                     self.done[self.ndone] = (envelope.seq, envelope.received);
                     self.ndone += 1;
@@ -447,8 +617,13 @@ impl LoopHook for PoseHook {
                 Err(TryRecvError::Empty) | Err(TryRecvError::Disconnected) => break,
             }
         }
-        if self.watchdog > 0.0 && self.armed && now - self.last_heard > self.watchdog {
-            self.hold(controller);
+        if self.watchdog > 0.0 {
+            // each client that moved something must itself have been heard from
+            let silent =
+                (0..MAX_CLIENTS).find(|&c| self.clients[c].armed && now - self.clients[c].last_heard > self.watchdog);
+            if let Some(client) = silent {
+                self.hold(controller, HoldNotice { time: now, cause: HoldCause::Silence, client });
+            }
         }
         self.advance_plan(controller, now);
         self.publish(controller, now);
@@ -460,24 +635,37 @@ impl LoopHook for PoseHook {
         for k in 0..self.ndone {
             let (seq, received) = self.done[k];
             let latency = written.saturating_duration_since(received).as_secs_f64();
-            let _ = self.acks.try_send(Ack { seq, latency, dispose: None });
+            let _ = self.acks.try_send(Ack { seq, latency, dispose: None, held: None });
         }
         self.ndone = 0;
     }
 }
 
 /// A request from a connection to the hub.
-struct Incoming {
-    text: String,
-    received: Instant,
-    authorised: bool,
-    reply: oneshot::Sender<(String, bool)>,
+pub(crate) struct Incoming {
+    pub(crate) text: String,
+    pub(crate) received: Instant,
+    pub(crate) client: usize,
+    pub(crate) reply: oneshot::Sender<(String, bool)>,
 }
 
-enum HubMessage {
+pub(crate) enum HubMessage {
     Request(Incoming),
-    Disconnected { moved: bool },
+    Connected { client: usize, push: mpsc::Sender<String> },
+    Disconnected { client: usize },
     Ack(Ack),
+    Settled(Box<Settled>),
+}
+
+/// A `save` whose commands were applied and whose robot settled (or did not in time).
+pub(crate) struct Settled {
+    id: Value,
+    name: String,
+    client: usize,
+    reply: oneshot::Sender<(String, bool)>,
+    q: Vec<f64>,
+    settled: bool,
+    waited: f64,
 }
 
 /// The network side of a running pose server. Dropping it stops the network threads.
@@ -486,6 +674,7 @@ pub struct PoseServer {
     shutdown: Option<oneshot::Sender<()>>,
     thread: Option<std::thread::JoinHandle<()>>,
     latency: Arc<Mutex<Vec<f64>>>,
+    accept_errors: Arc<AtomicU64>,
 }
 
 impl std::fmt::Debug for PoseServer {
@@ -495,14 +684,15 @@ impl std::fmt::Debug for PoseServer {
 }
 
 impl PoseServer {
-    /// Binds the listener, loads and validates the pose set, starts the network threads and
-    /// returns the server and the hook to give to `run_realtime` with a controller built from
-    /// the same `model` and `spec`.
+    /// Checks the options, binds the listener, loads and validates the pose set, starts the
+    /// network threads and returns the server and the hook to give to `run_realtime` with a
+    /// controller built from the same `model` and `spec`.
     pub fn start(
         model: &Model,
         spec: &ControllerSpec,
         options: ServerOptions,
     ) -> Result<(PoseServer, PoseHook), ServerError> {
+        options.check().map_err(ServerError::Options)?;
         if !options.bind.ip().is_loopback() && options.token.as_deref().is_none_or(str::is_empty) {
             return Err(ServerError::TokenRequired(options.bind));
         }
@@ -521,7 +711,7 @@ impl PoseServer {
         let (nq, ne) = (model.nq, spec.effectors.len());
         let (command_tx, command_rx) = sync_channel::<Envelope>(256);
         let (ack_tx, ack_rx) = sync_channel::<Ack>(1024);
-        let shared = Arc::new(Mutex::new(Snapshot::new(nq, ne)));
+        let shared = Arc::new(Mutex::new(Snapshot::new(nq, ne, model.nbody)));
         let velocity = (0..nq)
             .map(|j| 0.8 * model.joint_velocity_limit[j].min(spec.params.safety.max_velocity).max(1e-3))
             .collect();
@@ -531,17 +721,18 @@ impl PoseServer {
             acks: ack_tx,
             shared: shared.clone(),
             watchdog: options.watchdog,
-            last_heard: 0.0,
-            armed: false,
+            clients: [ClientWatch::default(); MAX_CLIENTS],
             posture: spec.rest.clone(),
             from: vec![0.0; nq],
             locked: vec![false; ne],
+            guard_forced: None,
             plan: None,
             step: 0,
             step_start: 0.0,
             step_duration: 0.0,
             velocity,
             holds: 0,
+            last_hold: None,
             applied: 0,
             done: [(0, Instant::now()); MAX_PER_TICK],
             ndone: 0,
@@ -564,8 +755,10 @@ impl PoseServer {
             .map_err(ServerError::Runtime)?;
 
         let hub = Hub {
+            model_json: view::model_json(model, spec, &options),
             model: model.clone(),
             effectors: spec.effectors.iter().map(|e| e.name.clone()).collect(),
+            stances: spec.stances.iter().map(|s| s.name.clone()).collect(),
             pose_set,
             pose_path: options.pose_file.clone(),
             limits: options.limits.clone(),
@@ -575,30 +768,30 @@ impl PoseServer {
             pending: HashMap::new(),
             latency: latency.clone(),
             watchdog: options.watchdog,
+            clients: HashMap::new(),
+            subscribers: HashMap::new(),
+            told: HashMap::new(),
+            me: hub_tx.clone(),
         };
         let token: Option<Arc<str>> = options.token.filter(|t| !t.is_empty()).map(Arc::from);
+        let accept_errors = Arc::new(AtomicU64::new(0));
+        let config = Arc::new(NetConfig::new(token, Duration::from_secs_f64(options.auth_timeout)));
         let (shutdown_tx, shutdown_rx) = oneshot::channel::<()>();
+        let errors = accept_errors.clone();
         let thread = std::thread::Builder::new()
             .name("aplomb-pose-server".into())
             .spawn(move || {
                 runtime.block_on(async move {
                     tokio::spawn(hub.run(hub_rx));
-                    let accept = async {
-                        loop {
-                            let Ok((stream, _)) = listener.accept().await else { continue };
-                            let _ = stream.set_nodelay(true);
-                            tokio::spawn(connection(stream, hub_tx.clone(), token.clone()));
-                        }
-                    };
                     tokio::select! {
-                        _ = accept => {}
+                        _ = net::accept_loop(listener, hub_tx, config, errors) => {}
                         _ = shutdown_rx => {}
                     }
                 });
                 runtime.shutdown_background();
             })
             .map_err(ServerError::Runtime)?;
-        Ok((PoseServer { addr, shutdown: Some(shutdown_tx), thread: Some(thread), latency }, hook))
+        Ok((PoseServer { addr, shutdown: Some(shutdown_tx), thread: Some(thread), latency, accept_errors }, hook))
     }
 
     /// The address the server listens on.
@@ -610,6 +803,12 @@ impl PoseServer {
     /// command applied by the loop.
     pub fn latencies(&self) -> Vec<f64> {
         self.latency.lock().map(|v| v.clone()).unwrap_or_default()
+    }
+
+    /// Failed `accept` calls so far (file descriptors exhausted, …); each is followed by a
+    /// back-off of 10 ms to 1 s, so a listener that cannot accept does not spin.
+    pub fn accept_errors(&self) -> u64 {
+        self.accept_errors.load(Ordering::Relaxed)
     }
 }
 
@@ -626,138 +825,25 @@ impl Drop for PoseServer {
 
 pub use aplomb_runtime::stats::percentiles;
 
-async fn connection(stream: TcpStream, hub: mpsc::UnboundedSender<HubMessage>, token: Option<Arc<str>>) {
-    let mut head = [0u8; 4];
-    let is_ws = matches!(stream.peek(&mut head).await, Ok(4) if &head == b"GET ");
-    let mut session = Session { hub: hub.clone(), token, authorised: false, moved: false };
-    if is_ws {
-        let Ok(ws) = tokio_tungstenite::accept_async(stream).await else { return };
-        let (mut sink, mut source) = ws.split();
-        while let Some(Ok(message)) = source.next().await {
-            use tokio_tungstenite::tungstenite::Message;
-            let received = Instant::now();
-            let reply = match message {
-                Message::Text(text) => session.handle(text.as_str(), received).await,
-                Message::Binary(_) => {
-                    error_reply(&Value::Null, &Refusal::new(ErrorCode::BadRequest, "binary message: send JSON text"))
-                }
-                Message::Close(_) => break,
-                _ => continue,
-            };
-            if sink.send(Message::Text(reply.into())).await.is_err() {
-                break;
-            }
-        }
-    } else {
-        let (read, mut write) = stream.into_split();
-        let mut lines = BufReader::new(read);
-        let mut line = Vec::new();
-        loop {
-            line.clear();
-            // read one line, refusing (and skipping) lines longer than the protocol allows
-            let mut too_long = false;
-            while let Ok(buf) = lines.fill_buf().await {
-                if buf.is_empty() {
-                    break;
-                }
-                match buf.iter().position(|&b| b == b'\n') {
-                    Some(i) => {
-                        if !too_long {
-                            line.extend_from_slice(&buf[..i]);
-                        }
-                        lines.consume(i + 1);
-                        line.push(b'\n');
-                        break;
-                    }
-                    None => {
-                        let n = buf.len();
-                        if !too_long {
-                            line.extend_from_slice(buf);
-                        }
-                        lines.consume(n);
-                        if line.len() > crate::protocol::MAX_REQUEST {
-                            too_long = true;
-                            line.clear();
-                        }
-                    }
-                }
-            }
-            if line.last() != Some(&b'\n') {
-                break; // end of stream
-            }
-            line.pop();
-            let received = Instant::now();
-            let reply = if too_long {
-                error_reply(&Value::Null, &Refusal::new(ErrorCode::BadRequest, "request line too long"))
-            } else {
-                match std::str::from_utf8(&line) {
-                    Ok(text) if text.trim().is_empty() => continue,
-                    Ok(text) => session.handle(text.trim_end_matches('\r'), received).await,
-                    Err(_) => error_reply(&Value::Null, &Refusal::new(ErrorCode::BadRequest, "not UTF-8")),
-                }
-            };
-            if write.write_all(format!("{reply}\n").as_bytes()).await.is_err() {
-                break;
-            }
-        }
-    }
-    let _ = hub.send(HubMessage::Disconnected { moved: session.moved });
+/// A request waiting for the loop.
+enum Pending {
+    /// Reply when applied: its id, where the reply goes, whether it moves the robot.
+    Reply { id: Value, client: usize, reply: oneshot::Sender<(String, bool)>, moved: bool },
+    /// A `save`: wait for the robot to settle, then save.
+    Save { id: Value, client: usize, name: String, reply: oneshot::Sender<(String, bool)> },
 }
 
-struct Session {
-    hub: mpsc::UnboundedSender<HubMessage>,
-    token: Option<Arc<str>>,
-    authorised: bool,
-    moved: bool,
+/// A state stream: its period and the time of its next message.
+struct Subscription {
+    period: Duration,
+    next: Instant,
 }
-
-impl Session {
-    async fn handle(&mut self, text: &str, received: Instant) -> String {
-        if let Some(token) = &self.token {
-            if !self.authorised {
-                let (id, request) = parse(text);
-                return match request {
-                    Ok(Request::Auth { token: given }) if constant_time_eq(given.as_bytes(), token.as_bytes()) => {
-                        self.authorised = true;
-                        ok_reply(&id, json!({}))
-                    }
-                    Ok(Request::Auth { .. }) => error_reply(&id, &Refusal::new(ErrorCode::Unauthorised, "wrong token")),
-                    Ok(_) => error_reply(
-                        &id,
-                        &Refusal::new(ErrorCode::Unauthorised, "send {\"op\":\"auth\",\"token\":…} first"),
-                    ),
-                    Err(refusal) => error_reply(&id, &refusal),
-                };
-            }
-        }
-        let (tx, rx) = oneshot::channel();
-        let incoming = Incoming { text: text.to_owned(), received, authorised: true, reply: tx };
-        if self.hub.send(HubMessage::Request(incoming)).is_err() {
-            return error_reply(&Value::Null, &Refusal::new(ErrorCode::Timeout, "the server is stopping"));
-        }
-        match tokio::time::timeout(std::time::Duration::from_secs(2), rx).await {
-            Ok(Ok((reply, moved))) => {
-                self.moved |= moved;
-                reply
-            }
-            _ => error_reply(
-                &Value::Null,
-                &Refusal::new(ErrorCode::Timeout, "the control loop did not take the command"),
-            ),
-        }
-    }
-}
-
-fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
-}
-
-/// A request waiting for the loop: its id, where the reply goes, whether it moves the robot.
-type Pending = (Value, oneshot::Sender<(String, bool)>, bool);
 
 struct Hub {
     model: Model,
+    model_json: Value,
     effectors: Vec<String>,
+    stances: Vec<String>,
     pose_set: PoseSet,
     pose_path: PathBuf,
     limits: Limits,
@@ -767,6 +853,12 @@ struct Hub {
     pending: HashMap<u64, Pending>,
     latency: Arc<Mutex<Vec<f64>>>,
     watchdog: f64,
+    /// Where unsolicited lines of each connected client go.
+    clients: HashMap<usize, mpsc::Sender<String>>,
+    subscribers: HashMap<usize, Subscription>,
+    /// The number of holds each client has been told of.
+    told: HashMap<usize, u64>,
+    me: mpsc::UnboundedSender<HubMessage>,
 }
 
 /// What the hub does with a valid request.
@@ -777,43 +869,128 @@ enum Outcome {
     Forward(Vec<Command>),
     /// Send a ping to the loop (a sign of life) and reply now.
     PingAndReply(Value),
+    /// Save the posture as this pose once the commands before are applied and it settled.
+    Save(String),
+    /// Start (Some(rate)) or stop (None) the client's state stream.
+    Subscribe(Option<f64>),
 }
+
+/// How long `save` waits for the robot to settle, s.
+const SETTLE_TIMEOUT: f64 = 3.0;
 
 impl Hub {
     async fn run(mut self, mut rx: mpsc::UnboundedReceiver<HubMessage>) {
-        while let Some(message) = rx.recv().await {
-            match message {
-                HubMessage::Request(incoming) => self.request(incoming),
-                HubMessage::Disconnected { moved } => {
-                    if moved && self.watchdog > 0.0 {
-                        let _ = self.send(Command::Hold, Instant::now());
+        let mut ticker = tokio::time::interval(Duration::from_millis(4));
+        ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        loop {
+            tokio::select! {
+                message = rx.recv() => match message {
+                    Some(message) => self.message(message),
+                    None => break,
+                },
+                _ = ticker.tick(), if !self.subscribers.is_empty() => self.stream(),
+            }
+        }
+    }
+
+    fn message(&mut self, message: HubMessage) {
+        match message {
+            HubMessage::Request(incoming) => self.request(incoming),
+            HubMessage::Connected { client, push } => {
+                self.clients.insert(client, push);
+                let holds = self.snapshot().holds;
+                self.told.insert(client, holds);
+            }
+            HubMessage::Disconnected { client } => {
+                self.clients.remove(&client);
+                self.subscribers.remove(&client);
+                self.told.remove(&client);
+                let _ = self.send(Command::Gone, client, Instant::now());
+            }
+            HubMessage::Ack(ack) => {
+                drop(ack.dispose);
+                if let Some(notice) = ack.held {
+                    self.announce_hold(notice);
+                }
+                if ack.seq > 0 {
+                    if let Ok(mut l) = self.latency.lock() {
+                        l.push(ack.latency);
+                    }
+                    match self.pending.remove(&ack.seq) {
+                        Some(Pending::Reply { id, client, reply, moved }) => {
+                            let text = self.ok(client, &id, json!({"latency": ack.latency}));
+                            let _ = reply.send((text, moved));
+                        }
+                        Some(Pending::Save { id, client, name, reply }) => self.settle(id, client, name, reply),
+                        None => {}
                     }
                 }
-                HubMessage::Ack(ack) => {
-                    drop(ack.dispose);
-                    if ack.seq > 0 {
-                        if let Ok(mut l) = self.latency.lock() {
-                            l.push(ack.latency);
-                        }
-                        if let Some((id, reply, moved)) = self.pending.remove(&ack.seq) {
-                            let _ = reply.send((ok_reply(&id, json!({"latency": ack.latency})), moved));
-                        }
-                    }
+            }
+            HubMessage::Settled(settled) => self.save(*settled),
+        }
+    }
+
+    /// Tells the client held by its silence and every subscriber, at once.
+    fn announce_hold(&mut self, notice: HoldNotice) {
+        for (&client, push) in &self.clients {
+            if client == notice.client || self.subscribers.contains_key(&client) {
+                let mut event = view::hold_json(&notice, client);
+                if let Value::Object(map) = &mut event {
+                    map.insert("event".into(), json!("hold"));
+                }
+                if push.try_send(event.to_string()).is_ok() {
+                    self.told.insert(client, self.told.get(&client).copied().unwrap_or(0) + 1);
                 }
             }
         }
     }
 
-    fn send(&self, command: Command, received: Instant) -> Result<u64, Refusal> {
+    /// The reply to a successful request of `client`, with the last hold when it was not told.
+    fn ok(&mut self, client: usize, id: &Value, mut extra: Value) -> String {
+        let snap_holds = self.shared.lock().map(|s| (s.holds, s.last_hold)).unwrap_or((0, None));
+        if let (Some(told), (holds, Some(notice))) = (self.told.get_mut(&client), snap_holds) {
+            if holds > *told {
+                *told = holds;
+                if let Value::Object(map) = &mut extra {
+                    map.insert("hold".into(), view::hold_json(&notice, client));
+                }
+            }
+        }
+        ok_reply(id, extra)
+    }
+
+    fn stream(&mut self) {
+        let now = Instant::now();
+        let due: Vec<usize> = self.subscribers.iter().filter(|(_, s)| s.next <= now).map(|(&c, _)| c).collect();
+        if due.is_empty() {
+            return;
+        }
+        let snap = self.snapshot();
+        let text = view::state_json(&snap, &self.model, &self.effectors, &self.stances, self.watchdog).to_string();
+        for client in due {
+            if let Some(s) = self.subscribers.get_mut(&client) {
+                s.next += s.period;
+                if s.next < now {
+                    s.next = now + s.period;
+                }
+            }
+            if let Some(push) = self.clients.get(&client) {
+                // a viewer that does not keep up skips frames
+                let _ = push.try_send(text.clone());
+            }
+        }
+    }
+
+    fn send(&self, command: Command, client: usize, received: Instant) -> Result<u64, Refusal> {
         let seq = self.seq.fetch_add(1, Ordering::Relaxed);
-        self.commands.try_send(Envelope { seq, received, command }).map_err(|_| {
+        self.commands.try_send(Envelope { seq, client, received, command }).map_err(|_| {
             Refusal::new(ErrorCode::Timeout, "the control loop is not taking commands (full or stopped)")
         })?;
         Ok(seq)
     }
 
     fn request(&mut self, incoming: Incoming) {
-        debug_assert!(incoming.authorised);
+        let client = incoming.client;
         let (id, request) = parse(&incoming.text);
         let outcome = request.and_then(|r| self.validate(r));
         match outcome {
@@ -821,24 +998,47 @@ impl Hub {
                 let _ = incoming.reply.send((error_reply(&id, &refusal), false));
             }
             Ok(Outcome::Reply(extra)) => {
-                let _ = incoming.reply.send((ok_reply(&id, extra), false));
+                let text = self.ok(client, &id, extra);
+                let _ = incoming.reply.send((text, false));
             }
             Ok(Outcome::PingAndReply(extra)) => {
-                let _ = self.send(Command::Ping, incoming.received);
-                let _ = incoming.reply.send((ok_reply(&id, extra), false));
+                let _ = self.send(Command::Ping, client, incoming.received);
+                let text = self.ok(client, &id, extra);
+                let _ = incoming.reply.send((text, false));
             }
+            Ok(Outcome::Subscribe(rate)) => {
+                match rate {
+                    Some(rate) => {
+                        let period = Duration::from_secs_f64(1.0 / rate);
+                        self.subscribers.insert(client, Subscription { period, next: Instant::now() });
+                    }
+                    None => {
+                        self.subscribers.remove(&client);
+                    }
+                }
+                let text = self.ok(client, &id, json!({"rate": rate}));
+                let _ = incoming.reply.send((text, false));
+            }
+            Ok(Outcome::Save(name)) => match self.send(Command::Ping, client, incoming.received) {
+                Ok(seq) => {
+                    self.pending.insert(seq, Pending::Save { id, client, name, reply: incoming.reply });
+                }
+                Err(refusal) => {
+                    let _ = incoming.reply.send((error_reply(&id, &refusal), false));
+                }
+            },
             Ok(Outcome::Forward(commands)) => {
                 let moved = commands.iter().any(Command::moves);
                 let mut last = Ok(0);
                 for command in commands {
-                    last = self.send(command, incoming.received);
+                    last = self.send(command, client, incoming.received);
                     if last.is_err() {
                         break;
                     }
                 }
                 match last {
                     Ok(seq) => {
-                        self.pending.insert(seq, (id, incoming.reply, moved));
+                        self.pending.insert(seq, Pending::Reply { id, client, reply: incoming.reply, moved });
                     }
                     Err(refusal) => {
                         let _ = incoming.reply.send((error_reply(&id, &refusal), false));
@@ -846,6 +1046,86 @@ impl Hub {
                 }
             }
         }
+    }
+
+    /// The commands before a `save` are applied: waits (off the hub) until the robot has
+    /// settled — every target reached within 1 mm, or the measured joints still for 60 ms —
+    /// or [`SETTLE_TIMEOUT`], then hands the posture back for saving. The wait feeds the
+    /// client's watchdog: it is waiting for the reply, not silent.
+    fn settle(&mut self, id: Value, client: usize, name: String, reply: oneshot::Sender<(String, bool)>) {
+        let shared = self.shared.clone();
+        let me = self.me.clone();
+        let commands = self.commands.clone();
+        tokio::spawn(async move {
+            let started = Instant::now();
+            let snapshot = || shared.lock().map(|s| s.clone()).unwrap_or_else(|e| e.into_inner().clone());
+            let mut last = snapshot();
+            let mut still_since = Instant::now();
+            let mut polls = 0u32;
+            let settled = loop {
+                tokio::time::sleep(Duration::from_millis(10)).await;
+                polls += 1;
+                if polls.is_multiple_of(10) {
+                    // the client waits for this reply: its wait is not silence (3 s at most)
+                    let ping = Envelope { seq: 0, client, received: Instant::now(), command: Command::Ping };
+                    let _ = commands.try_send(ping);
+                }
+                let now = snapshot();
+                let reached = now
+                    .target
+                    .iter()
+                    .zip(&now.position)
+                    .zip(&now.locked)
+                    .all(|((t, p), &locked)| locked || t.is_none_or(|t| (t - p).norm() < 1e-3));
+                let moving = now.q.iter().zip(&last.q).any(|(a, b)| (a - b).abs() > 2e-4);
+                if moving {
+                    still_since = Instant::now();
+                }
+                if now.playing.is_none() && (reached || still_since.elapsed() > Duration::from_millis(60)) && !moving {
+                    last = now;
+                    break true;
+                }
+                last = now;
+                if started.elapsed().as_secs_f64() > SETTLE_TIMEOUT {
+                    break false;
+                }
+            };
+            let waited = started.elapsed().as_secs_f64();
+            let q = last.q;
+            let _ = me.send(HubMessage::Settled(Box::new(Settled { id, name, client, reply, q, settled, waited })));
+        });
+    }
+
+    /// Saves a settled posture: merged into the pose file as it is on disk now.
+    fn save(&mut self, s: Settled) {
+        let pose: Pose = self
+            .model
+            .joint_name
+            .iter()
+            .zip(&s.q)
+            .enumerate()
+            .map(|(j, (n, &q))| {
+                let [lo, hi] = self.model.joint_limits[j];
+                (n.clone(), q.clamp(lo, hi))
+            })
+            .collect();
+        let result = PoseSet::merge_pose_into_file(&self.pose_path, &s.name, &pose, &self.model);
+        let text = match result {
+            Ok(pose_set) => {
+                let saved = pose_set.poses.get(&s.name).cloned().unwrap_or_default();
+                self.pose_set = pose_set;
+                self.ok(
+                    s.client,
+                    &s.id,
+                    json!({"pose": saved, "file": self.pose_path.display().to_string(),
+                           "settled": s.settled, "waited": s.waited,
+                           "poses": self.pose_set.poses.keys().collect::<Vec<_>>(),
+                           "sequences": self.pose_set.sequences.keys().collect::<Vec<_>>()}),
+                )
+            }
+            Err(e) => error_reply(&s.id, &Refusal::new(ErrorCode::PoseFile, e.to_string())),
+        };
+        let _ = s.reply.send((text, false));
     }
 
     fn effector(&self, name: &str) -> Result<usize, Refusal> {
@@ -874,6 +1154,15 @@ impl Hub {
             Request::Auth { .. } => Ok(Outcome::Reply(json!({}))),
             Request::Ping {} => Ok(Outcome::Forward(vec![Command::Ping])),
             Request::Status {} => Ok(Outcome::PingAndReply(self.status())),
+            Request::Model {} => Ok(Outcome::Reply(self.model_json.clone())),
+            Request::Subscribe { rate } => {
+                let rate = rate.unwrap_or(30.0);
+                if !(rate.is_finite() && (1.0..=60.0).contains(&rate)) {
+                    return Err(range(format!("subscribe.rate: expected 1 to 60 Hz, found {rate}")));
+                }
+                Ok(Outcome::Subscribe(Some(rate)))
+            }
+            Request::Unsubscribe {} => Ok(Outcome::Subscribe(None)),
             Request::Set { effector, position, orientation } => {
                 let e = self.effector(&effector)?;
                 if position.is_none() && orientation.is_none() {
@@ -1027,26 +1316,10 @@ impl Hub {
                         format!("save.name: {name:?}: expected letters, digits, `_`, `-` or `.` (1–64)"),
                     ));
                 }
-                let snap = self.snapshot();
-                if !snap.valid {
+                if !self.snapshot().valid {
                     return Err(Refusal::new(ErrorCode::Timeout, "no measured posture yet"));
                 }
-                let pose: Pose = self
-                    .model
-                    .joint_name
-                    .iter()
-                    .zip(&snap.q)
-                    .enumerate()
-                    .map(|(j, (n, &q))| {
-                        let [lo, hi] = self.model.joint_limits[j];
-                        (n.clone(), q.clamp(lo, hi))
-                    })
-                    .collect();
-                let mut pose_set = self.pose_set.clone();
-                pose_set.insert_pose(name.clone(), pose.clone());
-                pose_set.save(&self.pose_path).map_err(|e| Refusal::new(ErrorCode::PoseFile, e.to_string()))?;
-                self.pose_set = pose_set;
-                Ok(Outcome::Reply(json!({"pose": pose, "file": self.pose_path.display().to_string()})))
+                Ok(Outcome::Save(name))
             }
             Request::Reload {} => {
                 let pose_set = PoseSet::load_validated(&self.pose_path, &self.model)
@@ -1096,46 +1369,13 @@ impl Hub {
 
     fn status(&self) -> Value {
         let s = self.snapshot();
-        let effectors: serde_json::Map<String, Value> = self
-            .effectors
-            .iter()
-            .enumerate()
-            .map(|(e, name)| {
-                let q = UnitQuaternion::from_matrix(&s.rotation[e]);
-                let quat = |r: &Matrix3<f64>| {
-                    let q = UnitQuaternion::from_matrix(r);
-                    json!([q.w, q.i, q.j, q.k])
-                };
-                (
-                    name.clone(),
-                    json!({
-                        "position": [s.position[e].x, s.position[e].y, s.position[e].z],
-                        "orientation": [q.w, q.i, q.j, q.k],
-                        "target": s.target[e].map(|t| json!([t.x, t.y, t.z])),
-                        "orientation_target": s.orientation[e].as_ref().map(quat),
-                        "locked": s.locked[e],
-                    }),
-                )
-            })
-            .collect();
-        let joints: serde_json::Map<String, Value> =
-            self.model.joint_name.iter().zip(&s.q).map(|(n, &q)| (n.clone(), json!(q))).collect();
-        let posture: serde_json::Map<String, Value> =
-            self.model.joint_name.iter().zip(&s.posture).map(|(n, &q)| (n.clone(), json!(q))).collect();
         let [p50, p99, max] = percentiles(&self.latency.lock().map(|v| v.clone()).unwrap_or_default());
-        json!({
-            "time": s.time,
-            "mode": s.mode.name(),
-            "guard_active": s.guard_active,
-            "joints": joints,
-            "posture": posture,
-            "effectors": effectors,
-            "playing": s.playing.map(|(step, n)| json!({"step": step, "steps": n})),
-            "holds": s.holds,
-            "applied": s.applied,
-            "latency": {"p50": p50, "p99": p99, "max": max},
-            "poses": self.pose_set.poses.keys().collect::<Vec<_>>(),
-            "sequences": self.pose_set.sequences.keys().collect::<Vec<_>>(),
-        })
+        let mut status = view::status_json(&s, &self.model, &self.effectors, &self.stances, self.watchdog);
+        if let Value::Object(map) = &mut status {
+            map.insert("latency".into(), json!({"p50": p50, "p99": p99, "max": max}));
+            map.insert("poses".into(), json!(self.pose_set.poses.keys().collect::<Vec<_>>()));
+            map.insert("sequences".into(), json!(self.pose_set.sequences.keys().collect::<Vec<_>>()));
+        }
+        status
     }
 }

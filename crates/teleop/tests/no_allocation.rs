@@ -1,8 +1,11 @@
 //! The loop side of the pose server allocates nothing: `before_tick` (commands applied, the
 //! sequence player, the watchdog, the published snapshot), the controller's tick and
 //! `after_tick` (the acknowledgements), counted on the loop's thread while a WebSocket client
-//! on another thread locks, nudges, sets orientations, moves the posture, switches the guard,
-//! plays and stops a sequence, and goes silent long enough for the watchdog to hold.
+//! on another thread asks for the model and the state stream (published by the loop every
+//! tick: body poses, CoM, support polygon, the watchdog of each client), locks, nudges, sets
+//! orientations, moves the posture, switches the guard, plays and stops a sequence, saves a
+//! pose, goes silent long enough for the watchdog to hold, and a second client moves the
+//! robot and disconnects (held again).
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -102,6 +105,8 @@ fn the_loop_side_allocates_nothing() {
         }
         let mut replies = Vec::new();
         for request in [
+            json!({"op": "model"}),
+            json!({"op": "subscribe", "rate": 60}),
             json!({"op": "lock", "effector": "r_hand"}),
             json!({"op": "nudge", "effector": "l_hand", "translate": [0.0, -0.01, 0.02], "rotate": [0.0, 0.0, 0.1]}),
             json!({"op": "set", "effector": "l_foot", "orientation": [1.0, 0.0, 0.0, 0.0]}),
@@ -116,6 +121,7 @@ fn the_loop_side_allocates_nothing() {
             json!({"op": "stop"}),
             json!({"op": "play", "sequence": "nod"}),
             json!({"op": "unlock", "effector": "r_hand"}),
+            json!({"op": "save", "name": "alloc"}),
             json!({"op": "nudge", "effector": "l_hand", "translate": [0.0, 0.0, 0.01]}),
         ] {
             replies.push(client.request(&request).unwrap());
@@ -124,6 +130,15 @@ fn the_loop_side_allocates_nothing() {
         // silence: the watchdog holds
         std::thread::sleep(Duration::from_millis(600));
         replies.push(client.request(&json!({"op": "status"})).unwrap());
+        // a second client moves the robot and goes away: held again
+        let mut other = Client::connect(&url).unwrap();
+        replies
+            .push(other.request(&json!({"op": "nudge", "effector": "l_hand", "translate": [0.0, 0.0, 0.01]})).unwrap());
+        drop(other);
+        std::thread::sleep(Duration::from_millis(200));
+        replies.push(client.request(&json!({"op": "status"})).unwrap());
+        let streamed = client.take_events().iter().filter(|e| e["event"] == "state").count();
+        assert!(streamed > 10, "{streamed} state messages");
         done.store(true, Ordering::SeqCst);
         replies
     });
@@ -158,8 +173,10 @@ fn the_loop_side_allocates_nothing() {
     for reply in &replies {
         assert_eq!(reply["ok"], json!(true), "{reply}");
     }
+    let silent = &replies[replies.len() - 3];
+    assert_eq!(silent["holds"], json!(1), "the silent client was held: {silent}");
     let last = replies.last().unwrap();
-    assert_eq!(last["holds"], json!(1), "the silent client was held: {last}");
+    assert_eq!(last["holds"], json!(2), "the client that left was held: {last}");
     println!("{counted_ticks} ticks with {} requests: {allocations} allocations", replies.len());
     assert_eq!(allocations, 0, "the loop side allocated {allocations} times in {counted_ticks} ticks");
     let _ = std::fs::remove_dir_all(&dir);

@@ -105,7 +105,10 @@ fn drive(backend: Backend, tag: &str, check_lock: bool) {
     let locked_at = vec3(&status["effectors"]["r_hand"]["target"]);
     assert_eq!(status["effectors"]["r_hand"]["locked"], json!(true));
     let left0 = vec3(&status["effectors"]["l_hand"]["position"]);
-    let reply = ok(&mut tcp, json!({"op": "nudge", "effector": "l_hand", "translate": [0.0, -0.01, 0.03]}));
+    // the watchdog is per client: the client that moves is the one that polls (and so pings)
+    let reply = ok(&mut ws, json!({"op": "nudge", "effector": "l_hand", "translate": [0.0, -0.01, 0.03]}));
+    assert!(reply["latency"].as_f64().unwrap() > 0.0);
+    let reply = ok(&mut tcp, json!({"op": "guard", "mode": "auto"}));
     assert!(reply["latency"].as_f64().unwrap() > 0.0);
     let goal = [left0[0], left0[1] - 0.01, left0[2] + 0.03];
     let mut worst_locked: f64 = 0.0;
