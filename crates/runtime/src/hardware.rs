@@ -1,5 +1,5 @@
 //! Real servo buses from a robot file: Dynamixel buses on serial ports, MIT-mode CAN buses on
-//! slcan adapters or SocketCAN interfaces.
+//! slcan adapters or SocketCAN interfaces (Feetech buses: [`crate::feetech`]).
 
 use std::collections::BTreeMap;
 
@@ -11,6 +11,7 @@ use aplomb_hal_can::transport::AnyTransport;
 use aplomb_hal_can::CanBus;
 use aplomb_hal_dynamixel::table::Model as DxlModel;
 use aplomb_hal_dynamixel::{BoardReading, BusConfig, Calibration, DynamixelBus, ServoConfig};
+use aplomb_hal_feetech::table::Model as FeetechModel;
 use aplomb_model::Model;
 
 use crate::assemble::BusPlan;
@@ -41,16 +42,28 @@ pub enum HardwareError {
         wanted: &'static str,
     },
     /// A servo model the backend does not know.
-    #[error("joint `{joint}`: unknown servo model `{model}` for this backend (Dynamixel: XM430-W350, XL430-W250, XL330-M288; CAN: the names of aplomb_hal_can::motor::MotorModel, e.g. dm-j4310, ak80-9)")]
+    #[error("joint `{joint}`: unknown {backend} servo model `{model}` (known: {known})")]
     UnknownModel {
         /// The joint.
         joint: String,
         /// The model string.
         model: String,
+        /// The backend's name.
+        backend: &'static str,
+        /// The models the backend knows, comma-separated.
+        known: String,
     },
     /// A servo id outside 0–252.
     #[error("joint `{joint}`: Dynamixel id {id} is outside 0–252")]
     BadId {
+        /// The joint.
+        joint: String,
+        /// The id.
+        id: u16,
+    },
+    /// A Feetech servo id outside 0–253.
+    #[error("joint `{joint}`: Feetech id {id} is outside 0–253")]
+    BadFeetechId {
         /// The joint.
         joint: String,
         /// The id.
@@ -84,8 +97,54 @@ pub enum HardwareError {
     },
 }
 
+/// Checks every servo entry against what its backend knows, without opening anything: the
+/// model names a model of that backend, the id fits its bus (Dynamixel 0–252: 253 is reserved
+/// and 254 is the broadcast id; CAN 1–0x7FF, the 11-bit identifiers). On failure, the field
+/// path (`servos.JOINT.model`) and the message, for every entry that fails.
+pub fn check_servos(robot: &Robot) -> Vec<(String, String)> {
+    let mut problems = Vec::new();
+    for (joint, servo) in &robot.servos {
+        let path = |field: &str| format!("servos.{joint}.{field}");
+        let (name, known_model, ids) = match servo.backend {
+            Backend::Dynamixel => ("Dynamixel", DxlModel::from_name(&servo.model).is_some(), 0..=252),
+            Backend::Can => ("CAN", MotorModel::from_name(&servo.model).is_some(), 1..=0x7FF),
+            Backend::Feetech => (
+                "Feetech",
+                FeetechModel::from_name(&servo.model).is_some(),
+                0..=u32::from(aplomb_hal_feetech::protocol::MAX_ID),
+            ),
+            Backend::Sim => continue,
+        };
+        if !known_model {
+            problems.push((
+                path("model"),
+                format!("unknown {name} model `{}` (known: {})", servo.model, known_models(servo.backend)),
+            ));
+        }
+        if !ids.contains(&servo.id) {
+            problems
+                .push((path("id"), format!("expected a {name} id {}–{}, found {}", ids.start(), ids.end(), servo.id)));
+        }
+    }
+    problems
+}
+
+/// The models `backend` knows, comma-separated (empty for the simulated backend).
+pub fn known_models(backend: Backend) -> String {
+    let names: Vec<&str> = match backend {
+        Backend::Dynamixel => DxlModel::names().collect(),
+        Backend::Can => MotorModel::ALL.iter().map(|m| m.name()).collect(),
+        Backend::Feetech => FeetechModel::ALL.iter().map(|m| m.name).collect(),
+        Backend::Sim => Vec::new(),
+    };
+    names.join(", ")
+}
+
 /// The port of every plan, in plan order; every bus needs one and every port names a bus.
-fn ports_of<'a>(plans: &[BusPlan], ports: &'a BTreeMap<String, String>) -> Result<Vec<&'a String>, HardwareError> {
+pub(crate) fn ports_of<'a>(
+    plans: &[BusPlan],
+    ports: &'a BTreeMap<String, String>,
+) -> Result<Vec<&'a String>, HardwareError> {
     let known = plans.iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(", ");
     if let Some(bus) = ports.keys().find(|bus| !plans.iter().any(|p| &p.name == *bus)) {
         return Err(HardwareError::UnknownBus(bus.clone()));
@@ -125,8 +184,12 @@ pub fn dynamixel_configs(
                     wanted: "dynamixel",
                 });
             }
-            let dxl = DxlModel::from_name(&servo.model)
-                .ok_or_else(|| HardwareError::UnknownModel { joint: joint.clone(), model: servo.model.clone() })?;
+            let dxl = DxlModel::from_name(&servo.model).ok_or_else(|| HardwareError::UnknownModel {
+                joint: joint.clone(),
+                model: servo.model.clone(),
+                backend: "Dynamixel",
+                known: known_models(Backend::Dynamixel),
+            })?;
             let id =
                 u8::try_from(id).ok().filter(|&i| i <= 252).ok_or(HardwareError::BadId { joint: joint.clone(), id })?;
             let calibration = Calibration {
@@ -193,8 +256,12 @@ pub fn can_configs(
                     wanted: "can",
                 });
             }
-            let motor = MotorModel::from_name(&servo.model)
-                .ok_or_else(|| HardwareError::UnknownModel { joint: joint.clone(), model: servo.model.clone() })?;
+            let motor = MotorModel::from_name(&servo.model).ok_or_else(|| HardwareError::UnknownModel {
+                joint: joint.clone(),
+                model: servo.model.clone(),
+                backend: "CAN",
+                known: known_models(Backend::Can),
+            })?;
             let mut config = MotorConfig::new(id, motor, servo.kp.unwrap_or(10.0), servo.kv.unwrap_or(0.5));
             config.zero_offset = servo.zero_offset;
             config.reversed = servo.direction < 0;
