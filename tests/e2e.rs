@@ -47,10 +47,21 @@ fn demo_meets_its_assertions_and_writes_a_complete_report() {
         assert_eq!(line["tick"].as_u64(), Some(k as u64));
     }
     assert_eq!(std::fs::read_to_string(dir.join("telemetry.csv")).unwrap().lines().count(), 2001);
+    assert_mcap_complete(&dir.join("telemetry.mcap"));
     for plot in ["margin.svg", "support.svg", "reach.svg", "joints.svg"] {
         let svg = std::fs::read_to_string(dir.join(plot)).unwrap();
         assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"), "{plot}");
     }
+}
+
+/// An MCAP file that was finished: the format's magic at both ends (a file cut short has no
+/// footer). hil-sim/tests/test_mcap.py reads the channels and messages back with the `mcap`
+/// Python package.
+fn assert_mcap_complete(path: &Path) {
+    const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert!(bytes.len() > 2 * MAGIC.len(), "{}: {} bytes", path.display(), bytes.len());
+    assert!(bytes.starts_with(MAGIC) && bytes.ends_with(MAGIC), "{}: not a finished MCAP file", path.display());
 }
 
 fn strip_timing(mut v: serde_json::Value) -> serde_json::Value {
@@ -73,6 +84,15 @@ fn regress_reports_the_failing_scenario_and_shards_merge_to_the_same_summary() {
     let junit = std::fs::read_to_string(dir.join("all.xml")).unwrap();
     assert_eq!(junit.matches("<testcase").count(), 3);
     assert_eq!(junit.matches("<failure").count(), 1);
+    // every case that ran has its report beside the summary, the failing one too
+    let all: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("all.json")).unwrap()).unwrap();
+    for (case, scenario) in ["reach-arm", "reach-too-far", "stand"].iter().zip(all["scenarios"].as_array().unwrap()) {
+        let folder = dir.join("cases").join(case);
+        assert_eq!(scenario["report"].as_str(), Some(folder.to_str().unwrap()), "{scenario}");
+        let ticks = scenario["ticks"].as_u64().unwrap() as usize;
+        assert_eq!(std::fs::read_to_string(folder.join("telemetry.jsonl")).unwrap().lines().count(), ticks, "{case}");
+        assert_mcap_complete(&folder.join("telemetry.mcap"));
+    }
 
     for k in ["1/2", "2/2"] {
         let name = k.replace('/', "of");

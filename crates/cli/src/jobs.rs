@@ -8,7 +8,7 @@ use anyhow::{bail, Context, Result};
 use aplomb_control::GuardParams;
 use aplomb_description::{load_robot, Robot};
 use aplomb_runtime::regress::{run_batch, scenario_files, BatchSummary};
-use aplomb_runtime::{run_sim, scenario::DEMO, summary_table, write_report, Scenario};
+use aplomb_runtime::{run_sim, scenario::DEMO, summary_table, write_report_for, Scenario};
 
 /// The OP3-class humanoid of `configs/`, built into the binary.
 const OP3: &str = include_str!("../../../configs/op3.yaml");
@@ -37,7 +37,7 @@ fn run_and_report(robot: &Robot, scenario: &Scenario, report: &Path) -> Result<(
     let started = std::time::Instant::now();
     let run = run_sim(robot, scenario, progress_line)?;
     eprintln!();
-    write_report(&run, report, GuardParams::default().engage_margin)
+    write_report_for(robot, &run, report, GuardParams::default().engage_margin)
         .with_context(|| format!("writing the report to {}", report.display()))?;
     print!("{}", summary_table(&run.summary));
     println!("report        {} ({:.1} s)", report.display(), started.elapsed().as_secs_f64());
@@ -240,6 +240,10 @@ pub struct RegressArgs {
     /// Where to write the JUnit XML report.
     #[arg(long, default_value = "reports/regress/junit.xml")]
     junit: PathBuf,
+    /// Where each case's report folder goes (`DIR/<scenario>/`: summary, telemetry as JSON
+    /// lines, CSV and MCAP, plots); default: `cases/` beside the JSON summary.
+    #[arg(long)]
+    cases: Option<PathBuf>,
     /// Worker threads (0: one per core).
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -293,7 +297,8 @@ pub fn regress(args: RegressArgs) -> Result<()> {
             if files.is_empty() {
                 bail!("{}: no scenario files (*.yaml) in shard {}/{}", dir.display(), args.shard[0], args.shard[1]);
             }
-            let summary = run_batch(&files, args.threads, args.shard, |done, total| {
+            let cases = args.cases.clone().unwrap_or_else(|| args.json.with_file_name("cases"));
+            let summary = run_batch(&files, args.threads, args.shard, Some(&cases), |done, total| {
                 progress_line(done as f64 / total as f64);
             });
             eprintln!();

@@ -7,7 +7,8 @@
 //! - [`Scenario`] — timed goals, stance changes, posture keyframes and assertions
 //!   (YAML); [`run_sim`] plays one on the simulated backend and judges it;
 //!   [`write_report`] writes its summary, lossless telemetry and plots.
-//! - [`regress`] — every scenario of a folder, in parallel, sharded, merged.
+//! - [`regress`] — every scenario of a folder, in parallel, sharded, merged, each case with
+//!   its report folder.
 //! - [`realtime`] — the fixed-rate loop for hardware: deadlines, skipped ticks, jitter and
 //!   compute statistics against a tick budget, lossless telemetry off the hot path, the safe
 //!   stop on signals, and a [`realtime::LoopHook`] around each tick for what comes from
@@ -55,7 +56,7 @@ pub mod stats;
 
 pub use assemble::{assemble, names, AssembleError, BusPlan};
 pub use buses::{Backend, BusOptions, Buses};
-pub use report::{summary_table, write_report};
+pub use report::{summary_table, write_report, write_report_for};
 pub use run::{run_sim, Run, RunError, RunSummary};
 pub use scenario::{Player, Scenario, ScenarioError};
 pub use session::{run_to_folder, SessionError, SessionOptions, SessionSummary};

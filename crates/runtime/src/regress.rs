@@ -1,5 +1,6 @@
 //! Regression runs: every scenario of a folder on the simulated backend, in parallel, with a
-//! JSON summary and a JUnit XML report; shards of a large batch and their merge.
+//! JSON summary and a JUnit XML report; shards of a large batch and their merge. Each case that
+//! ran can get its own report folder (summary, telemetry as JSON lines, CSV and MCAP, plots).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -8,6 +9,9 @@ use std::sync::Mutex;
 
 use serde::{Deserialize, Serialize};
 
+use aplomb_control::GuardParams;
+
+use crate::report::write_report_for;
 use crate::run::run_sim;
 use crate::scenario::Scenario;
 
@@ -34,6 +38,9 @@ pub struct ScenarioResult {
     pub ticks: usize,
     /// Compute time per tick, s (median, p99, max): the only figures that vary between runs.
     pub tick_time: [f64; 3],
+    /// The case's report folder, when one was written.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub report: Option<String>,
 }
 
 /// The summary of a batch (or of a shard of one).
@@ -112,8 +119,15 @@ pub fn scenario_files(dir: &Path, shard: [usize; 2]) -> std::io::Result<Vec<Path
     Ok(files.into_iter().enumerate().filter(|(i, _)| i % n == k - 1).map(|(_, p)| p).collect())
 }
 
-/// Runs one scenario file: its `robot:` is resolved relative to the file.
-pub fn run_file(path: &Path) -> ScenarioResult {
+/// The report folder of scenario file `path` under `reports`: the file's stem.
+pub fn case_folder(reports: &Path, path: &Path) -> PathBuf {
+    reports.join(path.file_stem().unwrap_or(path.as_os_str()))
+}
+
+/// Runs one scenario file: its `robot:` is resolved relative to the file. With `reports`, a
+/// run that could start writes its report into [`case_folder`] (a report that cannot be
+/// written fails the case, naming the file).
+pub fn run_file(path: &Path, reports: Option<&Path>) -> ScenarioResult {
     let file = path.display().to_string();
     let fail = |name: String, why: String| ScenarioResult {
         file: file.clone(),
@@ -126,6 +140,7 @@ pub fn run_file(path: &Path) -> ScenarioResult {
         faults: 0,
         ticks: 0,
         tick_time: [0.0; 3],
+        report: None,
     };
     let text = match std::fs::read_to_string(path) {
         Ok(t) => t,
@@ -145,29 +160,41 @@ pub fn run_file(path: &Path) -> ScenarioResult {
     };
     match run_sim(&robot, &scenario, |_| {}) {
         Ok(run) => {
+            let mut report = None;
+            let mut failures = run.summary.failures.clone();
+            if let Some(reports) = reports {
+                let folder = case_folder(reports, path);
+                match write_report_for(&robot, &run, &folder, GuardParams::default().engage_margin) {
+                    Ok(()) => report = Some(folder.display().to_string()),
+                    Err(e) => failures.push(format!("the report could not be written: {e}")),
+                }
+            }
             let s = run.summary;
             ScenarioResult {
                 file,
                 name: s.scenario.clone(),
-                passed: s.failures.is_empty(),
-                failures: s.failures,
+                passed: failures.is_empty(),
+                failures,
                 final_reach_error: s.final_reach_error,
                 min_margin: s.min_margin.is_finite().then_some(s.min_margin),
                 guard_engaged: s.guard_engaged,
                 faults: s.faults.len(),
                 ticks: s.ticks,
                 tick_time: s.tick_time,
+                report,
             }
         }
         Err(e) => fail(scenario.name.clone(), e.to_string()),
     }
 }
 
-/// Runs `files` on `threads` threads (0: one per core); `progress(done, total)` after each.
+/// Runs `files` on `threads` threads (0: one per core), each case's report under `reports`
+/// when given; `progress(done, total)` after each.
 pub fn run_batch(
     files: &[PathBuf],
     threads: usize,
     shard: [usize; 2],
+    reports: Option<&Path>,
     progress: impl Fn(usize, usize) + Sync,
 ) -> BatchSummary {
     let threads = if threads == 0 { std::thread::available_parallelism().map_or(1, |n| n.get()) } else { threads };
@@ -179,7 +206,7 @@ pub fn run_batch(
             scope.spawn(|| loop {
                 let i = next.fetch_add(1, Ordering::SeqCst);
                 let Some(path) = files.get(i) else { break };
-                let result = run_file(path);
+                let result = run_file(path, reports);
                 results.lock().unwrap_or_else(|e| e.into_inner()).push(result);
                 progress(done.fetch_add(1, Ordering::SeqCst) + 1, files.len());
             });

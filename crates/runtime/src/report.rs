@@ -1,19 +1,35 @@
-//! The report folder of a simulated run: summary, lossless telemetry (JSON lines and CSV) and
-//! SVG plots, written by the schema and plots of `aplomb-report`.
+//! The report folder of a simulated run: summary, lossless telemetry (JSON lines, CSV and
+//! MCAP) and SVG plots, written by the schema, the MCAP writer and the plots of
+//! `aplomb-report`.
 
 use std::fmt::Write as _;
 use std::fs;
 use std::io::{self, BufWriter, Write};
 use std::path::Path;
 
-use aplomb_report::{write_json_line, write_plots, CsvWriter, PlotOptions};
+use aplomb_control::ControlParams;
+use aplomb_description::Robot;
+use aplomb_report::{write_json_line, write_plots_with, CsvWriter, Kinematics, McapWriter, PlotOptions};
 
 use crate::run::{Run, RunSummary};
 
-/// Writes `summary.json`, `telemetry.jsonl`, `telemetry.csv` and the plots (`margin.svg`,
-/// `support.svg`, `reach.svg`, `joints.svg`) into `dir` (created if needed). Every error
-/// names the file.
+/// Writes `summary.json`, `telemetry.jsonl`, `telemetry.csv`, `telemetry.mcap` and the plots
+/// (`margin.svg` for robots with a support polygon, `support.svg`, `reach.svg`, `joints.svg`)
+/// into `dir` (created if needed). Every error names the file. Without the robot the MCAP
+/// file has no body transforms: [`write_report_for`] gives them.
 pub fn write_report(run: &Run, dir: &Path, engage_margin: f64) -> io::Result<()> {
+    write_report_with(run, dir, engage_margin, None)
+}
+
+/// [`write_report`] for a run of `robot`: the MCAP file gets every body's transform.
+pub fn write_report_for(robot: &Robot, run: &Run, dir: &Path, engage_margin: f64) -> io::Result<()> {
+    let model = robot.compile().map_err(|e| io::Error::new(io::ErrorKind::InvalidInput, e.to_string()))?;
+    let (spec, _) = crate::assemble(robot, &model, ControlParams::default())
+        .map_err(|e| io::Error::new(io::ErrorKind::InvalidInput, e.to_string()))?;
+    write_report_with(run, dir, engage_margin, Some(Kinematics::new(&model, &spec)))
+}
+
+fn write_report_with(run: &Run, dir: &Path, engage_margin: f64, kinematics: Option<Kinematics>) -> io::Result<()> {
     let named = |path: &Path, e: io::Error| io::Error::new(e.kind(), format!("{}: {e}", path.display()));
     fs::create_dir_all(dir).map_err(|e| named(dir, e))?;
     let summary = dir.join("summary.json");
@@ -36,8 +52,18 @@ pub fn write_report(run: &Run, dir: &Path, engage_margin: f64) -> io::Result<()>
         out.flush()
     };
     write_csv().map_err(|e| named(&csv, e))?;
+    let mcap = dir.join("telemetry.mcap");
+    let write_mcap = || -> io::Result<()> {
+        let mut out = McapWriter::new(BufWriter::new(fs::File::create(&mcap)?), &run.names, kinematics.clone())?;
+        for r in &run.records {
+            out.write(&run.names, r)?;
+        }
+        out.finish()?;
+        out.into_inner().flush()
+    };
+    write_mcap().map_err(|e| named(&mcap, e))?;
     let options = PlotOptions { engage_margin, limits: run.limits.clone() };
-    write_plots(dir, &run.records, &run.names, &options).map_err(|e| named(dir, e))
+    write_plots_with(dir, &run.records, &run.names, &options, kinematics.as_ref()).map_err(|e| named(dir, e))
 }
 
 /// The run summary as a table for the terminal.

@@ -1,8 +1,9 @@
 //! One orchestration for every real-time run — `aplomb run` on hardware, `aplomb pose`,
 //! `aplomb follow`: opened [`Buses`] → [`run_realtime`] → the report folder.
 //!
-//! The folder gets `telemetry.jsonl` and `telemetry.csv` (one record per tick, the schema of
-//! `aplomb-report`), `summary.json` (how the run ended, how torque went off, the loop's
+//! The folder gets `telemetry.jsonl`, `telemetry.csv` and `telemetry.mcap` (one record per
+//! tick, the schema of `aplomb-report`; the MCAP file with every body's transform, computed
+//! on the telemetry thread from the controller's model, for Foxglove), `summary.json` (how the run ended, how torque went off, the loop's
 //! figures, every error per bus and per servo, the foot-sensor boards, what the hook adds) and
 //! the plots. Telemetry is capped ([`SessionOptions::telemetry_cap`]): past half the cap the
 //! files rotate to `telemetry.1.*`, so a long posing session keeps its last hours, not a full
@@ -11,12 +12,14 @@
 //! summary is still written where it can be — and printed either way.
 
 use std::fs::{self, File};
-use std::io::{self, BufWriter, Write};
+use std::io::{self, BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 
 use aplomb_control::{Controller, TickRecord};
 use aplomb_hal::ContactSet;
-use aplomb_report::{write_json_line, write_plots, CsvWriter, Names, PlotOptions};
+use aplomb_report::{write_json_line, write_plots_with, CsvWriter, Kinematics, McapWriter, Names, PlotOptions};
 
 use crate::buses::{Buses, ContactReader};
 use crate::realtime::{run_realtime, LoopHook, LoopOptions, LoopStats, RecordSink, Stop};
@@ -96,7 +99,8 @@ pub fn run_to_folder(
     options.check().map_err(|e| SessionError::Loop(io::Error::new(io::ErrorKind::InvalidInput, e)))?;
     let folder = &session.folder;
     fs::create_dir_all(folder).map_err(|error| SessionError::Folder { path: folder.clone(), error })?;
-    let sink = TelemetryFiles::create(folder, names.clone(), session.telemetry_cap)?;
+    let kinematics = Kinematics::new(controller.model(), controller.spec());
+    let sink = TelemetryFiles::create_with(folder, names.clone(), session.telemetry_cap, Some(kinematics.clone()))?;
     let boards_before = buses.board_figures().len();
     let (mut dyn_buses, contacts) = buses.split();
     let mut with_contacts = WithContacts { hook, contacts };
@@ -130,7 +134,7 @@ pub fn run_to_folder(
         .map(|()| path.clone())
         .map_err(|e| format!("{}: {e}", path.display()));
     // the plots last: a full disk may refuse them, never the summary before them
-    if let Err(e) = write_plots(folder, &sink.kept, names, &session.plots) {
+    if let Err(e) = write_plots_with(folder, &sink.kept, names, &session.plots, Some(&kinematics)) {
         eprintln!("aplomb: the plots in {} could not be written: {e}", folder.display());
     }
     Ok(SessionSummary { stats, json, summary_file })
@@ -160,14 +164,17 @@ impl LoopHook for WithContacts<'_, '_> {
 /// The records kept in memory for the plots: at most this many, evenly spread over the run.
 const KEPT: usize = 4000;
 
-/// The telemetry files of a folder (`telemetry.jsonl`, `telemetry.csv`), rotated to
-/// `telemetry.1.*` at half the cap, and a sample of the records kept for the plots: the
-/// [`RecordSink`] of [`run_to_folder`], for loops that drive their own buses.
+/// The telemetry files of a folder (`telemetry.jsonl`, `telemetry.csv`, `telemetry.mcap`),
+/// rotated to `telemetry.1.*` at half the cap, and a sample of the records kept for the plots:
+/// the [`RecordSink`] of [`run_to_folder`], for loops that drive their own buses.
 pub struct TelemetryFiles {
     names: Names,
     folder: PathBuf,
     jsonl: BufWriter<File>,
     csv: CsvWriter<BufWriter<File>>,
+    mcap: Option<McapWriter<CountedFile>>,
+    mcap_bytes: Arc<AtomicU64>,
+    kinematics: Option<Kinematics>,
     bytes: u64,
     cap: u64,
     rotated: bool,
@@ -195,12 +202,28 @@ impl TelemetryFiles {
     /// Creates the files in `folder` (which must exist) for records named by `names`, keeping
     /// at most `cap` bytes (at least 1 MiB).
     pub fn create(folder: &Path, names: Names, cap: u64) -> Result<Self, SessionError> {
+        Self::create_with(folder, names, cap, None)
+    }
+
+    /// [`create`](Self::create), with the kinematics that place every body in the MCAP file
+    /// (without: no `/tf` and no links there).
+    pub fn create_with(
+        folder: &Path,
+        names: Names,
+        cap: u64,
+        kinematics: Option<Kinematics>,
+    ) -> Result<Self, SessionError> {
         let (jsonl, csv) = open_files(folder, &names)?;
+        let mcap_bytes = Arc::new(AtomicU64::new(0));
+        let mcap = open_mcap(folder, &names, kinematics.clone(), &mcap_bytes)?;
         Ok(Self {
             names,
             folder: folder.to_path_buf(),
             jsonl,
             csv,
+            mcap: Some(mcap),
+            mcap_bytes,
+            kinematics,
             bytes: 0,
             cap: cap.max(1 << 20),
             rotated: false,
@@ -215,9 +238,9 @@ impl TelemetryFiles {
 
     /// The files written (current and rotated), relative to the folder.
     pub fn files(&self) -> Vec<String> {
-        let mut files = vec!["telemetry.jsonl".to_string(), "telemetry.csv".to_string()];
+        let mut files = vec!["telemetry.jsonl".to_string(), "telemetry.csv".to_string(), "telemetry.mcap".to_string()];
         if self.rotated {
-            files.extend(["telemetry.1.jsonl".to_string(), "telemetry.1.csv".to_string()]);
+            files.extend(["telemetry.1.jsonl", "telemetry.1.csv", "telemetry.1.mcap"].map(String::from));
         }
         files
     }
@@ -230,7 +253,8 @@ impl TelemetryFiles {
     fn rotate(&mut self) -> io::Result<()> {
         self.jsonl.flush().map_err(|e| self.named("telemetry.jsonl", e))?;
         self.csv.flush().map_err(|e| self.named("telemetry.csv", e))?;
-        for ext in ["jsonl", "csv"] {
+        self.finish_mcap()?;
+        for ext in ["jsonl", "csv", "mcap"] {
             let (from, to) = (format!("telemetry.{ext}"), format!("telemetry.1.{ext}"));
             fs::rename(self.folder.join(&from), self.folder.join(&to)).map_err(|e| self.named(&to, e))?;
         }
@@ -243,10 +267,63 @@ impl TelemetryFiles {
             SessionError::Loop(e) => e,
         })?;
         (self.jsonl, self.csv) = (jsonl, csv);
+        self.mcap_bytes.store(0, Ordering::Relaxed);
+        let mcap =
+            open_mcap(&self.folder, &self.names, self.kinematics.clone(), &self.mcap_bytes).map_err(|e| match e {
+                SessionError::Folder { error, .. } => error,
+                SessionError::Loop(e) => e,
+            })?;
+        self.mcap = Some(mcap);
         self.rotated = true;
         self.bytes = 0;
         Ok(())
     }
+}
+
+impl TelemetryFiles {
+    /// Completes the MCAP file (summary, footer) and flushes it.
+    fn finish_mcap(&mut self) -> io::Result<()> {
+        if let Some(mut mcap) = self.mcap.take() {
+            mcap.finish().map_err(|e| self.named("telemetry.mcap", e))?;
+            mcap.into_inner().inner.flush().map_err(|e| self.named("telemetry.mcap", e))?;
+        }
+        Ok(())
+    }
+}
+
+/// A buffered file that counts the bytes written to it (shared with the sink, for the cap).
+struct CountedFile {
+    inner: BufWriter<File>,
+    bytes: Arc<AtomicU64>,
+}
+
+impl Write for CountedFile {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.bytes.fetch_add(n as u64, Ordering::Relaxed);
+        Ok(n)
+    }
+    fn flush(&mut self) -> io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+impl Seek for CountedFile {
+    fn seek(&mut self, to: SeekFrom) -> io::Result<u64> {
+        self.inner.seek(to)
+    }
+}
+
+fn open_mcap(
+    folder: &Path,
+    names: &Names,
+    kinematics: Option<Kinematics>,
+    bytes: &Arc<AtomicU64>,
+) -> Result<McapWriter<CountedFile>, SessionError> {
+    let path = folder.join("telemetry.mcap");
+    let file = File::create(&path).map_err(|error| SessionError::Folder { path: path.clone(), error })?;
+    let out = CountedFile { inner: BufWriter::new(file), bytes: bytes.clone() };
+    McapWriter::new(out, names, kinematics).map_err(|error| SessionError::Folder { path, error })
 }
 
 fn open_files(folder: &Path, names: &Names) -> Result<(BufWriter<File>, CsvWriter<BufWriter<File>>), SessionError> {
@@ -299,8 +376,14 @@ impl RecordSink for TelemetryFiles {
         let bytes = counted.bytes;
         result.map_err(|e| self.named("telemetry.jsonl", e))?;
         self.csv.write(&self.names, record).map_err(|e| self.named("telemetry.csv", e))?;
-        // the CSV row is about a quarter of the JSON line
-        self.bytes += bytes + bytes / 4;
+        let before = self.mcap_bytes.load(Ordering::Relaxed);
+        if let Some(mcap) = &mut self.mcap {
+            let result = mcap.write(&self.names, record);
+            result.map_err(|e| self.named("telemetry.mcap", e))?;
+        }
+        let mcap = self.mcap_bytes.load(Ordering::Relaxed).saturating_sub(before);
+        // the CSV row is about a quarter of the JSON line; the MCAP file counts what it wrote
+        self.bytes += bytes + bytes / 4 + mcap;
         self.in_current += 1;
         if self.bytes > self.cap / 2 {
             self.rotate()?;
@@ -310,6 +393,7 @@ impl RecordSink for TelemetryFiles {
 
     fn finish(&mut self) -> io::Result<()> {
         self.jsonl.flush().map_err(|e| self.named("telemetry.jsonl", e))?;
-        self.csv.flush().map_err(|e| self.named("telemetry.csv", e))
+        self.csv.flush().map_err(|e| self.named("telemetry.csv", e))?;
+        self.finish_mcap()
     }
 }
