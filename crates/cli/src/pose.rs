@@ -29,16 +29,17 @@ pub struct Args {
     /// Which servos to drive.
     #[arg(long, value_enum, default_value = "sim")]
     backend: Backend,
-    /// Address to listen on (WebSocket and JSON lines over TCP on the same port).
+    /// Address to listen on (the page at http://ADDRESS/, WebSocket and JSON lines over TCP on
+    /// the same port).
     #[arg(long, default_value = "127.0.0.1:8765")]
     bind: SocketAddr,
     /// Token the clients must send first (required when --bind is not a loopback address;
     /// also read from APLOMB_POSE_TOKEN).
     #[arg(long)]
     token: Option<String>,
-    /// The pose set file.
-    #[arg(long, default_value = "poses.yaml")]
-    poses: PathBuf,
+    /// The pose set file (default: `poses/<robot>.yaml`, one per robot).
+    #[arg(long)]
+    poses: Option<PathBuf>,
     /// Seconds of client silence after which the robot holds its pose (0: off; at most 3600).
     #[arg(long, default_value_t = 0.5, value_parser = crate::numbers::seconds_or_off)]
     watchdog: f64,
@@ -79,13 +80,15 @@ fn server(args: &Args) -> Result<ExitCode> {
     let bus_options = args.buses.options(&robot)?;
     let names = aplomb_runtime::names(&model, &spec, &plans);
     let mut controller = Controller::new(model.clone(), spec.clone())?;
+    let pose_file = args.poses.clone().unwrap_or_else(|| ServerOptions::default_pose_file(&robot.spec.name));
     let options = ServerOptions {
         bind: args.bind,
         token: args.token.clone(),
-        pose_file: args.poses.clone(),
+        pose_file: pose_file.clone(),
         watchdog: args.watchdog,
         ..ServerOptions::default()
     };
+    options.check().map_err(anyhow::Error::msg)?;
     let stop = Stop::new();
     stop_on_signals(&stop)?;
     let mut buses = Buses::open(&robot, &model, &spec, &plans, args.backend.into(), &bus_options, args.rate)?;
@@ -96,11 +99,12 @@ fn server(args: &Args) -> Result<ExitCode> {
         limits: model.joint_limits.clone(),
     };
     eprintln!(
-        "pose server on ws://{0} and tcp://{0}, {1} at {2} Hz, poses in {3}; Ctrl-C, SIGTERM or SIGHUP stops safely",
+        "pose server: the page on http://{0}/, requests on ws://{0} and tcp://{0}; {1} at {2} Hz, poses in {3}; \
+         Ctrl-C, SIGTERM or SIGHUP stops safely",
         server.local_addr(),
         robot.spec.name,
         args.rate,
-        args.poses.display()
+        pose_file.display()
     );
     let summary = run_to_folder(&mut controller, &mut buses, &names, None, &stop, &loop_options, &session, &mut hook)?;
     let [p50, p99, max] = aplomb_teleop::server::percentiles(&server.latencies());
@@ -173,7 +177,12 @@ fn client(url: &str, token: Option<&str>, watchdog: f64) -> Result<()> {
         }
         match request_of(&line) {
             Ok(text) => {
-                let reply = client.lock().unwrap().send_text(&text)?;
+                let mut c = client.lock().unwrap();
+                let reply = c.send_text(&text)?;
+                // what the server said unasked (a watchdog hold) first
+                for event in c.take_events() {
+                    println!("{event}");
+                }
                 let pretty = serde_json::from_str::<Value>(&reply).map(|v| v.to_string()).unwrap_or(reply);
                 println!("{pretty}");
             }
