@@ -6,6 +6,15 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 hil-sim/setup.sh
+# the pose page's browser test drives Debian's Chromium (never a downloaded browser build)
+if ! command -v chromium >/dev/null 2>&1; then
+  echo "== installing Debian's chromium for hil-sim/tests/test_pose_page.py"
+  if [ "$(id -u)" -eq 0 ]; then
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium
+  else
+    sudo -n apt-get update -qq && sudo -n env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium
+  fi
+fi
 
 echo "== Rust: workspace tests"
 if cargo nextest --version >/dev/null 2>&1; then
@@ -16,5 +25,13 @@ fi
 echo "== Rust: doc tests"
 cargo test --workspace --doc --quiet
 
-echo "== hil-sim: MuJoCo and independent protocol clients"
+echo "== hil-sim: MuJoCo, independent protocol clients, MCAP reader, the pose page in Chromium"
 hil-sim/.venv/bin/python -m pytest -c hil-sim/pytest.ini --rootdir hil-sim hil-sim
+
+# the figures of the pose page's browser test (frame rate, drag → servo command latency) and
+# where its screenshots are
+pose_page="${HILSIM_REPORTS:-reports}/pose_page"
+if [ -f "$pose_page/figures.json" ]; then
+  echo "== the pose page in Chromium: screenshots $pose_page/desktop.png and $pose_page/phone.png"
+  cat "$pose_page/figures.json"
+fi
