@@ -23,9 +23,12 @@ def free_port() -> int:
 class Lines:
     """One request, one reply, over the server's plain TCP JSON lines (unsolicited lines skipped)."""
 
-    def __init__(self, port: int):
+    def __init__(self, port: int, token: str | None = None):
         self.sock = socket.create_connection(("127.0.0.1", port), timeout=10)
         self.file = self.sock.makefile("rwb")
+        if token is not None:
+            reply = self.request({"op": "auth", "token": token})
+            assert reply["ok"], reply
 
     def request(self, body: dict) -> dict:
         self.file.write(json.dumps(body).encode() + b"\n")
@@ -43,10 +46,12 @@ class Lines:
 class PoseServer:
     """`aplomb pose configs/op3.yaml --backend sim` with its pose file (a copy of the shipped
     pose set) and report in `folder`; or, with `default_poses`, `aplomb pose ROBOT` run in
-    `folder` without `--poses` (the server picks the robot's own file, poses/<name>.yaml)."""
+    `folder` without `--poses` (the server picks the robot's own file, poses/<name>.yaml); with
+    `token`, started with `--token` (the test's own client authenticates first)."""
 
     def __init__(self, aplomb: pathlib.Path, folder: pathlib.Path, watchdog: float = 0.5,
-                 robot: pathlib.Path = REPO / "configs" / "op3.yaml", default_poses: str | None = None):
+                 robot: pathlib.Path = REPO / "configs" / "op3.yaml", default_poses: str | None = None,
+                 token: str | None = None):
         self.folder = folder
         folder.mkdir(parents=True, exist_ok=True)
         poses = []
@@ -63,7 +68,8 @@ class PoseServer:
         self.log = open(self.log_path, "wb")
         self.proc = subprocess.Popen(
             [str(aplomb), "pose", str(robot), "--backend", "sim", "--bind", f"127.0.0.1:{self.port}",
-             *poses, "--report", str(self.report), "--watchdog", str(watchdog)],
+             *poses, "--report", str(self.report), "--watchdog", str(watchdog),
+             *(["--token", token] if token is not None else [])],
             cwd=folder, stdout=self.log, stderr=subprocess.STDOUT,
         )
         self.url = f"http://127.0.0.1:{self.port}/"
@@ -71,7 +77,7 @@ class PoseServer:
         while True:
             assert self.proc.poll() is None, self.log_path.read_text()
             try:
-                self.lines = Lines(self.port)
+                self.lines = Lines(self.port, token)
                 break
             except OSError:
                 if time.monotonic() > deadline:

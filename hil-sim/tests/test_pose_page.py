@@ -7,7 +7,8 @@ is locked from its checkbox; the left hand's handle is dragged 2 cm up; the serv
 telemetry shows the hand's target moved 2 cm and the hand followed to within 1 mm while the
 locked hand held; a pose is saved from the page into the file (merged: the shipped comments
 kept). At a phone size with touch events: a touch drag moves the left hand back down and a tap
-unlocks the right hand. Screenshots, the frame rate measured in the browser and the latency
+unlocks the right hand. With a server started with --token: the page asks for the token, refuses
+a wrong one and asks again; `#token=…` in the URL connects at once. Screenshots, the frame rate measured in the browser and the latency
 from a drag to the servo command (with the same `set` over plain TCP from Python as the peer
 in the same run) go into the report folder (`reports/pose_page`, or $HILSIM_REPORTS/pose_page):
 `figures.json`, `desktop.png`, `phone.png`; tests/run.sh prints them.
@@ -76,7 +77,7 @@ def measure_rates(page, seconds: float) -> dict:
     return rates
 
 
-def open_page(playwright, profile: pathlib.Path, url: str, **context):
+def open_page(playwright, profile: pathlib.Path, url: str, wait: bool = True, **context):
     browser = playwright.chromium.launch_persistent_context(
         str(profile), executable_path=str(CHROMIUM), args=ARGS, headless=True, **context)
     page = browser.pages[0] if browser.pages else browser.new_page()
@@ -84,7 +85,8 @@ def open_page(playwright, profile: pathlib.Path, url: str, **context):
     page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
     page.on("pageerror", lambda e: errors.append(str(e)))
     page.goto(url)
-    page.wait_for_function("window.aplomb && window.aplomb.ready", timeout=20000)
+    if wait:
+        page.wait_for_function("window.aplomb && window.aplomb.ready", timeout=20000)
     return browser, page, errors
 
 
@@ -221,3 +223,35 @@ def test_the_page_poses_the_robot_with_a_mouse_and_with_touch(aplomb_bin, playwr
     figures["seconds"] = time.monotonic() - started
     (folder / "figures.json").write_text(json.dumps(figures, indent=2) + "\n")
     print(f"figures and screenshots in {folder}")
+
+
+def test_token_mode_from_the_page(aplomb_bin, playwright, folder):
+    """A server started with --token: the page asks for it, says so when it is wrong and asks
+    again, and connects with the right one; `#token=…` in the URL connects without asking."""
+    server = PoseServer(aplomb_bin, folder / "token", token="s3cret-token")
+    try:
+        browser, page, errors = open_page(playwright, folder / "profile-token", server.url,
+                                          viewport={"width": 1280, "height": 800}, wait=False)
+        page.wait_for_selector("#auth", state="visible", timeout=20000)
+        page.fill("#token", "wrong")
+        page.click("#auth-send")
+        page.wait_for_function("document.getElementById('message').className === 'error'", timeout=20000)
+        refused = page.text_content("#message")
+        page.wait_for_selector("#auth", state="visible", timeout=5000)
+        assert not page.evaluate("window.aplomb.ready")
+        page.fill("#token", "s3cret-token")
+        page.click("#auth-send")
+        page.wait_for_function("window.aplomb && window.aplomb.ready", timeout=20000)
+        assert page.is_hidden("#auth")
+        print(f"\ntoken: a wrong one refused ({refused!r}), the right one typed in connects")
+        assert errors == [], errors
+        browser.close()
+
+        browser, page, errors = open_page(playwright, folder / "profile-token-url", server.url + "#token=s3cret-token",
+                                          viewport={"width": 1280, "height": 800})
+        assert page.is_hidden("#auth")
+        assert errors == [], errors
+        browser.close()
+    finally:
+        code = server.stop()
+    assert code == 0, server.log_path.read_text()

@@ -84,14 +84,19 @@
   async function start() {
     let reply = await request({ op: 'model' });
     if (!reply.ok && reply.error === 'unauthorised') {
-      const token = tokenFromHash() || await askToken();
-      const auth = await request({ op: 'auth', token });
-      if (!auth.ok) {
+      // the token from the URL (#token=…) first, then as often as the user types one: the
+      // server slows wrong tokens and closes after a few, and the reconnection asks again
+      let token = tokenFromHash();
+      for (;;) {
+        if (token === null) token = await askToken();
+        const auth = await request({ op: 'auth', token });
+        if (auth.ok) break;
         say(auth.message, true);
-        $('auth').hidden = false;
-        return;
+        if (auth.error === 'offline') return;
+        token = null;
       }
       $('auth').hidden = true;
+      say('');
       reply = await request({ op: 'model' });
     }
     if (!reply.ok) { say(reply.message, true); return; }
@@ -109,6 +114,8 @@
     return new Promise((resolve) => {
       const form = $('auth');
       form.hidden = false;
+      $('token').value = '';
+      $('token').focus();
       form.onsubmit = (e) => {
         e.preventDefault();
         resolve($('token').value);
