@@ -77,10 +77,21 @@ fn demo_meets_its_assertions_and_writes_a_complete_report() {
         assert_eq!(line["tick"].as_u64(), Some(k as u64));
     }
     assert_eq!(std::fs::read_to_string(dir.join("telemetry.csv")).unwrap().lines().count(), 2001);
+    assert_mcap_complete(&dir.join("telemetry.mcap"));
     for plot in ["margin.svg", "support.svg", "reach.svg", "joints.svg"] {
         let svg = std::fs::read_to_string(dir.join(plot)).unwrap();
         assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"), "{plot}");
     }
+}
+
+/// An MCAP file that was finished: the format's magic at both ends (a file cut short has no
+/// footer). hil-sim/tests/test_mcap.py reads the channels and messages back with the `mcap`
+/// Python package.
+fn assert_mcap_complete(path: &Path) {
+    const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert!(bytes.len() > 2 * MAGIC.len(), "{}: {} bytes", path.display(), bytes.len());
+    assert!(bytes.starts_with(MAGIC) && bytes.ends_with(MAGIC), "{}: not a finished MCAP file", path.display());
 }
 
 /// The summary without what differs from run to run: times, hosts, shards, report paths.
@@ -130,6 +141,7 @@ fn regress_reports_the_failing_scenario_keeps_its_report_and_shards_merge_to_the
     {
         assert!(kept.join(file).is_file(), "{file} kept");
     }
+    assert_mcap_complete(&kept.join("telemetry.mcap"));
     assert!(dir.join("cases/reach-too-far-mirror.yaml/summary.json").is_file());
     assert!(!dir.join("cases/stand.yaml").exists() && !dir.join("cases/reach-arm.yaml").exists());
     let all = read_json(&dir.join("all.json"));

@@ -9,7 +9,7 @@ use anyhow::{bail, Context, Result};
 use aplomb_control::GuardParams;
 use aplomb_description::{load_robot, Robot};
 use aplomb_runtime::regress::{run_batch, Batch, BatchOptions, BatchSummary, Finished, Mujoco, Plant, Shard, Status};
-use aplomb_runtime::{run_sim, scenario::DEMO, summary_table, write_report, Scenario};
+use aplomb_runtime::{run_sim, scenario::DEMO, summary_table, write_report_for, Scenario};
 
 /// The OP3-class humanoid of `configs/`, built into the binary.
 const OP3: &str = include_str!("../../../configs/op3.yaml");
@@ -38,7 +38,7 @@ fn run_and_report(robot: &Robot, scenario: &Scenario, report: &Path) -> Result<(
     let started = std::time::Instant::now();
     let run = run_sim(robot, scenario, progress_line)?;
     eprintln!();
-    write_report(&run, report, GuardParams::default().engage_margin)
+    write_report_for(robot, &run, report, GuardParams::default().engage_margin)
         .with_context(|| format!("writing the report to {}", report.display()))?;
     print!("{}", summary_table(&run.summary));
     println!("report        {} ({:.1} s)", report.display(), started.elapsed().as_secs_f64());

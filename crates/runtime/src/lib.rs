@@ -6,7 +6,7 @@
 //!   ([`sim::servo_params`]: a robot file's servo as a simulated one).
 //! - [`Scenario`] — timed goals, stance changes, posture keyframes and assertions
 //!   (YAML); [`run_sim`] plays one on the simulated backend and judges it;
-//!   [`write_report`] writes its summary, lossless telemetry and plots.
+//!   [`write_report`] writes its summary, lossless telemetry (JSON lines, CSV, MCAP) and plots.
 //! - [`regress`] — every scenario of a folder and its subfolders, in parallel, on the
 //!   simulated backend or through hil-sim's MuJoCo plant, sharded (from the command line or a
 //!   batch engine's environment) and merged, with a JSON summary and a JUnit report.
@@ -60,7 +60,7 @@ pub mod stats;
 
 pub use assemble::{assemble, names, AssembleError, BusPlan};
 pub use buses::{Backend, BusOptions, Buses};
-pub use report::{summary_table, write_report};
+pub use report::{summary_table, write_report, write_report_for};
 pub use run::{run_sim, Run, RunError, RunSummary};
 pub use scenario::{Player, Scenario, ScenarioError};
 pub use session::{run_to_folder, SessionError, SessionOptions, SessionSummary};

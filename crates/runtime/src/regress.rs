@@ -12,7 +12,8 @@
 //!   the index variables of batch engines (Kubernetes Indexed Jobs, Slurm job arrays, GitLab,
 //!   CircleCI and Buildkite parallel jobs).
 //! - [`run_batch`] runs a shard's files on threads, calling back as each one finishes; a
-//!   failing scenario keeps its report folder ([`write_report`]: summary, telemetry, plots).
+//!   failing scenario keeps its report folder ([`write_report_for`]: summary, telemetry as JSON
+//!   lines, CSV and MCAP, plots).
 //! - [`BatchSummary`] is the JSON summary: the build (aplomb version, git commit when known),
 //!   the batch (its files and their hash), the shards it covers (host, start, wall time), and
 //!   one [`ScenarioResult`] per file. [`BatchSummary::merge`] refuses parts that are not the
@@ -40,7 +41,7 @@ use sha2::{Digest, Sha256};
 
 use crate::run::{run_sim, TickTime};
 use crate::scenario::Scenario;
-use crate::write_report;
+use crate::write_report_for;
 
 pub mod junit;
 pub mod mujoco;
@@ -618,7 +619,7 @@ fn run_on_sim(
         ..ScenarioResult::new(file, status, s.failures.clone())
     };
     if let (Status::Failed, Some(case)) = (status, case) {
-        match write_report(&run, case, aplomb_control::GuardParams::default().engage_margin) {
+        match write_report_for(robot, &run, case, aplomb_control::GuardParams::default().engage_margin) {
             Ok(()) => result.report = Some(case.display().to_string()),
             Err(e) => result.messages.push(format!("its report folder could not be written: {e}")),
         }
