@@ -1,7 +1,7 @@
 //! Tasks: an error (desired minus current) and its Jacobian rows.
 
 use aplomb_model::{com_jacobian, point_jacobian, BodyId, Data, Model};
-use nalgebra::{Matrix3, Matrix3xX, Matrix6xX, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, Matrix3xX, Matrix6xX, Vector3};
 
 /// A subset of the six axes of a frame task: linear x, y, z then angular x, y, z, all in the
 /// frame the task is expressed in.
@@ -386,7 +386,7 @@ pub(crate) fn evaluate(
             let (p, r) = point_state(model, data, *body, point, task.reference, scratch);
             let e_lin = target_position - p;
             let e_ang = if axes.0 & Axes::ANGULAR.0 != 0 {
-                UnitQuaternion::from_matrix(&(target_rotation * r.transpose())).scaled_axis()
+                rotation_log(&(target_rotation * r.transpose()))
             } else {
                 Vector3::zeros()
             };
@@ -489,6 +489,40 @@ pub fn transition(d: f64, thickness: f64) -> f64 {
     }
 }
 
+/// Cosine of the angle beyond which [`rotation_log`] takes the axis from the symmetric part
+/// (about 154°): there `sin θ` is small and the skew part no longer fixes the axis to full
+/// precision.
+const NEAR_HALF_TURN: f64 = -0.9;
+
+/// The rotation vector `θ a` (`θ` in [0, π], `a` a unit axis) of the rotation matrix `m`, in
+/// closed form: the logarithm of SO(3).
+///
+/// With `w = ½ (m₃₂ − m₂₃, m₁₃ − m₃₁, m₂₁ − m₁₂) = sin θ · a` and `c = ½ (tr m − 1) = cos θ`,
+/// `θ = atan2(|w|, c)`, accurate over the whole range (no `acos` near 1), and away from a half
+/// turn the result is `(θ / |w|) w`. Near a half turn `|w|` carries too few digits for the axis;
+/// there `½ (m + mᵀ) − c I = (1 − c) a aᵀ` gives it: the column of the largest diagonal entry,
+/// normalised, with the sign that makes `a · w ≥ 0` (at exactly π either sign is the same
+/// rotation). `m` is used as given: for a matrix that is orthogonal only to rounding the
+/// result is that of its nearest rotation to rounding.
+pub(crate) fn rotation_log(m: &Matrix3<f64>) -> Vector3<f64> {
+    let w = 0.5 * Vector3::new(m[(2, 1)] - m[(1, 2)], m[(0, 2)] - m[(2, 0)], m[(1, 0)] - m[(0, 1)]);
+    let c = 0.5 * (m[(0, 0)] + m[(1, 1)] + m[(2, 2)] - 1.0);
+    let s = w.norm();
+    let theta = s.atan2(c);
+    if c > NEAR_HALF_TURN {
+        // θ / sin θ, 1 at θ = 0
+        return if s > 0.0 { w * (theta / s) } else { Vector3::zeros() };
+    }
+    let b = |i: usize, j: usize| 0.5 * (m[(i, j)] + m[(j, i)]) - if i == j { c } else { 0.0 };
+    let k = (0..3).fold(0, |k, i| if b(i, i) > b(k, k) { i } else { k });
+    let mut a = Vector3::new(b(0, k), b(1, k), b(2, k));
+    a /= a.norm();
+    if a.dot(&w) < 0.0 {
+        a = -a;
+    }
+    a * theta
+}
+
 /// Position of a body point and rotation of the body, expressed in the reference frame; fills
 /// `scratch.jac` with the 6 × nq Jacobian of the point's motion relative to the reference,
 /// expressed in the reference frame.
@@ -541,4 +575,79 @@ fn com_state(model: &Model, data: &Data, reference: Option<BodyId>, scratch: &mu
         scratch.jac_com.column_mut(j).copy_from(&(rt * v));
     }
     rt * (c - data.body_position[b])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Rotation3, Unit, UnitQuaternion};
+
+    /// Unit axes spread over the sphere, deterministic.
+    fn axes() -> Vec<Unit<Vector3<f64>>> {
+        (0..24)
+            .map(|k| {
+                let (z, phi) = (-1.0 + (2 * k + 1) as f64 / 24.0, 2.399_963 * k as f64);
+                let r = (1.0 - z * z).sqrt();
+                Unit::new_normalize(Vector3::new(r * phi.cos(), r * phi.sin(), z))
+            })
+            .collect()
+    }
+
+    /// Angles over [0, π]: zero, tiny, ordinary, both sides of the half-turn branch, near π.
+    fn angles() -> Vec<f64> {
+        let switch = NEAR_HALF_TURN.acos();
+        let pi = std::f64::consts::PI;
+        vec![0.0, 1e-14, 1e-9, 1e-5, 0.3, 1.0, 2.0, switch - 1e-9, switch, switch + 1e-9, 3.0, pi - 1e-5, pi - 1e-9]
+    }
+
+    #[test]
+    fn the_closed_form_log_matches_the_iterative_nearest_rotation_path() {
+        for axis in axes() {
+            for theta in angles() {
+                let m = Rotation3::from_axis_angle(&axis, theta).into_inner();
+                let old = UnitQuaternion::from_matrix(&m).scaled_axis();
+                let new = rotation_log(&m);
+                assert!((new - old).norm() < 1e-12, "θ {theta}, axis {axis:?}: {new:?} against {old:?}");
+                assert!((new - axis.into_inner() * theta).norm() < 1e-12, "θ {theta}: {new:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_log_inverts_the_exponential_up_to_a_half_turn() {
+        for axis in axes() {
+            // a half turn, and a product past it (3.2 rad about the axis is 2π − 3.2 about −axis)
+            let half = Rotation3::from_axis_angle(&axis, std::f64::consts::PI).into_inner();
+            let past = Rotation3::from_axis_angle(&axis, 2.9).into_inner() * Rotation3::from_axis_angle(&axis, 0.3).into_inner();
+            for (m, angle) in [(half, std::f64::consts::PI), (past, std::f64::consts::TAU - 3.2)] {
+                let log = rotation_log(&m);
+                let back = Rotation3::from_scaled_axis(log).into_inner();
+                assert!((back - m).norm() < 1e-14, "{m:?} came back as {back:?}");
+                assert!((log.norm() - angle).abs() < 1e-14, "angle {} instead of {angle}", log.norm());
+            }
+        }
+        // the half turns about the coordinate axes, where the skew part is exactly zero
+        for d in [Vector3::new(1.0, -1.0, -1.0), Vector3::new(-1.0, 1.0, -1.0), Vector3::new(-1.0, -1.0, 1.0)] {
+            let m = Matrix3::from_diagonal(&d);
+            let back = Rotation3::from_scaled_axis(rotation_log(&m)).into_inner();
+            assert!((back - m).norm() < 1e-15);
+        }
+    }
+
+    #[test]
+    fn the_derivative_of_the_log_of_the_exponential_is_the_identity() {
+        // d/dt log(exp(φ + t δ)) = δ for |φ| < π: central differences, on both branches and
+        // across the switch between them
+        let h = 1e-6;
+        for axis in axes() {
+            for theta in angles().into_iter().filter(|&t| t > 1e-3 && t < 3.1) {
+                let phi = axis.into_inner() * theta;
+                for delta in [Vector3::x(), Vector3::y(), Vector3::z()] {
+                    let at = |t: f64| rotation_log(&Rotation3::from_scaled_axis(phi + delta * t).into_inner());
+                    let fd = (at(h) - at(-h)) / (2.0 * h);
+                    assert!((fd - delta).norm() < 1e-7, "θ {theta}, δ {delta:?}: {fd:?}");
+                }
+            }
+        }
+    }
 }
