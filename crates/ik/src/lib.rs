@@ -26,12 +26,29 @@
 //!   ranked priority by priority; reported in [`IkReport::restarts`]. The real-time
 //!   controller calls [`Solver::solve`], single-start, unchanged.
 //!
-//! The pseudo-inverses come from a one-sided Jacobi SVD (Hestenes) of each projected
-//! Jacobian on preallocated storage: damped (adaptive λ) for the task solutions, undamped and
-//! rank-revealing for the projectors. A level whose Cholesky factor of `Ĵ Ĵᵀ` proves every
-//! singular value above the damping threshold (so no damping and full rank) skips the SVD;
-//! the two routes agree to rounding. The running projector is kept as `S − U Uᵀ`, `S` the
-//! free-joint selector and `U` an orthonormal basis of the rows solved so far.
+//! The pseudo-inverses are those of the SVD of each projected Jacobian `Ĵ`, on preallocated
+//! storage: damped (adaptive λ from the smallest singular value) for the task solutions,
+//! undamped and rank-revealing for the projectors (singular values at or below
+//! [`SolverParams::rank_tolerance`] count as zero). The running projector is kept as
+//! `S − U Uᵀ`, `S` the free-joint selector and `U` an orthonormal basis of the rows solved so
+//! far. How a level is factored ([`SolverParams::fast_route`], on by default):
+//! - rows of weight 0 (an idle effector's task) are left out: they are zero, and their only
+//!   effect is a singular value 0, so the level is damped with `λ_max`;
+//! - a Cholesky factor `L` of `A = Ĵ Ĵᵀ` bounds `σ_min² ≥ 1/‖L⁻¹‖_F²`: when that proves every
+//!   singular value at least the damping threshold `ε`, the rank is full, `Ĵᵀ L⁻ᵀ` is an
+//!   orthonormal basis of the level's rows and the solution is `Ĵᵀ (A + λ²I)⁻¹ r`;
+//! - otherwise (a singular or nearly singular level: a straight knee, a stretched arm) the
+//!   eigenvectors `V` of `A`, by Jacobi rotations on the m × m matrix, turn `Ĵᵀ` into `Ĵᵀ V`,
+//!   whose columns are orthogonal but for the rounding of `A`, and one-sided Jacobi sweeps
+//!   finish them to the SVD — usually one sweep with rotations and one without, where the
+//!   plain one-sided Jacobi SVD of `Ĵᵀ` from the identity takes several on n-long columns.
+//!   The sweeps are needed for the rank decision: `A`'s rounding, ~1e-16 ‖Ĵ‖², is the square
+//!   of a singular value ~1e-8 ‖Ĵ‖, the size of the rank tolerance, so the eigenvalues of `A`
+//!   cannot tell a singular value 3e-8 from 0; the norms of the columns of `Ĵᵀ V` can.
+//!
+//! All three give the factors of the plain SVD to rounding; with `fast_route: false` every
+//! level takes the plain one-sided Jacobi SVD (Hestenes) of all its rows from the identity,
+//! the reference the tests compare the fast route with.
 //!
 //! Secondary effectors (eq. 11) are one more level: attraction is a position task there,
 //! repulsion a spherical [`Boundary`] with the allowed side outside. The tasks of one level

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use aplomb_model::{center_of_mass, forward_kinematics, set_support, Data, Model};
 
 use crate::behaviour::Behaviour;
-use crate::linalg::{axpy, dot, jacobi_svd, spd_determinant};
+use crate::linalg::{axpy, cholesky, cholesky_solve, dot, gram, gram_svd, jacobi_svd, lower_inverse, spd_determinant};
 use crate::task::{evaluate, StepLimits, Task, TaskScratch};
 
 /// The most priority levels a solver takes (the report stores one residual per level inline).
@@ -78,10 +78,14 @@ pub struct SolverParams {
     pub max_damping: f64,
     /// Singular values at or below this count as zero in the projectors (rank decision).
     pub rank_tolerance: f64,
-    /// Solve a level by a Cholesky factor of `Ĵ Ĵᵀ` when that factor proves every singular
-    /// value is at least `damping_threshold` (no damping, full rank), the SVD otherwise. The
-    /// two agree to rounding; `false` forces the SVD everywhere. Compensated cascade only.
-    pub cholesky_route: bool,
+    /// The fast factorisation of each level (`true`, the default): the rows of weight 0 left
+    /// out (they are zero: they only make the level's smallest singular value 0), a Cholesky
+    /// factor of `Ĵ Ĵᵀ` where it proves every other singular value at least
+    /// `damping_threshold` (compensated cascade), and otherwise the SVD prepared by the
+    /// eigen-decomposition of `Ĵ Ĵᵀ` (see the crate docs). `false`: the one-sided Jacobi SVD
+    /// of every level with all its rows, from the identity — the reference the fast route is
+    /// tested against; the two agree to rounding.
+    pub fast_route: bool,
     /// How the levels combine.
     pub cascade: Cascade,
     /// What happens at joint limits.
@@ -100,7 +104,7 @@ impl Default for SolverParams {
             damping_threshold: 5e-2,
             max_damping: 1e-1,
             rank_tolerance: 1e-8,
-            cholesky_route: true,
+            fast_route: true,
             cascade: Cascade::Compensated,
             limits: LimitHandling::NullSpace,
         }
@@ -298,15 +302,20 @@ pub struct Solver {
     needs_com: bool,
     lower: Vec<f64>,
     upper: Vec<f64>,
-    // per level: transposed Jacobian (nq × rows, column-major), error, rows, residual
+    // per level: transposed Jacobian (nq × rows, column-major), error, rows, residual, which
+    // rows carry a weight and how many do
     jt: Vec<Vec<f64>>,
     err: Vec<Vec<f64>>,
     rows: Vec<usize>,
     residual: Vec<f64>,
-    sigma_min: Vec<f64>,
-    // cascade scratch
+    active: Vec<Vec<bool>>,
+    nactive: Vec<usize>,
+    // cascade scratch: the level's columns, Gram matrix, factors (m_max × m_max)
     g: Vec<f64>,
     g_full: Vec<f64>,
+    gram: Vec<f64>,
+    factor: Vec<f64>,
+    gv: Vec<f64>,
     v: Vec<f64>,
     v_full: Vec<f64>,
     sigma: Vec<f64>,
@@ -420,9 +429,13 @@ impl Solver {
             err: max_rows.iter().map(|&m| vec![0.0; m]).collect(),
             rows: vec![0; nl],
             residual: vec![0.0; nl],
-            sigma_min: vec![0.0; nl],
+            active: max_rows.iter().map(|&m| vec![false; m]).collect(),
+            nactive: vec![0; nl],
             g: vec![0.0; n * m_max],
             g_full: vec![0.0; n * m_max],
+            gram: vec![0.0; m_max * m_max],
+            factor: vec![0.0; m_max * m_max],
+            gv: vec![0.0; n * m_max],
             v: vec![0.0; m_max * m_max],
             v_full: vec![0.0; m_max * m_max],
             sigma: vec![0.0; m_max],
@@ -657,15 +670,19 @@ impl Solver {
         let limits = StepLimits { linear: self.params.max_linear_step, angular: self.params.max_angular_step };
         for (k, level) in self.levels.iter().enumerate() {
             let mut rows = 0;
+            let mut active = 0;
             let mut error_sq = 0.0;
             let mut scale = 1.0f64;
             for task in level {
                 let out =
                     evaluate(task, model, data, q, &mut self.tasks, limits, &mut self.jt[k], &mut self.err[k], rows);
+                self.active[k][rows..rows + out.rows].fill(out.active);
+                active += if out.active { out.rows } else { 0 };
                 rows += out.rows;
                 error_sq += out.error_sq;
                 scale = scale.min(out.scale);
             }
+            self.nactive[k] = active;
             // one factor for the whole level keeps the weighted compromise unbiased
             if scale < 1.0 {
                 self.err[k][..rows].iter_mut().for_each(|e| *e *= scale);
@@ -683,14 +700,13 @@ impl Solver {
             return Status::Converged;
         };
         let m = self.rows[k];
-        if m > n {
+        // on the fast route rows of weight 0 are known singular values 0, and a level wider
+        // than nq has singular values 0 either way
+        if m > n || (self.params.fast_route && self.nactive[k] < m) {
             return Status::Singular;
         }
         self.g[..n * m].copy_from_slice(&self.jt[k][..n * m]);
-        jacobi_svd(&mut self.g, n, m, &mut self.v);
-        let smin = (0..m)
-            .map(|i| dot(&self.g[i * n..(i + 1) * n], &self.g[i * n..(i + 1) * n]).sqrt())
-            .fold(f64::INFINITY, f64::min);
+        let smin = self.level_svd(n, m, false);
         if smin < self.params.damping_threshold {
             Status::Singular
         } else {
@@ -773,57 +789,53 @@ impl Solver {
         self.rank = 0;
         for k in 0..self.levels.len() {
             let m = self.rows[k];
-            if m == 0 {
-                self.sigma_min[k] = f64::INFINITY;
+            if m == 0 || (k > 0 && self.rank >= nfree) {
                 continue;
             }
-            if k > 0 && self.rank >= nfree {
-                self.sigma_min[k] = 0.0;
-                continue;
-            }
-            // Ĵᵀ = P J_kᵀ = S J_kᵀ − U Uᵀ S J_kᵀ
+            // Ĝ = P Ĵᵀ = S Jᵀ − U Uᵀ S Jᵀ over the rows the route solves, and their
+            // compensated error r = e − J Δq_{k−1}
             let state = if masked { Projector::Diagonal } else { Projector::Identity };
-            project_columns(state, &self.free, &self.jt[k], m, n, &mut self.g);
-            for i in 0..m {
+            let ma = self.gather(k, state, false);
+            if ma == 0 {
+                continue;
+            }
+            for i in 0..ma {
                 remove_span(&self.basis[..self.rank * n], n, &mut self.g[i * n..(i + 1) * n]);
             }
-            // compensated error r = e − J Δq_{k−1}
-            for i in 0..m {
-                self.r[i] = self.err[k][i] - dot(&self.jt[k][i * n..(i + 1) * n], &self.dq);
+            // rows left out (weight 0) and rows beyond nq are singular values 0 of the level
+            let singular = ma < m || m > n;
+            if k == 0 && masked {
+                // the top level keeps every joint: its solution from the full Jacobian, its
+                // rows in the basis from the projected one
+                self.level_svd(n, ma, false);
+                self.solve_full_top(n, m, tau);
+                self.append_basis(n, ma, tau);
+                continue;
             }
-            // fast route: a Cholesky factor of Ĵ Ĵᵀ that proves σ_min ≥ ε needs no SVD
-            if self.params.cholesky_route && !(k == 0 && masked) && self.rank + m <= n {
+            let mut have_gram = false;
+            if self.params.fast_route && self.rank + ma <= n {
+                let lambda2 = if singular { self.damping(0.0) } else { 0.0 };
                 let eps2 = self.params.damping_threshold.powi(2);
-                let slot = &mut self.basis[self.rank * n..(self.rank + m) * n];
-                if let Some(bound) =
-                    cholesky_level(&self.g, n, m, &self.r, eps2, &mut self.v, &mut self.v_full, slot, &mut self.dq)
-                {
-                    self.sigma_min[k] = bound;
-                    self.rank += m;
+                let slot = &mut self.basis[self.rank * n..(self.rank + ma) * n];
+                let level = Level { g: &self.g, n, m: ma, r: &self.r };
+                if level.well_conditioned(
+                    eps2,
+                    lambda2,
+                    &mut self.gram,
+                    &mut self.factor,
+                    &mut self.v,
+                    slot,
+                    &mut self.dq,
+                ) {
+                    self.rank += ma;
                     continue;
                 }
+                have_gram = true;
             }
-            jacobi_svd(&mut self.g, n, m, &mut self.v);
-            let smin = column_norms(&self.g, n, m, &mut self.sigma);
-            self.sigma_min[k] = smin;
-            if k == 0 && masked {
-                // the top level keeps every joint: its solution from the full Jacobian
-                self.solve_full_top(n, m, tau);
-            } else {
-                let lambda2 = self.damping(smin);
-                add_damped_solution(&self.g, &self.v, &self.sigma, n, m, &self.r, lambda2, tau, &mut self.dq);
-            }
-            // U ← [U, ũ_i for σ_i > τ]
-            for i in 0..m {
-                if self.sigma[i] > tau && self.rank < n {
-                    let inv = 1.0 / self.sigma[i];
-                    let (gi, slot) = (&self.g[i * n..(i + 1) * n], &mut self.basis[self.rank * n..(self.rank + 1) * n]);
-                    for (u, x) in slot.iter_mut().zip(gi) {
-                        *u = x * inv;
-                    }
-                    self.rank += 1;
-                }
-            }
+            let smin = self.level_svd(n, ma, have_gram);
+            let lambda2 = self.damping(if singular { 0.0 } else { smin });
+            add_damped_solution(&self.g, &self.v, &self.sigma, n, ma, &self.r, lambda2, tau, &mut self.dq);
+            self.append_basis(n, ma, tau);
         }
         self.projector_ready = false;
         if self.has_z && self.rank < nfree {
@@ -833,6 +845,64 @@ impl Solver {
             }
             remove_span(&self.basis[..self.rank * n], n, &mut self.tmp);
             axpy(1.0, &self.tmp, &mut self.dq);
+        }
+    }
+
+    /// Packs into `g` (and `r`) the columns of level `k`'s `Jᵀ` that the route solves — the
+    /// rows with a weight on the fast route, every row otherwise — through the joint selector
+    /// `state` of the free joints, with their compensated errors `e − J Δq` (`nested`: the
+    /// plain errors, for [`Cascade::Nested`]). Returns their count.
+    fn gather(&mut self, k: usize, state: Projector, nested: bool) -> usize {
+        let (n, m) = (self.nq, self.rows[k]);
+        let all = !self.params.fast_route || self.nactive[k] == m;
+        let mut c = 0;
+        for i in 0..m {
+            if !(all || self.active[k][i]) {
+                continue;
+            }
+            let col = &self.jt[k][i * n..(i + 1) * n];
+            let out = &mut self.g[c * n..(c + 1) * n];
+            match state {
+                Projector::Identity => out.copy_from_slice(col),
+                Projector::Diagonal => {
+                    for ((o, &x), &f) in out.iter_mut().zip(col).zip(&self.free) {
+                        *o = if f { x } else { 0.0 };
+                    }
+                }
+            }
+            self.r[c] = if nested { self.err[k][i] } else { self.err[k][i] - dot(col, &self.dq) };
+            c += 1;
+        }
+        c
+    }
+
+    /// The SVD of the `m` columns of `g` in place ([`jacobi_svd`]'s factors, into `g`, `v`
+    /// and `sigma`): prepared by the eigen-decomposition of their Gram matrix on the fast
+    /// route (already in `gram` when `have_gram`), from the identity otherwise. Returns the
+    /// smallest singular value (0 for a level wider than nq).
+    fn level_svd(&mut self, n: usize, m: usize, have_gram: bool) -> f64 {
+        if self.params.fast_route {
+            if !have_gram {
+                gram(&self.g, n, m, &mut self.gram);
+            }
+            gram_svd(&mut self.g, n, m, &mut self.gram, &mut self.v, &mut self.gv);
+        } else {
+            jacobi_svd(&mut self.g, n, m, &mut self.v);
+        }
+        column_norms(&self.g, n, m, &mut self.sigma)
+    }
+
+    /// U ← [U, ũ_i for σ_i > τ] from the factored `g` of [`Solver::level_svd`].
+    fn append_basis(&mut self, n: usize, m: usize, tau: f64) {
+        for i in 0..m {
+            if self.sigma[i] > tau && self.rank < n {
+                let inv = 1.0 / self.sigma[i];
+                let (gi, slot) = (&self.g[i * n..(i + 1) * n], &mut self.basis[self.rank * n..(self.rank + 1) * n]);
+                for (u, x) in slot.iter_mut().zip(gi) {
+                    *u = x * inv;
+                }
+                self.rank += 1;
+            }
         }
     }
 
@@ -848,21 +918,19 @@ impl Solver {
         for k in (0..self.levels.len()).rev() {
             let m = self.rows[k];
             if m == 0 {
-                self.sigma_min[k] = f64::INFINITY;
                 continue;
             }
             let state = if limited { Projector::Diagonal } else { Projector::Identity };
-            project_columns(state, &self.free, &self.jt[k], m, n, &mut self.g);
-            jacobi_svd(&mut self.g, n, m, &mut self.v);
-            let smin = column_norms(&self.g, n, m, &mut self.sigma);
-            self.sigma_min[k] = smin;
+            let ma = self.gather(k, state, true);
+            let smin = if ma == 0 { 0.0 } else { self.level_svd(n, ma, false) };
+            let smin = if ma < m || m > n { 0.0 } else { smin };
             // acc ← P_k acc
             for j in 0..n {
                 if !self.free[j] {
                     self.dq[j] = 0.0;
                 }
             }
-            for i in 0..m {
+            for i in 0..ma {
                 if self.sigma[i] > tau {
                     let gi = &self.g[i * n..(i + 1) * n];
                     let c = dot(gi, &self.dq) / (self.sigma[i] * self.sigma[i]);
@@ -870,12 +938,11 @@ impl Solver {
                 }
             }
             // acc ← J_k⁺ e_k + acc
-            self.r[..m].copy_from_slice(&self.err[k][..m]);
             if k == 0 && limited {
                 self.solve_full_top(n, m, tau);
-            } else {
+            } else if ma > 0 {
                 let lambda2 = self.damping(smin);
-                add_damped_solution(&self.g, &self.v, &self.sigma, n, m, &self.r, lambda2, tau, &mut self.dq);
+                add_damped_solution(&self.g, &self.v, &self.sigma, n, ma, &self.r, lambda2, tau, &mut self.dq);
             }
         }
         // the projector reported for eq. 16 is the free-joint selector alone
@@ -883,14 +950,33 @@ impl Solver {
         self.projector_ready = false;
     }
 
-    /// `dq += J_1⁺ r` with the top level's Jacobian over every joint not held out of it.
+    /// `dq += J_1⁺ r` with the top level's Jacobian (`m` rows) over every joint not held out
+    /// of it, `r` the errors of the rows the route solves as [`Solver::gather`] left them.
     fn solve_full_top(&mut self, n: usize, m: usize, tau: f64) {
-        let top_state = if self.top_free.iter().all(|&f| f) { Projector::Identity } else { Projector::Diagonal };
-        project_columns(top_state, &self.top_free, &self.jt[0], m, n, &mut self.g_full);
-        jacobi_svd(&mut self.g_full, n, m, &mut self.v_full);
-        let smin = column_norms(&self.g_full, n, m, &mut self.sigma_full);
-        let lambda2 = self.damping(smin);
-        add_damped_solution(&self.g_full, &self.v_full, &self.sigma_full, n, m, &self.r, lambda2, tau, &mut self.dq);
+        let all = !self.params.fast_route || self.nactive[0] == m;
+        let mut c = 0;
+        for i in 0..m {
+            if !(all || self.active[0][i]) {
+                continue;
+            }
+            let (col, out) = (&self.jt[0][i * n..(i + 1) * n], &mut self.g_full[c * n..(c + 1) * n]);
+            for ((o, &x), &f) in out.iter_mut().zip(col).zip(&self.top_free) {
+                *o = if f { x } else { 0.0 };
+            }
+            c += 1;
+        }
+        if c == 0 {
+            return;
+        }
+        if self.params.fast_route {
+            gram(&self.g_full, n, c, &mut self.gram);
+            gram_svd(&mut self.g_full, n, c, &mut self.gram, &mut self.v_full, &mut self.gv);
+        } else {
+            jacobi_svd(&mut self.g_full, n, c, &mut self.v_full);
+        }
+        let smin = column_norms(&self.g_full, n, c, &mut self.sigma_full);
+        let lambda2 = self.damping(if c < m || m > n { 0.0 } else { smin });
+        add_damped_solution(&self.g_full, &self.v_full, &self.sigma_full, n, c, &self.r, lambda2, tau, &mut self.dq);
     }
 
     /// Adds `gain · ∇ sqrt(det(J Jᵀ))` of the measured level to `z`, by forward differences.
@@ -938,83 +1024,75 @@ impl Solver {
     }
 }
 
-/// The level without an SVD when it is provably well-conditioned: with `A = ĜᵀĜ = L Lᵀ`
-/// (`Ĝ = Ĵᵀ`, nq × m), `λ_min(A) ≥ 1/‖L⁻¹‖_F²`; when that bound is at least `eps2` every
-/// singular value is at least `ε`, so there is no damping and the rank is full: adds
-/// `Ĝ A⁻¹ r` to `dq`, writes `B = Ĝ L⁻ᵀ` into `b` (nq × m: orthonormal columns spanning
-/// the level's rows, since `Ĝ A⁻¹ Ĝᵀ = B Bᵀ`) and returns the bound on `σ_min`. Returns
-/// `None`, changing neither, otherwise.
-#[allow(clippy::too_many_arguments)]
-fn cholesky_level(
-    g: &[f64],
+/// A level's packed columns `g = Ĝ = Ĵᵀ` (nq × m) and compensated errors `r`.
+struct Level<'a> {
+    g: &'a [f64],
     n: usize,
     m: usize,
-    r: &[f64],
-    eps2: f64,
-    a: &mut [f64],
-    linv: &mut [f64],
-    b: &mut [f64],
-    dq: &mut [f64],
-) -> Option<f64> {
-    // A = ĜᵀĜ, lower triangle
-    for i in 0..m {
-        for j in 0..=i {
-            a[j * m + i] = dot(&g[i * n..(i + 1) * n], &g[j * n..(j + 1) * n]);
+    r: &'a [f64],
+}
+
+impl Level<'_> {
+    /// The level without an SVD when it is provably well-conditioned: with `A = ĜᵀĜ = L Lᵀ`,
+    /// `λ_min(A) ≥ 1/‖L⁻¹‖_F²`; when that bound is at least `eps2` every singular value is at
+    /// least `ε`, so the rank is full and, unless rows left out make the level singular
+    /// (`lambda2 > 0`), there is no damping. Then adds the damped solution
+    /// `Ĝ (A + λ²I)⁻¹ r` to `dq` (`= B L⁻¹ r` without damping), writes `B = Ĝ L⁻ᵀ` into `b`
+    /// (nq × m: orthonormal columns spanning the level's rows, since `Ĝ A⁻¹ Ĝᵀ = B Bᵀ`) and
+    /// returns `true`. Otherwise returns `false` with `A` in `a` for the SVD, `b` and `dq`
+    /// untouched. `l` and `linv` are `m × m` scratch.
+    #[allow(clippy::too_many_arguments)]
+    fn well_conditioned(
+        &self,
+        eps2: f64,
+        lambda2: f64,
+        a: &mut [f64],
+        l: &mut [f64],
+        linv: &mut [f64],
+        b: &mut [f64],
+        dq: &mut [f64],
+    ) -> bool {
+        let (g, n, m, r) = (self.g, self.n, self.m, self.r);
+        gram(g, n, m, a);
+        l[..m * m].copy_from_slice(&a[..m * m]);
+        if !cholesky(l, m) {
+            return false;
         }
-    }
-    // A = L Lᵀ in place (lower triangle)
-    for j in 0..m {
-        let mut d = a[j * m + j];
-        for k in 0..j {
-            d -= a[k * m + j] * a[k * m + j];
+        let frobenius = lower_inverse(l, m, linv);
+        if frobenius * eps2 > 1.0 {
+            return false;
         }
-        if d <= 0.0 {
-            return None;
-        }
-        let l = d.sqrt();
-        a[j * m + j] = l;
-        for i in j + 1..m {
-            let mut s = a[j * m + i];
-            for k in 0..j {
-                s -= a[k * m + i] * a[k * m + j];
+        // B = Ĝ L⁻ᵀ: column k = Σ_{j ≤ k} L⁻¹[k, j] ĝ_j
+        for k in 0..m {
+            let bk = &mut b[k * n..(k + 1) * n];
+            bk.fill(0.0);
+            for j in 0..=k {
+                axpy(linv[j * m + k], &g[j * n..(j + 1) * n], bk);
             }
-            a[j * m + i] = s / l;
         }
-    }
-    // L⁻¹ (lower triangle) column by column, and ‖L⁻¹‖_F²
-    let mut frobenius = 0.0;
-    for c in 0..m {
-        for i in 0..m {
-            let mut s = if i == c { 1.0 } else { 0.0 };
-            if i < c {
-                linv[c * m + i] = 0.0;
-                continue;
+        if lambda2 == 0.0 {
+            // dq += Ĝ A⁻¹ r = B (L⁻¹ r)
+            for k in 0..m {
+                let w: f64 = (0..=k).map(|j| linv[j * m + k] * r[j]).sum();
+                axpy(w, &b[k * n..(k + 1) * n], dq);
             }
-            for k in c..i {
-                s -= a[k * m + i] * linv[c * m + k];
+        } else {
+            // dq += Ĝ (A + λ²I)⁻¹ r, with the factor of A + λ²I where L was
+            l[..m * m].copy_from_slice(&a[..m * m]);
+            for i in 0..m {
+                l[i * m + i] += lambda2;
             }
-            let x = s / a[i * m + i];
-            linv[c * m + i] = x;
-            frobenius += x * x;
+            let solvable = cholesky(l, m);
+            debug_assert!(solvable, "A + λ²I is positive definite");
+            let y = &mut linv[..m];
+            y.copy_from_slice(&r[..m]);
+            cholesky_solve(l, m, y);
+            for (j, &yj) in y.iter().enumerate() {
+                axpy(yj, &g[j * n..(j + 1) * n], dq);
+            }
         }
+        true
     }
-    if frobenius * eps2 > 1.0 {
-        return None;
-    }
-    // B = Ĝ L⁻ᵀ: column k = Σ_{j ≤ k} L⁻¹[k, j] ĝ_j
-    for k in 0..m {
-        let bk = &mut b[k * n..(k + 1) * n];
-        bk.fill(0.0);
-        for j in 0..=k {
-            axpy(linv[j * m + k], &g[j * n..(j + 1) * n], bk);
-        }
-    }
-    // dq += Ĝ A⁻¹ r = B (L⁻¹ r)
-    for k in 0..m {
-        let w: f64 = (0..=k).map(|j| linv[j * m + k] * r[j]).sum();
-        axpy(w, &b[k * n..(k + 1) * n], dq);
-    }
-    Some(1.0 / frobenius.sqrt())
 }
 
 /// `sqrt(det(J Jᵀ))` of the `m` rows stored as columns of `jt` (nq × m).
@@ -1025,21 +1103,6 @@ fn manipulability(jt: &[f64], n: usize, m: usize, gram: &mut [f64]) -> f64 {
         }
     }
     spd_determinant(gram, m).max(0.0).sqrt()
-}
-
-/// `g = S · jt` for the `m` columns of `jt` (nq × m), `S` the identity or the selector of
-/// the `free` joints.
-fn project_columns(state: Projector, free: &[bool], jt: &[f64], m: usize, n: usize, g: &mut [f64]) {
-    match state {
-        Projector::Identity => g[..n * m].copy_from_slice(&jt[..n * m]),
-        Projector::Diagonal => {
-            for i in 0..m {
-                for j in 0..n {
-                    g[i * n + j] = if free[j] { jt[i * n + j] } else { 0.0 };
-                }
-            }
-        }
-    }
 }
 
 /// `x ← x − U Uᵀ x` for the orthonormal columns of `basis` (nq × rank), one at a time.

@@ -306,6 +306,17 @@ impl Task {
         }
     }
 
+    /// The rows the task produces whatever the posture: all but a half-space's (0 or 1).
+    fn state_free_rows(&self) -> Option<usize> {
+        match &self.kind {
+            TaskKind::Frame { axes, .. } => Some((0..6).filter(|&i| axes.has(i)).count()),
+            TaskKind::CenterOfMass { axes, .. } => Some((0..3).filter(|&i| axes.has(i)).count()),
+            TaskKind::PointOnLine { .. } => Some(2),
+            TaskKind::PointOnPlane { .. } | TaskKind::Joint { .. } => Some(1),
+            TaskKind::HalfSpace { .. } => None,
+        }
+    }
+
     /// The bodies the task names, for validation.
     pub(crate) fn bodies(&self) -> [Option<BodyId>; 2] {
         let own = match &self.kind {
@@ -351,11 +362,15 @@ pub(crate) struct Evaluated {
     pub error_sq: f64,
     /// The factor (≤ 1) that brings the linear and angular parts within the step limits.
     pub scale: f64,
+    /// The rows carry a weight (`false`: weight 0, rows and errors exactly zero).
+    pub active: bool,
 }
 
 /// Writes the task's rows: row `r` of its Jacobian into column `offset + r` of `jt`
 /// (column-major `nq × rows`, i.e. the transposed Jacobian) and its error into
-/// `err[offset + r]`; the caller applies the step clamp. Needs forward kinematics (and the centre of mass for CoM tasks).
+/// `err[offset + r]`; the caller applies the step clamp. Needs forward kinematics (and the
+/// centre of mass for CoM tasks). A task of weight 0 gets its rows as zeros without being
+/// evaluated (but a half-space, whose row count depends on where the point is).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn evaluate(
     task: &Task,
@@ -370,6 +385,13 @@ pub(crate) fn evaluate(
 ) -> Evaluated {
     let n = model.nq;
     let w = task.weight;
+    if w == 0.0 {
+        if let Some(rows) = task.state_free_rows() {
+            jt[offset * n..(offset + rows) * n].fill(0.0);
+            err[offset..offset + rows].fill(0.0);
+            return Evaluated { rows, error_sq: 0.0, scale: 1.0, active: false };
+        }
+    }
     let mut rows = 0;
     let mut put = |row: &dyn Fn(usize) -> f64, e: f64, rows: &mut usize| {
         let col = &mut jt[(offset + *rows) * n..(offset + *rows + 1) * n];
@@ -460,7 +482,7 @@ pub(crate) fn evaluate(
     let raw = sum_sq(&err[offset..offset + rows]);
     let scale = clamp_factor(&err[offset..offset + linear_rows], w.abs() * limits.linear)
         .min(clamp_factor(&err[offset + linear_rows..offset + rows], w.abs() * limits.angular));
-    Evaluated { rows, error_sq: raw, scale }
+    Evaluated { rows, error_sq: raw, scale, active: w != 0.0 }
 }
 
 fn sum_sq(x: &[f64]) -> f64 {
@@ -618,7 +640,8 @@ mod tests {
         for axis in axes() {
             // a half turn, and a product past it (3.2 rad about the axis is 2π − 3.2 about −axis)
             let half = Rotation3::from_axis_angle(&axis, std::f64::consts::PI).into_inner();
-            let past = Rotation3::from_axis_angle(&axis, 2.9).into_inner() * Rotation3::from_axis_angle(&axis, 0.3).into_inner();
+            let past = Rotation3::from_axis_angle(&axis, 2.9).into_inner()
+                * Rotation3::from_axis_angle(&axis, 0.3).into_inner();
             for (m, angle) in [(half, std::f64::consts::PI), (past, std::f64::consts::TAU - 3.2)] {
                 let log = rotation_log(&m);
                 let back = Rotation3::from_scaled_axis(log).into_inner();

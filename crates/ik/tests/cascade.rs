@@ -249,7 +249,7 @@ fn tip_position_with(model: &Model, q: &[f64], point: &Vector3<f64>) -> Vector3<
 }
 
 #[test]
-fn the_cholesky_route_and_the_svd_route_agree() {
+fn the_fast_route_and_the_reference_svd_agree_where_cholesky_proves_most_levels() {
     let mut moved = 0;
     for seed in 0..40u64 {
         let model = random_tree(seed + 900, 8 + (seed % 6) as usize);
@@ -262,9 +262,9 @@ fn the_cholesky_route_and_the_svd_route_agree() {
         let mut data = Data::new(&model);
         let mut dq = Vec::new();
         let mut proj = Vec::new();
-        for cholesky_route in [true, false] {
+        for fast_route in [true, false] {
             let mut solver =
-                Solver::new(&model, levels.clone(), vec![posture.clone()], SolverParams { cholesky_route, ..base })
+                Solver::new(&model, levels.clone(), vec![posture.clone()], SolverParams { fast_route, ..base })
                     .unwrap();
             dq.push(solver.step(&model, &mut data, &q).to_vec());
             proj.push(solver.projector().to_vec());
