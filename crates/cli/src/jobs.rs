@@ -42,7 +42,12 @@ fn run_and_report(robot: &Robot, scenario: &Scenario, report: &Path) -> Result<(
     print!("{}", summary_table(&run.summary));
     println!("report        {} ({:.1} s)", report.display(), started.elapsed().as_secs_f64());
     if !run.summary.passed() {
-        bail!("{} assertion(s) failed", run.summary.failures.len());
+        bail!(
+            "scenario `{}`: {} assertion(s) failed: {}",
+            scenario.name,
+            run.summary.failures.len(),
+            run.summary.failures.join("; ")
+        );
     }
     Ok(())
 }
@@ -68,6 +73,8 @@ pub enum Backend {
     Dynamixel,
     /// MIT-mode CAN motors.
     Can,
+    /// Feetech STS/SCS servos on serial ports (the SO-100/SO-101 arms).
+    Feetech,
 }
 
 impl From<Backend> for aplomb_runtime::Backend {
@@ -76,6 +83,7 @@ impl From<Backend> for aplomb_runtime::Backend {
             Backend::Sim => aplomb_runtime::Backend::Sim,
             Backend::Dynamixel => aplomb_runtime::Backend::Dynamixel,
             Backend::Can => aplomb_runtime::Backend::Can,
+            Backend::Feetech => aplomb_runtime::Backend::Feetech,
         }
     }
 }
@@ -107,7 +115,7 @@ pub struct RunArgs {
     /// Compute-time budget of one tick in ms, for the overrun count (default: the period).
     #[arg(long, value_parser = crate::numbers::millis)]
     budget_ms: Option<f64>,
-    /// Silence in ms after which a Dynamixel servo counts as not answering (default: the backend's).
+    /// Silence in ms after which a Dynamixel or Feetech servo counts as not answering (default: the backend's).
     #[arg(long, value_parser = crate::numbers::millis)]
     reply_timeout_ms: Option<f64>,
     /// Most telemetry kept on disk, MiB (JSON lines and CSV; older records rotate out).
@@ -155,10 +163,8 @@ fn run_hardware(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs, back
     };
     options.check().map_err(anyhow::Error::msg)?;
     let bus_options = BusOptions {
-        ports: crate::ports::port_map(robot, &args.buses.ports, "--port")?,
-        baud: args.buses.baud,
-        can_bitrate: args.buses.can_bitrate,
         reply_timeout: args.reply_timeout_ms.map(|ms| std::time::Duration::from_secs_f64(ms * 1e-3)),
+        ..args.buses.options(robot)?
     };
     // everything is checked before a port is opened
     let names = aplomb_runtime::names(&model, &spec, &plans);

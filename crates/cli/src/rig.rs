@@ -7,13 +7,14 @@ use std::time::{Duration, Instant};
 
 use crate::ports::port_map;
 use anyhow::{bail, Context as _, Result};
+use aplomb_control::Bus;
 use aplomb_description::{load_robot, Robot};
 use aplomb_model::Model;
 use aplomb_rig::calibrate::{capture_range, capture_reference, results, CalibrateOptions};
 use aplomb_rig::follow::{follow_sim, ready_posture, FollowOptions, LeaderHook, Retarget, SimFollower};
 use aplomb_rig::record::{capture, save_to_pose_set, Captured};
 use aplomb_rig::rig::{open_hardware, open_sim};
-use aplomb_rig::{write_calibration, Angles, AnyBus, CalibrationPlan, Rig};
+use aplomb_rig::{write_calibration, Angles, AnyBus, CalibrationPlan, JointCalibration, Rig};
 
 /// Where a rig's servos are.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -22,6 +23,8 @@ pub enum RigBackend {
     Sim,
     /// Dynamixel Protocol 2.0 servos on serial ports.
     Dynamixel,
+    /// Feetech STS/SCS servos on serial ports (the SO-100/SO-101 arms).
+    Feetech,
 }
 
 /// The buses of a rig on the command line.
@@ -33,23 +36,24 @@ pub struct RigPorts {
     /// Serial port of a bus, `BUS=PATH` (repeat per bus; a bare PATH for a robot with one bus).
     #[arg(long = "port")]
     ports: Vec<String>,
-    /// Baud rate of the Dynamixel buses.
+    /// Baud rate of the Dynamixel or Feetech buses.
     #[arg(long, default_value_t = 1_000_000)]
     baud: u32,
 }
 
+/// The simulated, Dynamixel or Feetech rig of `ports`, torque off.
 fn open_rig(robot: &Robot, model: &Model, ports: &RigPorts, flag: &str, angles: Angles) -> Result<Rig<AnyBus>> {
-    Ok(match ports.backend {
-        RigBackend::Sim => open_sim(robot, model, &vec![0.0; model.nq])?,
-        RigBackend::Dynamixel => {
-            let options = aplomb_runtime::BusOptions {
-                ports: port_map(robot, &ports.ports, flag)?,
-                baud: ports.baud,
-                ..Default::default()
-            };
-            open_hardware(robot, model, aplomb_runtime::Backend::Dynamixel, &options, angles)?
-        }
-    })
+    let backend = match ports.backend {
+        RigBackend::Sim => return Ok(open_sim(robot, model, &vec![0.0; model.nq])?),
+        RigBackend::Dynamixel => aplomb_runtime::Backend::Dynamixel,
+        RigBackend::Feetech => aplomb_runtime::Backend::Feetech,
+    };
+    let options = aplomb_runtime::BusOptions {
+        ports: port_map(robot, &ports.ports, flag)?,
+        baud: ports.baud,
+        ..Default::default()
+    };
+    Ok(open_hardware(robot, model, backend, &options, angles)?)
 }
 
 /// Waits `wait` s, or for Enter on stdin when `wait` is `None`; returns the line typed.
@@ -109,6 +113,11 @@ pub struct CalibrateArgs {
     /// Print the result, do not write the file.
     #[arg(long)]
     dry_run: bool,
+    /// Take the zero offsets and limits from LeRobot's calibration file of this arm (JSON,
+    /// Feetech servos) instead of moving the rig: no servo is opened. `--reference` then gives
+    /// the joint angles of LeRobot's zero, the middle of each recorded range.
+    #[arg(long, conflicts_with_all = ["wait", "range"])]
+    from_lerobot: Option<PathBuf>,
 }
 
 /// Runs `aplomb calibrate`.
@@ -116,8 +125,16 @@ pub fn calibrate(args: CalibrateArgs) -> Result<()> {
     let robot = Robot::from_yaml_file(&args.robot)?;
     let model = robot.compile()?;
     let reference = parse_reference(&model, &args.reference)?;
+    if let Some(file) = &args.from_lerobot {
+        let calibration = crate::feetech::from_lerobot(&robot, &model, file, &reference, args.margin)?;
+        return report_and_write(&args, &model, &calibration);
+    }
     let plan = CalibrationPlan::new(&robot, &model, &reference)?;
-    let mut rig = open_rig(&robot, &model, &args.rig, "--port", Angles::Servo)?;
+    calibrate_rig(&args, &model, &plan, open_rig(&robot, &model, &args.rig, "--port", Angles::Servo)?)
+}
+
+/// `aplomb calibrate` on an open rig, torque off.
+fn calibrate_rig<B: Bus>(args: &CalibrateArgs, model: &Model, plan: &CalibrationPlan, mut rig: Rig<B>) -> Result<()> {
     eprintln!("torque is OFF on every servo of {} and stays off: move the rig by hand", model.name);
     wait_for("hold the rig in its reference posture", args.wait)?;
     let servo = capture_reference(&mut rig, model.nq, 9, Duration::from_millis(10))?;
@@ -131,7 +148,7 @@ pub fn calibrate(args: CalibrateArgs) -> Result<()> {
     let range = if args.range > 0.0 {
         eprintln!("now move every joint through its whole range, for {} s", args.range);
         let mut last_print = 0.0;
-        let range = capture_range(&mut rig, &plan, &zero, args.range, options.range_rate, |capture, t| {
+        let range = capture_range(&mut rig, plan, &zero, args.range, options.range_rate, |capture, t| {
             if t - last_print >= 1.0 {
                 last_print = t;
                 let spans: Vec<String> = (0..model.nq)
@@ -151,7 +168,12 @@ pub fn calibrate(args: CalibrateArgs) -> Result<()> {
     } else {
         None
     };
-    let calibration = results(&plan, &zero, range.as_ref(), &options);
+    let calibration = results(plan, &zero, range.as_ref(), &options);
+    report_and_write(args, model, &calibration)
+}
+
+/// Prints a calibration and writes it into the robot file (unless a dry run, or not confirmed).
+fn report_and_write(args: &CalibrateArgs, model: &Model, calibration: &[JointCalibration]) -> Result<()> {
     println!("{:<16} {:>12} {:>22} {:>22}", "joint", "zero (rad)", "observed (rad)", "limits (rad)");
     for (j, c) in calibration.iter().enumerate() {
         let observed = c.observed.map_or("-".to_string(), |[lo, hi]| format!("[{:.4}, {:.4}]", lo + 0.0, hi + 0.0));
@@ -175,7 +197,7 @@ pub fn calibrate(args: CalibrateArgs) -> Result<()> {
             return Ok(());
         }
     }
-    let written = write_calibration(&args.robot, &calibration)?;
+    let written = write_calibration(&args.robot, calibration)?;
     println!(
         "wrote {} ({} lines changed; the previous file is {})",
         written.path.display(),
@@ -216,7 +238,11 @@ pub struct RecordArgs {
 pub fn record(args: RecordArgs) -> Result<()> {
     let robot = load_robot(&args.robot)?;
     let model = robot.compile()?;
-    let mut rig = open_rig(&robot, &model, &args.rig, "--port", Angles::Joint)?;
+    record_rig(&args, &model, open_rig(&robot, &model, &args.rig, "--port", Angles::Joint)?)
+}
+
+/// `aplomb record` on an open rig, torque off.
+fn record_rig<B: Bus>(args: &RecordArgs, model: &Model, mut rig: Rig<B>) -> Result<()> {
     eprintln!("torque is OFF on every servo of {} and stays off: move the rig by hand", model.name);
     let start = Instant::now();
     let mut captured: Vec<Captured> = Vec::new();
@@ -242,7 +268,7 @@ pub fn record(args: RecordArgs) -> Result<()> {
                 }
             }
         }
-        let c = capture(&mut rig, &model, &name, start.elapsed().as_secs_f64(), args.samples.into())?;
+        let c = capture(&mut rig, model, &name, start.elapsed().as_secs_f64(), args.samples.into())?;
         for (joint, read) in &c.clamped {
             eprintln!("  {joint}: {read:.4} rad is outside its limits; recorded on the limit");
         }
@@ -253,7 +279,7 @@ pub fn record(args: RecordArgs) -> Result<()> {
         println!("no pose recorded");
         return Ok(());
     }
-    let saved = save_to_pose_set(&args.poses, &model, &captured, args.sequence.as_deref(), 1.0)?;
+    let saved = save_to_pose_set(&args.poses, model, &captured, args.sequence.as_deref(), 1.0)?;
     println!(
         "{} poses saved to {} ({} poses, {} sequences in the file)",
         captured.len(),
@@ -283,7 +309,7 @@ pub struct FollowArgs {
     /// Serial port of a follower bus, `BUS=PATH` (repeat; a bare PATH for one bus).
     #[arg(long = "port")]
     ports: Vec<String>,
-    /// Baud rate of the Dynamixel buses (leader and follower).
+    /// Baud rate of the Dynamixel or Feetech buses (leader and follower).
     #[arg(long, default_value_t = 1_000_000)]
     baud: u32,
     /// The leader's effector.
@@ -334,7 +360,7 @@ pub fn follow(args: FollowArgs) -> Result<ExitCode> {
     let leader_model = leader_robot.compile()?;
     let follower_robot = load_robot(&args.follower)?;
     let follower_model = follower_robot.compile()?;
-    let mut retarget = Retarget::new(
+    let retarget = Retarget::new(
         (&leader_robot, &leader_model),
         &args.leader_effector,
         (&follower_robot, &follower_model),
@@ -343,6 +369,21 @@ pub fn follow(args: FollowArgs) -> Result<ExitCode> {
     )?;
     let leader_ports = RigPorts { backend: args.leader_backend, ports: args.leader_ports.clone(), baud: args.baud };
     let mut leader = open_rig(&leader_robot, &leader_model, &leader_ports, "--leader-port", Angles::Joint)?;
+    let hand = (args.leader_backend == RigBackend::Sim).then(|| demo_hand(&leader_model));
+    follow_from(&args, &leader_model, (&follower_robot, &follower_model), &mut leader, retarget, hand)
+}
+
+/// `aplomb follow` from an open leader: `hand` moves a simulated leader; without one the
+/// loop of a simulated follower is paced by the wall clock (a real leader is never reported
+/// as held).
+fn follow_from<B: Bus>(
+    args: &FollowArgs,
+    leader_model: &Model,
+    (follower_robot, follower_model): (&Robot, &Model),
+    leader: &mut Rig<B>,
+    mut retarget: Retarget,
+    hand: Option<impl FnMut(f64, &mut Rig<B>) -> bool>,
+) -> Result<ExitCode> {
     eprintln!(
         "leader {} torque OFF (move it by hand); follower {} on {:?}; scale {:.4} (arm lengths {:.4} m → {:.4} m)",
         leader_model.name, follower_model.name, args.backend, retarget.scale, retarget.lengths[0], retarget.lengths[1]
@@ -350,18 +391,15 @@ pub fn follow(args: FollowArgs) -> Result<ExitCode> {
     std::fs::create_dir_all(&args.report).with_context(|| format!("creating {}", args.report.display()))?;
     let summary = match args.backend {
         RigBackend::Sim => {
-            let mut follower = SimFollower::new(&follower_robot, &args.effector)?;
+            let mut follower = SimFollower::new(follower_robot, &args.effector)?;
             let options = FollowOptions { rate: args.rate, duration: args.duration.unwrap_or(16.0) };
-            match args.leader_backend {
-                RigBackend::Sim => {
-                    follow_sim(&mut leader, &mut retarget, &mut follower, &options, demo_hand(&leader_model))?
-                }
-                // a real leader: paced by the wall clock, never reported as held
-                RigBackend::Dynamixel => {
+            match hand {
+                Some(hand) => follow_sim(leader, &mut retarget, &mut follower, &options, hand)?,
+                None => {
                     let start = Instant::now();
                     let period = 1.0 / args.rate;
                     let mut k = 0u64;
-                    follow_sim(&mut leader, &mut retarget, &mut follower, &options, |_, _| {
+                    follow_sim(leader, &mut retarget, &mut follower, &options, |_, _| {
                         k += 1;
                         let due = Duration::from_secs_f64(k as f64 * period);
                         if let Some(wait) = due.checked_sub(start.elapsed()) {
@@ -372,11 +410,9 @@ pub fn follow(args: FollowArgs) -> Result<ExitCode> {
                 }
             }
         }
-        RigBackend::Dynamixel => {
+        RigBackend::Dynamixel | RigBackend::Feetech => {
             // the session writes the report folder and its summary itself
-            let (summary, code) = follow_hardware(&args, &follower_robot, &follower_model, &mut leader, retarget)?;
-            print!("{}", summary.table());
-            return Ok(code);
+            return follow_hardware(args, follower_robot, follower_model, leader, retarget);
         }
     };
     std::fs::write(args.report.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
@@ -384,13 +420,13 @@ pub fn follow(args: FollowArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn follow_hardware(
+fn follow_hardware<B: Bus>(
     args: &FollowArgs,
     robot: &Robot,
     model: &Model,
-    leader: &mut Rig<AnyBus>,
+    leader: &mut Rig<B>,
     retarget: Retarget,
-) -> Result<(aplomb_rig::follow::FollowSummary, ExitCode)> {
+) -> Result<ExitCode> {
     use aplomb_control::Controller;
     use aplomb_runtime::realtime::{stop_on_signals, LoopOptions, Stop};
     use aplomb_runtime::{run_to_folder, Backend, BusOptions, Buses, SessionOptions};
@@ -410,7 +446,8 @@ fn follow_hardware(
     controller.set_posture(&ready_posture(model));
     let stop = Stop::new();
     stop_on_signals(&stop)?;
-    let mut buses = Buses::open(robot, model, &spec, &plans, Backend::Dynamixel, &bus_options, args.rate)?;
+    let backend = if args.backend == RigBackend::Feetech { Backend::Feetech } else { Backend::Dynamixel };
+    let mut buses = Buses::open(robot, model, &spec, &plans, backend, &bus_options, args.rate)?;
     let ticks = (args.duration.unwrap_or(3600.0) * args.rate) as usize + 1;
     let mut hook = LeaderHook::new(leader, retarget, effector, ticks.min(1 << 22));
     eprintln!("following at {} Hz; Ctrl-C, SIGTERM or SIGHUP stops safely", args.rate);
@@ -420,7 +457,6 @@ fn follow_hardware(
         let last = hook.last_fault.map(|f| hook.leader.describe(f).to_string()).unwrap_or_default();
         eprintln!("{} leader reads failed; the last: {last}", hook.failed_reads);
     }
-    let follow = hook.follow_summary();
-    let code = crate::jobs::report_session(&summary, &buses.board_figures(), &args.report)?;
-    Ok((follow, code))
+    print!("{}", hook.follow_summary().table());
+    crate::jobs::report_session(&summary, &buses.board_figures(), &args.report)
 }

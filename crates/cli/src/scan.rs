@@ -1,10 +1,13 @@
-//! `aplomb scan`: lists serial ports and finds the Dynamixel servos on them.
+//! `aplomb scan`: lists serial ports and finds the Dynamixel (or, with `--protocol feetech`,
+//! the Feetech) servos on them.
 //!
 //! For each port: its USB vendor/product where known and, for a Linux USB-serial adapter
-//! (FTDI: the U2D2), its latency timer, with a warning and the fix when it is above 1 ms (the
-//! default 16 ms caps a read-back loop at ≈ 50 Hz, servo-buses.md 5). Then, at one or every
-//! baud rate, a broadcast ping, falling back to one ping per id when the broadcast finds
-//! nothing or its replies collide; each servo found is printed with id, model and firmware.
+//! (FTDI: the U2D2), its latency timer, with a warning, the fix and the cycle rate to expect
+//! when it is above 1 ms (the factory 16 ms caps a read-back loop at ≈ 60 Hz). Opening a port
+//! to scan it lowers the timer to 1 ms where the kernel lets this process write it, and says
+//! so. Then, at one or every baud rate, a broadcast ping, falling back to one ping per id when
+//! the broadcast finds nothing or its replies collide; each device found is printed with id,
+//! model number and name, firmware, and whether that firmware answers Fast Sync Read.
 //!
 //! Without `--port`, every USB serial port found is scanned (other ports are only listed:
 //! pinging a modem or a console is not harmless).
@@ -12,14 +15,28 @@
 //! `--can slcan:PATH` or `--can socketcan:IFACE` scans a CAN bus for MIT-mode motors instead
 //! (`aplomb_hal_can::scan`): ids, the family and models where the protocol tells, error state.
 //! CubeMars and bgkatz drivers are asked with "exit motor mode": they end torque-off.
+//! Feetech servos (the SO-100/SO-101 arms' STS3215, on a CH34x adapter) answer at 1 Mbps
+//! from the factory; a servo found is printed with id, model, firmware and baud rate
+//! ([`crate::feetech::scan_port`]).
 
 use std::path::Path;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
+use aplomb_hal::ServoInfo;
+use aplomb_hal_dynamixel::latency::{LatencyOutcome, LatencyTimer, SYSFS_USB_SERIAL};
 use aplomb_hal_dynamixel::serialport::{self, SerialPortType};
 use aplomb_hal_dynamixel::table::{Model, BAUD_RATES};
-use aplomb_hal_dynamixel::{bus, Link, LinkConfig, SerialTransport};
+use aplomb_hal_dynamixel::{bus, opencr, Link, LinkConfig, SerialTransport};
+
+/// The servo protocols a scan speaks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Protocol {
+    /// Dynamixel Protocol 2.0.
+    Dynamixel,
+    /// Feetech SCS/STS.
+    Feetech,
+}
 
 /// Arguments of `aplomb scan`.
 #[derive(clap::Args)]
@@ -27,17 +44,21 @@ pub struct Args {
     /// Scan only this port (a path such as /dev/ttyUSB0, or an emulator's pty).
     #[arg(long)]
     port: Option<String>,
-    /// Baud rate to scan at, or `all` for every Dynamixel rate (factory default: 57600).
-    #[arg(long, default_value = "57600")]
-    baud: String,
+    /// The servos' protocol.
+    #[arg(long, value_enum, default_value = "dynamixel")]
+    protocol: Protocol,
+    /// Baud rate to scan at, or `all` for every rate of the protocol (default: the factory
+    /// rate, Dynamixel 57600, Feetech 1000000).
+    #[arg(long)]
+    baud: Option<String>,
     /// Silence in ms after which a ping counts as unanswered.
     #[arg(long, default_value_t = 20)]
     timeout_ms: u64,
     /// Lowest id pinged.
     #[arg(long, default_value_t = 0)]
     first_id: u16,
-    /// Highest id pinged (at most 252; CAN: at most 0x7FF).
-    #[arg(long, default_value_t = 252)]
+    /// Highest id pinged (at most 252 for Dynamixel, 253 for Feetech; CAN: at most 0x7FF).
+    #[arg(long, default_value_t = 253)]
     last_id: u16,
     /// Scan a CAN bus for MIT-mode motors instead: `slcan:PATH` or `socketcan:IFACE`. Motors
     /// other than Damiao are asked with "exit motor mode" and end torque-off.
@@ -53,10 +74,14 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(spec) = &args.can {
         return scan_can(spec, &args);
     }
-    let bauds: Vec<u32> = if args.baud.eq_ignore_ascii_case("all") {
+    let feetech = args.protocol == Protocol::Feetech;
+    let baud = args.baud.clone().unwrap_or_else(|| if feetech { "1000000" } else { "57600" }.to_string());
+    let bauds: Vec<u32> = if feetech {
+        crate::feetech::bauds(&baud)?
+    } else if baud.eq_ignore_ascii_case("all") {
         BAUD_RATES.to_vec()
     } else {
-        vec![args.baud.parse().with_context(|| format!("--baud {}: not a number or `all`", args.baud))?]
+        vec![baud.parse().with_context(|| format!("--baud {baud}: not a number or `all`"))?]
     };
     let ports = list_ports();
     let to_scan: Vec<String> = match &args.port {
@@ -66,9 +91,13 @@ pub fn run(args: Args) -> Result<()> {
     if to_scan.is_empty() {
         println!("no USB serial port to scan (use --port PATH to scan another)");
     }
-    let ids = args.first_id..=args.last_id.min(252);
+    let ids = args.first_id..=args.last_id.min(if feetech { 253 } else { 252 });
     let mut total = 0;
     for port in &to_scan {
+        if feetech {
+            total += crate::feetech::scan_port(port, &bauds, ids.clone(), args.timeout_ms);
+            continue;
+        }
         for &baud in &bauds {
             let transport = match SerialTransport::open(port, baud) {
                 Ok(transport) => transport,
@@ -77,13 +106,13 @@ pub fn run(args: Args) -> Result<()> {
                     continue;
                 }
             };
+            let latency = transport.latency().clone();
             let config = LinkConfig { baud, reply_timeout: Duration::from_millis(args.timeout_ms) };
             let mut link = Link::new(transport, port, config);
             let found = bus::scan(&mut link, ids.clone());
-            println!("{port} @ {baud} baud: {} servo(s)", found.len());
+            println!("{port} @ {baud} baud: {} device(s); {}", found.len(), latency_line(&latency));
             for info in &found {
-                let name = Model::from_number(info.model).map_or("unknown model", |m| m.name);
-                println!("  id {:3}  model {:5} {:<14} firmware {}", info.id, info.model, name, info.firmware);
+                println!("  {}", describe(info));
             }
             total += found.len();
         }
@@ -181,7 +210,7 @@ fn list_ports() -> Vec<PortInfo> {
             SerialPortType::Unknown => "unknown type".to_string(),
         };
         println!("  {}  {kind}", port.port_name);
-        if let Some(warning) = latency_warning(Path::new("/sys/bus/usb-serial/devices"), &port.port_name) {
+        if let Some(warning) = latency_warning(Path::new(SYSFS_USB_SERIAL), &port.port_name) {
             println!("    {warning}");
         }
         out.push(PortInfo { name: port.port_name, usb });
@@ -189,23 +218,38 @@ fn list_ports() -> Vec<PortInfo> {
     out
 }
 
-/// The latency timer in ms of a USB-serial tty, from `<sysfs>/<tty>/latency_timer`.
-fn latency_timer_ms(sysfs: &Path, port: &str) -> Option<u32> {
-    let tty = Path::new(port).file_name()?;
-    std::fs::read_to_string(sysfs.join(tty).join("latency_timer")).ok()?.trim().parse().ok()
+/// One line for a device found: id, model number and name, firmware, Fast Sync Read.
+fn describe(info: &ServoInfo) -> String {
+    if info.model == opencr::MODEL_NUMBER {
+        return format!(
+            "id {:3}  model {:5} {:<14} firmware {:<3}  (servo power switch and IMU)",
+            info.id, info.model, "OpenCR (OP3)", info.firmware
+        );
+    }
+    let Some(model) = Model::from_number(info.model) else {
+        return format!("id {:3}  model {:5} {:<14} firmware {}", info.id, info.model, "unknown model", info.firmware);
+    };
+    let fast = match model.fast_read_firmware {
+        Some(_) if model.has_fast_read(info.firmware) => "Fast Sync Read: yes".to_string(),
+        Some(min) => format!("Fast Sync Read: no (needs firmware {min}+; Sync Read is used)"),
+        None => "Fast Sync Read: no (not on this model; Sync Read is used)".to_string(),
+    };
+    format!("id {:3}  model {:5} {:<14} firmware {:<3}  {fast}", info.id, info.model, model.name, info.firmware)
 }
 
-/// A warning with the fix when a port's latency timer is above 1 ms.
+/// The latency timer as a scan reports it: what it is, and what opening the port did.
+fn latency_line(outcome: &LatencyOutcome) -> String {
+    match outcome {
+        LatencyOutcome::NotApplicable => "no USB latency timer".to_string(),
+        other => other.message(),
+    }
+}
+
+/// A warning with the fix when a port's latency timer is above 1 ms (read only: listing a
+/// port does not open it).
 fn latency_warning(sysfs: &Path, port: &str) -> Option<String> {
-    let ms = latency_timer_ms(sysfs, port)?;
-    let tty = Path::new(port).file_name()?.to_string_lossy();
-    (ms > 1).then(|| {
-        format!(
-            "warning: latency timer is {ms} ms: every read waits up to {ms} ms. Fix: \
-             `echo 1 | sudo tee /sys/bus/usb-serial/devices/{tty}/latency_timer`, or for good a udev rule \
-             `ACTION==\"add\", SUBSYSTEM==\"usb-serial\", DRIVER==\"ftdi_sio\", ATTR{{latency_timer}}=\"1\"`"
-        )
-    })
+    let outcome = LatencyTimer::read_only(sysfs).apply(Path::new(port), 0);
+    outcome.is_warning().then(|| outcome.message())
 }
 
 #[cfg(test)]
@@ -232,11 +276,26 @@ mod tests {
             std::fs::create_dir_all(root.join(tty)).unwrap();
             std::fs::write(root.join(tty).join("latency_timer"), value).unwrap();
         }
-        assert_eq!(latency_timer_ms(&root, "/dev/ttyUSB0"), Some(16));
         let warning = latency_warning(&root, "/dev/ttyUSB0").unwrap();
         assert!(warning.contains("16 ms") && warning.contains("devices/ttyUSB0/latency_timer"), "{warning}");
+        assert!(warning.contains("ATTR{device/latency_timer}"), "{warning}");
+        // listing does not change it
+        assert_eq!(std::fs::read_to_string(root.join("ttyUSB0").join("latency_timer")).unwrap(), "16\n");
         assert_eq!(latency_warning(&root, "/dev/ttyUSB1"), None);
-        assert_eq!(latency_timer_ms(&root, "/dev/ttyACM0"), None);
+        assert_eq!(latency_warning(&root, "/dev/ttyACM0"), None);
         std::fs::remove_dir_all(root).unwrap();
+    }
+
+    #[test]
+    fn a_device_is_described_with_its_model_firmware_and_fast_sync_read() {
+        let line = describe(&ServoInfo { id: 3, model: 1020, firmware: 44 });
+        assert!(
+            line.contains("XM430-W350") && line.contains("firmware 44") && line.contains("needs firmware 45+"),
+            "{line}"
+        );
+        let line = describe(&ServoInfo { id: 3, model: 1200, firmware: 46 });
+        assert!(line.contains("XL330-M288") && line.contains("Fast Sync Read: yes"), "{line}");
+        assert!(describe(&ServoInfo { id: 1, model: 311, firmware: 45 }).contains("not on this model"));
+        assert!(describe(&ServoInfo { id: 200, model: 0x7400, firmware: 2 }).contains("OpenCR"));
     }
 }

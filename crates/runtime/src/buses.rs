@@ -1,5 +1,6 @@
 //! The servo buses of a robot file, opened for one backend and owned: simulated servos in real
-//! time, Dynamixel buses on serial ports (with their foot-sensor boards), or CAN buses.
+//! time, Dynamixel buses on serial ports (with their foot-sensor boards), CAN buses, or Feetech
+//! buses.
 //!
 //! Everything is checked before a port is opened (every bus has a port, every port names a
 //! bus, every joint is on the backend asked for, models and ids are known); an error names
@@ -14,9 +15,11 @@ use aplomb_hal::ContactSet;
 use aplomb_hal_can::transport::AnyTransport;
 use aplomb_hal_can::CanBus;
 use aplomb_hal_dynamixel::DynamixelBus;
+use aplomb_hal_feetech::FeetechBus;
 use aplomb_model::Model;
 
 use crate::assemble::BusPlan;
+use crate::feetech::{feetech_configs, open_feetech};
 use crate::hardware::{
     attach_contact_boards, can_configs, dynamixel_configs, open_can, open_dynamixel, BoardFigures, ContactBoards,
     HardwareError,
@@ -32,6 +35,8 @@ pub enum Backend {
     Dynamixel,
     /// MIT-mode CAN motors on slcan adapters or SocketCAN interfaces.
     Can,
+    /// Feetech STS/SCS servos on serial ports (the SO-100/SO-101 arms).
+    Feetech,
 }
 
 impl Backend {
@@ -41,6 +46,7 @@ impl Backend {
             Backend::Sim => "sim",
             Backend::Dynamixel => "dynamixel",
             Backend::Can => "can",
+            Backend::Feetech => "feetech",
         }
     }
 }
@@ -57,11 +63,25 @@ pub struct BusOptions {
     /// Silence after which a Dynamixel servo counts as not answering (the backend's default
     /// when `None`); at most 1 s.
     pub reply_timeout: Option<Duration>,
+    /// Dynamixel: switch torque off at start so that the EEPROM can be written. By default a
+    /// robot found with torque on keeps it (standing robots are not dropped), and a start-up
+    /// whose EEPROM settings differ from the servos' is refused, saying what differs.
+    pub torque_off_at_start: bool,
+    /// Dynamixel: force the group read (`None`: Fast Sync Read where every servo's firmware
+    /// has it, else Sync Read, else Bulk Read).
+    pub read_mode: Option<aplomb_hal_dynamixel::ReadMode>,
 }
 
 impl Default for BusOptions {
     fn default() -> Self {
-        Self { ports: BTreeMap::new(), baud: 1_000_000, can_bitrate: 1_000_000, reply_timeout: None }
+        Self {
+            ports: BTreeMap::new(),
+            baud: 1_000_000,
+            can_bitrate: 1_000_000,
+            reply_timeout: None,
+            torque_off_at_start: false,
+            read_mode: None,
+        }
     }
 }
 
@@ -94,6 +114,7 @@ enum Kind {
     Sim(Vec<SimPlant>),
     Dynamixel(Vec<DynamixelBus>),
     Can(Vec<CanBus<AnyTransport>>),
+    Feetech(Vec<FeetechBus>),
 }
 
 enum Contacts {
@@ -125,7 +146,7 @@ impl Buses {
     ) -> Result<Self, HardwareError> {
         options.check().map_err(HardwareError::Option)?;
         let names = plans.iter().map(|p| p.name.clone()).collect();
-        if !robot.contact_sensors.is_empty() && backend == Backend::Can {
+        if !robot.contact_sensors.is_empty() && matches!(backend, Backend::Can | Backend::Feetech) {
             return Err(HardwareError::Option(
                 "the robot file declares contact sensors; they are read on Dynamixel buses only".into(),
             ));
@@ -138,8 +159,14 @@ impl Buses {
             }
             Backend::Dynamixel => {
                 let mut configs = dynamixel_configs(robot, model, plans, &options.ports, options.baud)?;
-                if let Some(t) = options.reply_timeout {
-                    configs.iter_mut().for_each(|c| c.reply_timeout = t);
+                for c in &mut configs {
+                    if let Some(t) = options.reply_timeout {
+                        c.reply_timeout = t;
+                    }
+                    if let Some(mode) = options.read_mode {
+                        c.read_mode = mode;
+                    }
+                    c.torque_off_at_start = options.torque_off_at_start;
                 }
                 let mut buses = open_dynamixel(plans, configs)?;
                 let boards = attach_contact_boards(robot, plans, &mut buses)?;
@@ -149,6 +176,13 @@ impl Buses {
             Backend::Can => {
                 let configs = can_configs(robot, model, plans, &options.ports, options.can_bitrate, rate)?;
                 (Kind::Can(open_can(plans, configs)?), Contacts::None)
+            }
+            Backend::Feetech => {
+                let mut configs = feetech_configs(robot, model, plans, &options.ports, options.baud)?;
+                if let Some(t) = options.reply_timeout {
+                    configs.iter_mut().for_each(|c| c.reply_timeout = t);
+                }
+                (Kind::Feetech(open_feetech(plans, configs)?), Contacts::None)
             }
         };
         Ok(Self { kind, names, contacts })
@@ -160,6 +194,7 @@ impl Buses {
             Kind::Sim(b) => b.iter_mut().map(|b| b as &mut dyn Bus).collect(),
             Kind::Dynamixel(b) => b.iter_mut().map(|b| b as &mut dyn Bus).collect(),
             Kind::Can(b) => b.iter_mut().map(|b| b as &mut dyn Bus).collect(),
+            Kind::Feetech(b) => b.iter_mut().map(|b| b as &mut dyn Bus).collect(),
         }
     }
 
@@ -169,6 +204,7 @@ impl Buses {
             Kind::Sim(b) => b.iter_mut().map(|b| b as &mut dyn Bus).collect(),
             Kind::Dynamixel(b) => b.iter_mut().map(|b| b as &mut dyn Bus).collect(),
             Kind::Can(b) => b.iter_mut().map(|b| b as &mut dyn Bus).collect(),
+            Kind::Feetech(b) => b.iter_mut().map(|b| b as &mut dyn Bus).collect(),
         };
         (buses, ContactReader(&mut self.contacts))
     }
@@ -200,6 +236,7 @@ impl Buses {
             Kind::Sim(b) => b.into_iter().map(|b| Box::new(b) as Box<dyn Bus>).collect(),
             Kind::Dynamixel(b) => b.into_iter().map(|b| Box::new(b) as Box<dyn Bus>).collect(),
             Kind::Can(b) => b.into_iter().map(|b| Box::new(b) as Box<dyn Bus>).collect(),
+            Kind::Feetech(b) => b.into_iter().map(|b| Box::new(b) as Box<dyn Bus>).collect(),
         }
     }
 }
