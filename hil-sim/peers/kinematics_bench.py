@@ -30,7 +30,7 @@ Pinocchio called from Python, as they are used.
 
 Without ``--aplomb`` the binary is built first:
 ``cargo build --release --manifest-path hil-sim/peers/aplomb_kinematics/Cargo.toml`` (target
-dir ``$CARGO_TARGET_DIR``, default ``/work/target-peers``).
+dir ``$CARGO_TARGET_DIR``, else the repository's ``target/``).
 """
 
 from __future__ import annotations
@@ -84,7 +84,7 @@ def processor() -> str:
 
 
 def build_aplomb() -> Path:
-    target = Path(os.environ.get("CARGO_TARGET_DIR", "/work/target-peers"))
+    target = Path(os.environ.get("CARGO_TARGET_DIR", REPO / "target"))
     manifest = HERE / "aplomb_kinematics" / "Cargo.toml"
     subprocess.run(
         ["cargo", "build", "--quiet", "--release", "--manifest-path", str(manifest)],

@@ -8,11 +8,18 @@ Each peer solves, per iteration, one QP in its idiomatic formulation on the floa
 model (both feet are equality constraints — PlaCo "hard" frame tasks, mink and Pink
 `constraints=` — the CoM x, y and the hand position are weighted costs, and posture
 regularisation towards the start posture has weight 1e-3), then integrates the full step
-(dt = 1) and updates its kinematics. Times are medians over many 10-iteration runs from
-the same start, the reset excluded. Each peer also runs with the other library's weight
+(dt = 1) and updates its kinematics. Each peer also runs with the other library's weight
 convention (PlaCo weighs ‖e‖² by `weight`, mink and Pink by cost²) unless --no-equivalents.
 
-    python peers.py AP_JSON [--aplomb-variant AP_JSON2 ...] [--runs N] [--json OUT]
+Times come in interleaved rounds: every round times each solver once (the median over
+--runs 10-iteration runs from the same start, the reset excluded; aplomb's by its own
+binary, ten times as many runs) and, with --tick, --ticks consecutive `Controller::tick`s of
+the tick bench, the order rotated from round to round, so that the load of a shared machine
+falls on all of them alike. The table gives the median over the rounds and its [min, max];
+each ratio is taken within a round first.
+
+    python peers.py PEER_TASK_BINARY [--tick TICK_BENCH_BINARY] [--rounds R] [--runs N]
+        [--ticks N] [--json OUT]
 """
 
 from __future__ import annotations
@@ -20,7 +27,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -125,7 +134,7 @@ def pin_q(model, p: Problem):
     return q
 
 
-def run_placo(p: Problem, runs: int, posture_weight: float) -> dict:
+def run_placo(p: Problem, posture_weight: float) -> dict:
     import placo
 
     robot = placo.RobotWrapper(str(URDF), placo.Flags.ignore_collisions)
@@ -163,10 +172,10 @@ def run_placo(p: Problem, runs: int, posture_weight: float) -> dict:
     p.check_start("placo", measure(), robot.get_T_world_frame("r_hand")[:3, 3])
     t = trace(reset, iterate, measure)
     qf = {n: robot.get_joint(n) for n in p.joints}
-    return {"trace": t, "posture_distance": p.posture_distance(qf), "us": 1e6 * time_runs(reset, iterate, runs)}
+    return {"trace": t, "posture_distance": p.posture_distance(qf), "timer": lambda runs: 1e6 * time_runs(reset, iterate, runs)}
 
 
-def run_pink(p: Problem, runs: int, posture_weight: float) -> dict:
+def run_pink(p: Problem, posture_weight: float) -> dict:
     import pinocchio as pin
     import pink
     from pink.tasks import ComTask, FrameTask, PostureTask
@@ -206,10 +215,10 @@ def run_pink(p: Problem, runs: int, posture_weight: float) -> dict:
     p.check_start("pink", measure(), conf.get_transform_frame_to_world("r_hand").translation)
     t = trace(reset, iterate, measure)
     qf = {n: conf.q[model.joints[model.getJointId(n)].idx_q] for n in p.joints}
-    return {"trace": t, "posture_distance": p.posture_distance(qf), "us": 1e6 * time_runs(reset, iterate, runs)}
+    return {"trace": t, "posture_distance": p.posture_distance(qf), "timer": lambda runs: 1e6 * time_runs(reset, iterate, runs)}
 
 
-def run_mink(p: Problem, runs: int, posture_weight: float) -> dict:
+def run_mink(p: Problem, posture_weight: float) -> dict:
     import mujoco
     import mink
 
@@ -251,7 +260,7 @@ def run_mink(p: Problem, runs: int, posture_weight: float) -> dict:
     p.check_start("mink", measure(), conf.data.site("r_hand").xpos)
     t = trace(reset, iterate, measure)
     qf = {n: conf.q[model.joint(n).qposadr[0]] for n in p.joints}
-    return {"trace": t, "posture_distance": p.posture_distance(qf), "us": 1e6 * time_runs(reset, iterate, runs)}
+    return {"trace": t, "posture_distance": p.posture_distance(qf), "timer": lambda runs: 1e6 * time_runs(reset, iterate, runs)}
 
 
 def first_below(trace: list[dict], bound: float) -> str:
@@ -261,6 +270,11 @@ def first_below(trace: list[dict], bound: float) -> str:
     return "> 10"
 
 
+def spread(values: list[float], digits: int = 1) -> str:
+    """Median and [min, max] of one figure over the rounds."""
+    return f"{statistics.median(values):.{digits}f} [{min(values):.{digits}f}, {max(values):.{digits}f}]"
+
+
 def row(name: str, result: dict) -> str:
     t = result["trace"]
     last = t[-1]
@@ -268,56 +282,119 @@ def row(name: str, result: dict) -> str:
     worst = max(max(e["left_foot_error"], e["right_foot_error"]) for e in t)
     angle = max(max(e["left_foot_angle"], e.get("right_foot_angle", 0.0)) for e in t)
     return (
-        f"| {name} | {result['us']:.1f} | {first_below(t, 1e-3)} | {first_below(t, 1e-4)} | "
+        f"| {name} | {spread(result['us'])} | {first_below(t, 1e-3)} | {first_below(t, 1e-4)} | "
         f"{last['hand_error'] * 1e3:.4f} | {last['com_xy_error'] * 1e3:.4f} | {final * 1e6:.3f} | "
         f"{worst * 1e3:.2f} / {angle * 1e3:.2f} | {result['posture_distance']:.4f} |"
     )
 
 
+def run_json(command: list[str], env: dict | None = None) -> dict:
+    """Runs an aplomb timing binary and returns the JSON it prints (its last line for the tick)."""
+    out = subprocess.run(command, check=True, capture_output=True, text=True, env={**os.environ, **(env or {})})
+    text = out.stdout.strip()
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return json.loads(text.splitlines()[-1])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("aplomb_json", help="output of `cargo run --release -p aplomb-ik --example peer_task`")
-    ap.add_argument("--runs", type=int, default=300, help="timed 10-iteration runs per peer")
-    ap.add_argument("--aplomb-variant", action="append", default=[], help="more peer_task outputs (other posture gains)")
-    ap.add_argument("--json", help="write every trace here")
+    ap.add_argument("peer_task", help="the binary of `cargo build --release -p aplomb-ik --example peer_task`")
+    ap.add_argument("--tick", help="the binary of the tick bench (crates/runtime/benches/tick.rs), for the tick row")
+    ap.add_argument("--rounds", type=int, default=7, help="rounds; each times every solver once, in rotated order")
+    ap.add_argument("--runs", type=int, default=100, help="timed 10-iteration runs per peer and round (aplomb: 10×)")
+    ap.add_argument("--ticks", type=int, default=5000, help="ticks timed per round")
+    ap.add_argument("--json", help="write every trace and every round's time here")
     ap.add_argument("--no-equivalents", action="store_true", help="skip the rows with the other library's weight convention")
     args = ap.parse_args()
-    aplomb = json.loads(Path(args.aplomb_json).read_text())
-    problem = Problem(aplomb)
-    w, w2, root = POSTURE_WEIGHT, POSTURE_WEIGHT**2, math.sqrt(POSTURE_WEIGHT)
+    # aplomb's variants: (name, extra arguments of peer_task)
+    variants = [("aplomb, posture gain 0.5 in the null space", []),
+                ("aplomb, posture gain 0.05 in the null space", ["--posture-gain", "0.05"]),
+                ("aplomb, no posture behaviour", ["--posture-gain", "0"])]
+    aplomb_runs = str(10 * args.runs)
+    first = {name: run_json([args.peer_task, "--runs", aplomb_runs, *extra]) for name, extra in variants}
+    reference = first[variants[0][0]]
+    problem = Problem(reference)
+    for name, a in first.items():
+        if a["q_start"] != reference["q_start"] or a["hand_target"] != reference["hand_target"]:
+            raise SystemExit(f"{name}: not the same task")
     results = {}
-    for path in [args.aplomb_json, *args.aplomb_variant]:
-        a = json.loads(Path(path).read_text())
-        if a["q_start"] != aplomb["q_start"] or a["hand_target"] != aplomb["hand_target"]:
-            raise SystemExit(f"{path}: not the same task as {args.aplomb_json}")
-        gain = a["posture_gain"]
-        name = f"aplomb, posture gain {gain:g} in the null space" if gain > 0 else "aplomb, no posture behaviour"
+    for name, extra in variants:
+        a = first[name]
         qf = dict(zip(a["joints"], a["q_final"]))
-        results[name] = {"trace": a["iterations"], "posture_distance": problem.posture_distance(qf), "us": a["us_per_iteration"]}
+        timer = lambda runs, extra=extra: run_json([args.peer_task, "--runs", str(10 * runs), *extra])["us_per_iteration"]
+        results[name] = {"trace": a["iterations"], "posture_distance": problem.posture_distance(qf), "timer": timer}
+    w, w2, root = POSTURE_WEIGHT, POSTURE_WEIGHT**2, math.sqrt(POSTURE_WEIGHT)
     results |= {
-        f"PlaCo, posture weight {w:g}": run_placo(problem, args.runs, w),
-        f"Pink + daqp, posture cost {w:g}": run_pink(problem, args.runs, w),
-        f"mink + daqp, posture cost {w:g}": run_mink(problem, args.runs, w),
+        f"PlaCo, posture weight {w:g}": run_placo(problem, w),
+        f"Pink + daqp, posture cost {w:g}": run_pink(problem, w),
+        f"mink + daqp, posture cost {w:g}": run_mink(problem, w),
     }
     if not args.no_equivalents:
         # PlaCo weighs ‖e‖² by `weight`, mink and Pink by cost²: the same objective both ways
-        results[f"PlaCo, posture weight {w2:g} (= cost {w:g})"] = run_placo(problem, args.runs, w2)
-        results[f"Pink + daqp, posture cost {root:.4g} (= weight {w:g})"] = run_pink(problem, args.runs, root)
-        results[f"mink + daqp, posture cost {root:.4g} (= weight {w:g})"] = run_mink(problem, args.runs, root)
+        results[f"PlaCo, posture weight {w2:g} (= cost {w:g})"] = run_placo(problem, w2)
+        results[f"Pink + daqp, posture cost {root:.4g} (= weight {w:g})"] = run_pink(problem, root)
+        results[f"mink + daqp, posture cost {root:.4g} (= weight {w:g})"] = run_mink(problem, root)
+    names = list(results)
+    for r in results.values():
+        r["us"] = []
+    tick = {"p50": [], "p99": [], "runs": []}
+    # the rounds: every solver (and the tick) once per round, the order rotated each round so
+    # that a shared machine's load falls on all of them alike
+    order = names + (["tick"] if args.tick else [])
+    for k in range(args.rounds):
+        shift = k % len(order)
+        for name in order[shift:] + order[:shift]:
+            if name == "tick":
+                t = run_json([args.tick], {"APLOMB_TICK_LOOP": str(args.ticks)})
+                tick["p50"].append(t["tick_us_p50"])
+                tick["p99"].append(t["tick_us_p99"])
+                tick["runs"].append(t)
+            else:
+                results[name]["us"].append(results[name]["timer"](args.runs))
+        print(f"peers: round {k + 1} of {args.rounds} done", file=sys.stderr)
     print(
-        f"OP3 task: right foot fixed, left foot 6-D, CoM xy, r_hand to start + {aplomb['hand_offset']} m "
-        f"({np.linalg.norm(aplomb['hand_offset']) * 1e3:.1f} mm), posture weight {POSTURE_WEIGHT:g}"
+        f"OP3 task: right foot fixed, left foot 6-D, CoM xy, r_hand to start + {reference['hand_offset']} m "
+        f"({np.linalg.norm(reference['hand_offset']) * 1e3:.1f} mm), posture weight {POSTURE_WEIGHT:g}; "
+        f"{args.rounds} interleaved rounds, median [min, max] over the rounds"
     )
     print()
     print(
-        "| solver | µs / iteration (median) | iterations to hand < 1 mm | to < 0.1 mm | hand error after 10 (mm) "
+        "| solver | µs / iteration | iterations to hand < 1 mm | to < 0.1 mm | hand error after 10 (mm) "
         "| CoM xy error after 10 (mm) | foot drift after 10 (µm) | worst foot drift in the 10 (mm / mrad) | ‖q − q_start‖ after 10 (rad) |"
     )
     print("|---|---|---|---|---|---|---|---|---|")
-    for name, r in results.items():
-        print(row(name, r))
+    for name in names:
+        print(row(name, results[name]))
+    # ratios within each round (both figures from the same round), then over the rounds;
+    # against both PlaCo rows (its own weight convention, and the objective of mink and Pink)
+    ours = results[variants[0][0]]["us"]
+    placos = [name for name in names if name.startswith("PlaCo")]
+    print()
+    print(f"| ratio (same round) | median [min, max] over {args.rounds} rounds |")
+    print("|---|---|")
+    for placo_name in placos:
+        theirs = results[placo_name]["us"]
+        print(f"| one aplomb iteration / one iteration of {placo_name} | {spread([a / b for a, b in zip(ours, theirs)], 3)} |")
+        if args.tick:
+            for p in ("p50", "p99"):
+                ratios = [a / b for a, b in zip(tick[p], theirs)]
+                print(f"| one OP3 Controller::tick ({p}) / one iteration of {placo_name} | {spread(ratios, 3)} |")
+    for name in names[len(variants):]:
+        if name not in placos:
+            print(f"| {name} / aplomb iteration | {spread([b / a for a, b in zip(ours, results[name]['us'])], 1)} |")
+    if args.tick:
+        print()
+        print(
+            f"Controller::tick (crates/runtime/benches/tick.rs: configs/op3.yaml double support, a moving reach, "
+            f"guard, sag compensation, measured contacts), {args.ticks} ticks per round: "
+            f"p50 {spread(tick['p50'], 2)} µs, p99 {spread(tick['p99'], 2)} µs"
+        )
     if args.json:
-        Path(args.json).write_text(json.dumps(results, indent=1))
+        for r in results.values():
+            del r["timer"]
+        Path(args.json).write_text(json.dumps({"solvers": results, "tick": tick}, indent=1))
 
 
 if __name__ == "__main__":
