@@ -1,7 +1,8 @@
 """hal-sim's simulated servo against MuJoCo: OP3 step responses, unloaded and gravity-loaded.
 
-Run with `CARGO_TARGET_DIR=/work/target-hal-sim .venv/bin/python -m pytest -s tests/test_servo_step.py`
-from hil-sim/ to see the tables. See servo/step_response.py for how the parameters are derived.
+Run with `.venv/bin/python -m pytest -s tests/test_servo_step.py` from hil-sim/ to see the
+tables (the binary is built into `$CARGO_TARGET_DIR`, else the workspace's `target/`). See
+servo/step_response.py for how the parameters are derived.
 
 Tolerances (brief: rise, overshoot and steady-state error within 10 %, RMS below 3 % of the step):
 * rise time and overshoot: within 10 % of MuJoCo's value;
