@@ -308,23 +308,22 @@ def main() -> None:
     ap.add_argument("--json", help="write every trace and every round's time here")
     ap.add_argument("--no-equivalents", action="store_true", help="skip the rows with the other library's weight convention")
     args = ap.parse_args()
-    # aplomb's variants: (name, extra arguments of peer_task)
-    variants = [("aplomb, posture gain 0.5 in the null space", []),
-                ("aplomb, posture gain 0.05 in the null space", ["--posture-gain", "0.05"]),
-                ("aplomb, no posture behaviour", ["--posture-gain", "0"])]
-    aplomb_runs = str(10 * args.runs)
-    first = {name: run_json([args.peer_task, "--runs", aplomb_runs, *extra]) for name, extra in variants}
-    reference = first[variants[0][0]]
-    problem = Problem(reference)
-    for name, a in first.items():
-        if a["q_start"] != reference["q_start"] or a["hand_target"] != reference["hand_target"]:
-            raise SystemExit(f"{name}: not the same task")
+    # aplomb's variants: peer_task's default posture gain, a tenth of it, none
+    variants = [[], ["--posture-gain", "0.05"], ["--posture-gain", "0"]]
+    reference = None
     results = {}
-    for name, extra in variants:
-        a = first[name]
+    for extra in variants:
+        a = run_json([args.peer_task, "--runs", str(10 * args.runs), *extra])
+        if reference is None:
+            reference, problem = a, Problem(a)
+        elif a["q_start"] != reference["q_start"] or a["hand_target"] != reference["hand_target"]:
+            raise SystemExit(f"peer_task {' '.join(extra)}: not the same task")
+        gain = a["posture_gain"]
+        name = f"aplomb, posture gain {gain:g} in the null space" if gain > 0 else "aplomb, no posture behaviour"
         qf = dict(zip(a["joints"], a["q_final"]))
         timer = lambda runs, extra=extra: run_json([args.peer_task, "--runs", str(10 * runs), *extra])["us_per_iteration"]
         results[name] = {"trace": a["iterations"], "posture_distance": problem.posture_distance(qf), "timer": timer}
+    ours_name = next(iter(results))
     w, w2, root = POSTURE_WEIGHT, POSTURE_WEIGHT**2, math.sqrt(POSTURE_WEIGHT)
     results |= {
         f"PlaCo, posture weight {w:g}": run_placo(problem, w),
@@ -369,7 +368,7 @@ def main() -> None:
         print(row(name, results[name]))
     # ratios within each round (both figures from the same round), then over the rounds;
     # against both PlaCo rows (its own weight convention, and the objective of mink and Pink)
-    ours = results[variants[0][0]]["us"]
+    ours = results[ours_name]["us"]
     placos = [name for name in names if name.startswith("PlaCo")]
     print()
     print(f"| ratio (same round) | median [min, max] over {args.rounds} rounds |")
