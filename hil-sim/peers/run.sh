@@ -19,7 +19,9 @@ if [ ! -f "$repo/../shared/models/robotis_op3/bench/op3_bench.xml" ]; then
 fi
 "$here/setup_venv.sh"
 cd "$repo"
+# built once in the open (errors show), then asked for the executables' paths
 cargo build --quiet --release -p aplomb-ik --example peer_task
+cargo bench --quiet -p aplomb-runtime --bench tick --no-run
 ex=$(cargo build --quiet --release -p aplomb-ik --example peer_task --message-format=json |
   sed -n 's/.*"executable":"\([^"]*peer_task[^"]*\)".*/\1/p' | tail -n 1)
 tick=$(cargo bench --quiet -p aplomb-runtime --bench tick --no-run --message-format=json 2>/dev/null |
