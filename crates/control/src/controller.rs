@@ -118,6 +118,17 @@ pub struct Controller {
     stance: usize,
     polygon: SupportPolygon,
     balance: BalanceReport,
+    /// The CoM of the previous estimate, and its filtered velocity (world frame).
+    com_before: Option<Vector3<f64>>,
+    com_velocity: Vector3<f64>,
+    /// The margin of the extrapolated CoM.
+    xcom: BalanceReport,
+    /// The stance's soles at their measured pose: where a CoM target is safe (the measured
+    /// contacts shrink towards an edge as a foot starts to roll; a target kept inside them
+    /// would follow the edge out).
+    soles_polygon: SupportPolygon,
+    /// The CoM target is being clamped into the support.
+    com_clamped: bool,
     readings: Vec<Vec<ServoReading>>,
     commands: Vec<Vec<ServoCommand>>,
     bus_errors: Vec<u32>,
@@ -202,6 +213,11 @@ impl Controller {
             pending_dropped: 0,
             polygon: SupportPolygon::new(),
             balance: BalanceReport::default(),
+            com_before: None,
+            com_velocity: Vector3::zeros(),
+            xcom: BalanceReport::default(),
+            soles_polygon: SupportPolygon::new(),
+            com_clamped: false,
             solvers,
             stance: 0,
             model,
@@ -535,14 +551,94 @@ impl Controller {
             share_gravity_torques(&self.model, &self.data, &GRAVITY, held, &at, share, &mut self.tau);
         }
         build_polygon(&mut self.polygon, &self.data, &self.spec.soles, &stance.soles, contacts);
+        build_polygon(&mut self.soles_polygon, &self.data, &self.spec.soles, &stance.soles, None);
         self.balance = self.polygon.margin(&self.data.com);
-        self.record.set_estimate(&self.data.com, &self.balance, self.polygon.hull(), contacts.is_some());
+        self.extrapolate_com();
+        self.record.set_estimate(&self.data.com, &self.balance, &self.xcom, self.polygon.hull(), contacts.is_some());
         for (k, e) in self.spec.effectors.iter().enumerate() {
             let at = self.data.point_in_world(e.body, &e.point);
             self.record.reach_error[k] = self.targets[k].map_or(f64::NAN, |t| (t - at).norm());
             self.record.effector_position[k] = at.into();
             self.record.effector_target[k] = self.targets[k].map_or([f64::NAN; 3], Into::into);
         }
+    }
+
+    /// The extrapolated centre of mass ξ = c + ċ/ω₀, ω₀ = √(g / h), and its margin: ċ is the
+    /// finite difference of the estimated CoM, low-pass filtered, h the CoM's height above
+    /// the root sole (Hof, Gazendam & Sinke 2005: with ξ inside the support, the CoM can be
+    /// stopped over it; see the crate docs).
+    fn extrapolate_com(&mut self) {
+        let c = self.data.com;
+        if let (Some(before), true) = (self.com_before, self.dt > 0.0) {
+            let raw = (c - before) / self.dt;
+            let tau = self.spec.params.guard.velocity_filter;
+            self.com_velocity += (raw - self.com_velocity) * (self.dt / (tau + self.dt));
+        }
+        self.com_before = Some(c);
+        let root = self.spec.stances[self.stance].root;
+        let floor = self.spec.soles.iter().find(|s| s.body == root).map_or(self.data.body_position[root].z, |s| {
+            let (r, p) = (self.data.body_rotation[root], self.data.body_position[root]);
+            s.vertices.iter().map(|v| (r * v + p).z).sum::<f64>() / s.vertices.len().max(1) as f64
+        });
+        let omega = (-GRAVITY.z / (c.z - floor).max(0.05)).sqrt();
+        let xi = Vector3::new(c.x + self.com_velocity.x / omega, c.y + self.com_velocity.y / omega, c.z);
+        self.xcom = self.polygon.margin(&xi);
+    }
+
+    /// The margin the guard judges by: the static one, or the smaller of it and the
+    /// extrapolated CoM's.
+    fn guard_margin(&self) -> f64 {
+        if self.spec.params.guard.extrapolate {
+            self.balance.margin.min(self.xcom.margin)
+        } else {
+            self.balance.margin
+        }
+    }
+
+    /// The CoM target, moved inside the stance's soles (at their measured pose) shrunk by the
+    /// guard's `com_target_margin` when the guard is on (towards the soles' centre); an event
+    /// when the clamping begins. The shrink grows by the extrapolated CoM's lead on the CoM
+    /// (|ξ − c| = |ċ|/ω₀): a CoM moving fast towards the edge is held back further, so that it
+    /// is slowed before it gets there, and comes out to the margin as it slows.
+    fn safe_com_target(&mut self) -> Option<Vector2<f64>> {
+        let target = self.com_target?;
+        let guard = self.spec.params.guard;
+        let on =
+            self.spec.balance && guard.enabled && self.guard_forced != Some(false) && guard.com_target_margin > 0.0;
+        let soles = &self.soles_polygon;
+        let margin_at = |p: &Vector2<f64>| soles.margin(&Vector3::new(p.x, p.y, 0.0)).margin;
+        let c = Vector2::new(self.data.com.x, self.data.com.y);
+        let lead = (Vector2::from(self.xcom.com_xy) - c).norm();
+        let keep = guard.com_target_margin + if lead.is_finite() { lead } else { 0.0 };
+        let at_target = margin_at(&target);
+        if !on || soles.hull().len() < 3 || at_target >= keep {
+            // hysteresis of 2 mm: a target hovering at the limit is one clamping, not many
+            if !on || at_target >= keep + 0.002 {
+                self.com_clamped = false;
+            }
+            return Some(target);
+        }
+        // the point nearest the target on the segment from the centre that keeps the margin
+        let centre = polygon_centre(soles.hull());
+        let clamped = if margin_at(&centre) <= keep {
+            centre
+        } else {
+            let (mut inside, mut outside) = (0.0, 1.0);
+            for _ in 0..30 {
+                let s = 0.5 * (inside + outside);
+                if margin_at(&(centre + s * (target - centre))) >= keep {
+                    inside = s;
+                } else {
+                    outside = s;
+                }
+            }
+            centre + inside * (target - centre)
+        };
+        if !self.com_clamped {
+            self.com_clamped = true;
+            self.push_event(Event::ComTargetClamped { from: target.into(), to: clamped.into() });
+        }
+        Some(clamped)
     }
 
     /// The priority cascade from the measured posture, in the ordering the balance guard
@@ -558,7 +654,7 @@ impl Controller {
         }
         self.set_task_targets();
         let guard = self.spec.params.guard;
-        let stays_engaged = self.guard_active && self.balance.margin < guard.release_margin;
+        let stays_engaged = self.guard_active && self.guard_margin() < guard.release_margin;
         let want = match (self.spec.balance, self.guard_forced) {
             (false, _) => false,
             (true, Some(forced)) => forced,
@@ -575,7 +671,7 @@ impl Controller {
                 } else {
                     (guard.engage_margin, guard.engage_tilt)
                 };
-                let want = self.balance.margin.min(predicted) < margin_threshold || tilt > tilt_threshold;
+                let want = self.guard_margin().min(predicted) < margin_threshold || tilt > tilt_threshold;
                 if !want {
                     self.set_guard(false);
                     return self.usable(&report);
@@ -603,7 +699,7 @@ impl Controller {
     fn set_guard(&mut self, engaged: bool) {
         if engaged != self.guard_active {
             self.guard_active = engaged;
-            let margin = self.balance.margin;
+            let margin = self.guard_margin();
             self.record.push_event(if engaged {
                 Event::GuardEngaged { margin }
             } else {
@@ -736,11 +832,12 @@ impl Controller {
         } else {
             Vector2::new(self.data.com.x, self.data.com.y)
         };
+        let com = self.safe_com_target().unwrap_or(centre);
         let targets = Targets {
             reach: &self.targets,
             orientations: &self.orientations,
             locks: &self.locks,
-            com: self.com_target.unwrap_or(centre),
+            com,
             trunk: capped_tilt(&self.data.body_rotation[TRUNK], self.spec.params.guard.engage_tilt),
         };
         self.solvers[self.stance].set_targets(&targets);

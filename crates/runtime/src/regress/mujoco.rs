@@ -208,7 +208,8 @@ impl Mujoco {
 }
 
 /// Event kinds that are not faults: the controller's own changes, and the normal stop.
-const NOT_FAULTS: [&str; 5] = ["guard_engaged", "guard_released", "mode_changed", "stance_changed", "torque_off"];
+const NOT_FAULTS: [&str; 6] =
+    ["guard_engaged", "guard_released", "com_target_clamped", "mode_changed", "stance_changed", "torque_off"];
 
 /// The verdict of a plant run from the plant's `report`, the controller's `summary.json`,
 /// its telemetry (JSON lines) and its log.
@@ -304,6 +305,7 @@ pub fn judge(
         ticks,
         final_reach_error,
         min_margin,
+        fell: report["fall"]["time"].as_f64(),
         guard_engaged,
         faults: faults.len(),
         overruns: summary["loop"]["overruns"].as_u64().unwrap_or(0) as usize,
