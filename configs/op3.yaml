@@ -4,7 +4,13 @@
 # rotational inertias are principal moments about each link's centre of mass, aligned with
 # the link axes (a simplification: the published principal axes are slightly rotated).
 # Joint limits ±2.8274 rad as in the OP3 URDF. The root `body_link` (torso) is placed so that
-# the soles touch z = 0 with every joint at 0. Joint ids are the OP3's Dynamixel ids.
+# the soles touch z = 0 with every joint at 0.
+#
+# The bus is the one the OP3 ships with (ROBOTIS-OP3 `op3_manager/config/OP3.robot`): all 20
+# servos on one port at 2 Mbps through the OpenCR sub-controller at id 200, with the ids of
+# that file. The servos have no power until the OpenCR switches it on, which the Dynamixel
+# backend does at start; the OpenCR's IMU on the trunk gives the controller its tilt.
+#   aplomb run configs/op3.yaml --backend dynamixel --port /dev/ttyUSB0
 name: op3
 links:
   body_link:
@@ -97,26 +103,28 @@ soles:
 servos:
   # XM430-W350 at 12 V: stall torque 4.1 N·m (5 N·m peak used as the limit), kp of the position loop 21.1 N·m/rad;
   # its velocity damping (back-EMF, 1.084 N·m·s/rad) is the joints' `damping`, so no servo `kv` here
-  r_sho_pitch: {backend: dynamixel, bus: upper, id: 1, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
-  l_sho_pitch: {backend: dynamixel, bus: upper, id: 2, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
-  r_sho_roll: {backend: dynamixel, bus: upper, id: 3, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
-  l_sho_roll: {backend: dynamixel, bus: upper, id: 4, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
-  r_el: {backend: dynamixel, bus: upper, id: 5, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
-  l_el: {backend: dynamixel, bus: upper, id: 6, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
-  r_hip_yaw: {backend: dynamixel, bus: legs, id: 7, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
-  l_hip_yaw: {backend: dynamixel, bus: legs, id: 8, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
-  r_hip_roll: {backend: dynamixel, bus: legs, id: 9, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
-  l_hip_roll: {backend: dynamixel, bus: legs, id: 10, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
-  r_hip_pitch: {backend: dynamixel, bus: legs, id: 11, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
-  l_hip_pitch: {backend: dynamixel, bus: legs, id: 12, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
-  r_knee: {backend: dynamixel, bus: legs, id: 13, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
-  l_knee: {backend: dynamixel, bus: legs, id: 14, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
-  r_ank_pitch: {backend: dynamixel, bus: legs, id: 15, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
-  l_ank_pitch: {backend: dynamixel, bus: legs, id: 16, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
-  r_ank_roll: {backend: dynamixel, bus: legs, id: 17, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
-  l_ank_roll: {backend: dynamixel, bus: legs, id: 18, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
-  head_pan: {backend: dynamixel, bus: upper, id: 19, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
-  head_tilt: {backend: dynamixel, bus: upper, id: 20, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  r_sho_pitch: {backend: dynamixel, bus: dxl, id: 1, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  l_sho_pitch: {backend: dynamixel, bus: dxl, id: 2, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  r_sho_roll: {backend: dynamixel, bus: dxl, id: 3, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  l_sho_roll: {backend: dynamixel, bus: dxl, id: 4, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  r_el: {backend: dynamixel, bus: dxl, id: 5, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  l_el: {backend: dynamixel, bus: dxl, id: 6, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  r_hip_yaw: {backend: dynamixel, bus: dxl, id: 7, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  l_hip_yaw: {backend: dynamixel, bus: dxl, id: 8, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  r_hip_roll: {backend: dynamixel, bus: dxl, id: 9, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  l_hip_roll: {backend: dynamixel, bus: dxl, id: 10, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  r_hip_pitch: {backend: dynamixel, bus: dxl, id: 11, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  l_hip_pitch: {backend: dynamixel, bus: dxl, id: 12, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  r_knee: {backend: dynamixel, bus: dxl, id: 13, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  l_knee: {backend: dynamixel, bus: dxl, id: 14, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  r_ank_pitch: {backend: dynamixel, bus: dxl, id: 15, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  l_ank_pitch: {backend: dynamixel, bus: dxl, id: 16, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  r_ank_roll: {backend: dynamixel, bus: dxl, id: 17, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  l_ank_roll: {backend: dynamixel, bus: dxl, id: 18, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  head_pan: {backend: dynamixel, bus: dxl, id: 19, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+  head_tilt: {backend: dynamixel, bus: dxl, id: 20, model: XM430-W350, kp: 21.1, torque_limit: 5.0}
+buses:
+  dxl: {baud: 2000000, opencr: {id: 200, body: body_link}}
 effectors:
   l_hand: {body: l_el_link, position: [-0.019, 0.12, 0]}
   r_hand: {body: r_el_link, position: [-0.019, -0.12, 0]}

@@ -118,6 +118,19 @@
 //! With a board, the controller's support polygon is the hull of the measured contacts
 //! (each placed at the measured pose of its foot) instead of the soles in support.
 //!
+//! # `buses`
+//! Devices of a servo bus other than its servos, by bus name (the name the servos use):
+//!
+//! | key | type | meaning |
+//! |---|---|---|
+//! | `baud` | 1–10500000 | the bus's baud rate as the robot ships (a serial bus; `--baud` overrides it) |
+//! | `opencr` | `{id, body}` | an OpenCR sub-controller (the ROBOTIS OP3's, id 200 as it ships): the servos of the bus get power only once it is told to switch it on, and its IMU gives the tilt of `body` (default: the first link, the trunk) |
+//!
+//! `id` is 0–252 and no servo or contact sensor of that bus may use it; the bus must be a
+//! `dynamixel` one. With an OpenCR the Dynamixel backend writes its power switch before it
+//! pings the servos and reads its IMU in every cycle; the controller then estimates the
+//! trunk's tilt from it and sees a foot that rolls or lifts.
+//!
 //! # A complete example
 //! ```yaml
 //! name: tiny_biped_leg

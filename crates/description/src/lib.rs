@@ -186,6 +186,6 @@ pub(crate) fn check_depth(doc: &roxmltree::Document, file: &str) -> Result<(), D
 }
 pub use export::{to_mjcf, write_mjcf, Geometry, MjcfOptions};
 pub use robot::{
-    load_robot, Backend, ContactSensor, Effector, Geom, Robot, Servo, Shape, Sole, Warning, FEETECH_MAX_ID,
+    load_robot, Backend, ContactSensor, Effector, Geom, OpenCr, Robot, Servo, Shape, Sole, Warning, FEETECH_MAX_ID,
     FEETECH_MODELS,
 };

@@ -22,6 +22,10 @@ pub struct Robot {
     pub effectors: Vec<Effector>,
     /// Foot-sensor boards that measure the contacts of some soles.
     pub contact_sensors: Vec<ContactSensor>,
+    /// OpenCR sub-controllers (servo power switch and trunk IMU), at most one per bus.
+    pub opencrs: Vec<OpenCr>,
+    /// The baud rate of a serial bus as the robot ships, by bus name (`buses.NAME.baud`).
+    pub bus_bauds: BTreeMap<String, u32>,
     /// The file the robot was loaded from (the YAML file when it points at a URDF or MJCF).
     pub source: Option<PathBuf>,
     /// Visual and collision shapes read from a URDF or MJCF file, for the MJCF export (YAML
@@ -152,6 +156,18 @@ pub struct ContactSensor {
     pub id: u32,
     /// The soles it measures, by name, in channel order.
     pub soles: Vec<String>,
+}
+
+/// An OpenCR sub-controller on a Dynamixel bus (the ROBOTIS OP3's): it switches the servos'
+/// power and carries an IMU fixed on `body`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OpenCr {
+    /// The bus it sits on (the name the servos use).
+    pub bus: String,
+    /// Its id on that bus (200 as the OP3 ships).
+    pub id: u32,
+    /// The link its IMU is fixed on (default: the first link, the trunk of a humanoid).
+    pub body: String,
 }
 
 /// Which servo backend drives a joint.

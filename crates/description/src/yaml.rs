@@ -12,7 +12,7 @@ use serde::Deserialize;
 
 use crate::error::{DescriptionError, ErrorKind};
 use crate::locate::locate;
-use crate::robot::{Backend, ContactSensor, Effector, Robot, Servo, Sole};
+use crate::robot::{Backend, ContactSensor, Effector, OpenCr, Robot, Servo, Sole};
 use crate::rotation::{from_rpy, from_wxyz};
 
 /// A YAML mapping kept in file order; a repeated key is an error.
@@ -67,6 +67,23 @@ struct FileY {
     effectors: Ordered<EffectorY>,
     #[serde(default)]
     contact_sensors: Vec<ContactSensorY>,
+    #[serde(default)]
+    buses: Ordered<BusY>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BusY {
+    baud: Option<u32>,
+    opencr: Option<OpenCrY>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OpenCrY {
+    id: u32,
+    #[serde(default)]
+    body: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -592,6 +609,65 @@ pub(crate) fn load(text: &str, file: &str, base: Option<&Path>) -> Result<Robot,
             id: c.id,
             soles: c.soles.clone(),
         });
+    }
+
+    // devices of a bus other than its servos: an OpenCR
+    for (name, bus) in &parsed.buses.0 {
+        let path = format!("buses.{name}");
+        let servo_on_bus = robot.servos.values().find(|s| s.bus == *name);
+        let Some(servo) = servo_on_bus else {
+            let known: std::collections::BTreeSet<&str> = robot.servos.values().map(|s| s.bus.as_str()).collect();
+            return Err(ctx.err(
+                &path,
+                format!(
+                    "expected the name of a bus the servos use ({}), found `{name}`",
+                    known.into_iter().collect::<Vec<_>>().join(", ")
+                ),
+            ));
+        };
+        if let Some(baud) = bus.baud {
+            if baud == 0 || baud > 10_500_000 {
+                return Err(
+                    ctx.err(&format!("{path}.baud"), format!("expected a baud rate from 1 to 10500000, found {baud}"))
+                );
+            }
+            robot.bus_bauds.insert(name.clone(), baud);
+        }
+        if let Some(o) = &bus.opencr {
+            if servo.backend != Backend::Dynamixel {
+                return Err(ctx.err(
+                    &format!("{path}.opencr"),
+                    format!("an OpenCR sits on a Dynamixel bus; bus `{name}` is `{}`", servo.backend.as_str()),
+                ));
+            }
+            if o.id > 252 {
+                return Err(ctx.err(&format!("{path}.opencr.id"), format!("expected an id 0-252, found {}", o.id)));
+            }
+            if let Some((joint, _)) = robot.servos.iter().find(|(_, s)| s.bus == *name && s.id == o.id) {
+                return Err(ctx.err(
+                    &format!("{path}.opencr.id"),
+                    format!("expected an id no servo uses on bus `{name}`, found {} (servo of `{joint}`)", o.id),
+                ));
+            }
+            if let Some(c) = robot.contact_sensors.iter().find(|c| c.bus == *name && c.id == o.id) {
+                return Err(ctx.err(
+                    &format!("{path}.opencr.id"),
+                    format!(
+                        "expected an id no device uses on bus `{name}`, found {} (contact sensor `{}`)",
+                        o.id, c.name
+                    ),
+                ));
+            }
+            let body =
+                o.body.clone().unwrap_or_else(|| robot.spec.bodies.first().map(|b| b.name.clone()).unwrap_or_default());
+            if !robot.spec.bodies.iter().any(|b| b.name == body) {
+                return Err(ctx.err(
+                    &format!("{path}.opencr.body"),
+                    format!("expected the name of a link, found `{body}`, which no link has"),
+                ));
+            }
+            robot.opencrs.push(OpenCr { bus: name.clone(), id: o.id, body });
+        }
     }
     Ok(robot)
 }
