@@ -14,6 +14,14 @@ pub trait Bus {
     fn write_targets(&mut self, targets: &[ServoCommand]) -> Result<(), ErrorKind>;
     /// Torque on or off for the whole bus.
     fn set_torque(&mut self, enable: bool) -> Result<(), ErrorKind>;
+    /// Restarts the servo in `slot`, clearing a latched hardware fault, with whatever set-up
+    /// its backend applies at start applied again; torque is off afterwards. Blocks until it
+    /// answers or the backend gives up. A bus that cannot reboot a servo says so
+    /// ([`ErrorKind::Other`], the default), and the fault policy stops the robot safely.
+    fn reboot(&mut self, slot: usize) -> Result<(), ErrorKind> {
+        let _ = slot;
+        Err(ErrorKind::Other)
+    }
 }
 
 impl<B: ServoBus> Bus for B {
@@ -28,5 +36,9 @@ impl<B: ServoBus> Bus for B {
     }
     fn set_torque(&mut self, enable: bool) -> Result<(), ErrorKind> {
         ServoBus::set_torque(self, enable).map_err(|e| e.kind())
+    }
+    fn reboot(&mut self, slot: usize) -> Result<(), ErrorKind> {
+        let id = *ServoBus::servo_ids(self).get(slot).ok_or(ErrorKind::Other)?;
+        ServoBus::reboot(self, id).map_err(|e| e.kind())
     }
 }

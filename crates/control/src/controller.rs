@@ -17,6 +17,7 @@ use crate::levels::{Lock, StanceSolvers, Targets, TRUNK};
 use crate::params::{ControlParams, FaultPolicy};
 use crate::record::{Event, HoldReason, Mode, TickRecord, MAX_EVENTS};
 use crate::support::{build_polygon, capped_tilt, held_share, polygon_centre, tilt};
+use crate::tilt::{Imu, ImuMeasurement, TiltCorrection, TiltFilter, TiltParams};
 
 /// Where one joint's servo sits: bus index, slot on that bus, and its stiffness.
 ///
@@ -153,6 +154,14 @@ pub struct Controller {
     pending: Vec<Event>,
     pending_dropped: usize,
     record: TickRecord,
+    /// The trunk's IMU, when there is one, and this tick's correction from it.
+    imu: Option<Imu>,
+    tilt: Option<TiltCorrection>,
+    /// Reboots by the fault policy, per joint; the joint to reboot after this tick's act, and
+    /// the rebooted joint waiting for a fresh reading to start again.
+    reboots: Vec<u32>,
+    reboot_wanted: Option<usize>,
+    restart_wanted: Option<usize>,
 }
 
 impl Controller {
@@ -207,7 +216,54 @@ impl Controller {
             model,
             spec,
             record,
+            imu: None,
+            tilt: None,
+            reboots: vec![0; nq],
+            reboot_wanted: None,
+            restart_wanted: None,
         })
+    }
+
+    /// Gives the estimate an IMU fixed on `body` (module [`crate::tilt`]): from then on its
+    /// samples ([`set_imu`](Self::set_imu)) tilt the estimated robot about the edge its feet
+    /// roll on, so that the margin sees a foot that rolls or lifts.
+    pub fn attach_imu(&mut self, body: BodyId, params: TiltParams) -> Result<(), ControlError> {
+        if body >= self.model.nbody {
+            return Err(ControlError::Spec(format!("IMU body {body} does not exist ({} bodies)", self.model.nbody)));
+        }
+        params.check().map_err(ControlError::Spec)?;
+        self.imu = Some(Imu { body, filter: TiltFilter::default(), params });
+        Ok(())
+    }
+
+    /// Takes one IMU sample (ignored without [`attach_imu`](Self::attach_imu)). Allocation-free.
+    pub fn set_imu(&mut self, sample: &ImuMeasurement) {
+        if let Some(imu) = &mut self.imu {
+            imu.filter.update(sample, &imu.params);
+        }
+    }
+
+    /// Reboots of each joint's servo by the fault policy (nq).
+    pub fn reboots(&self) -> &[u32] {
+        &self.reboots
+    }
+
+    /// The IMU's filter, when there is an IMU.
+    pub fn imu_filter(&self) -> Option<&TiltFilter> {
+        self.imu.as_ref().map(|imu| &imu.filter)
+    }
+
+    /// The last estimate's turn from the IMU (`None` without an IMU, with a stale one, or
+    /// within its dead band).
+    pub fn tilt_correction(&self) -> Option<&TiltCorrection> {
+        self.tilt.as_ref()
+    }
+
+    /// The estimated rotation (world_from_body) of the active stance's root: where the joints
+    /// put it, turned by the IMU's correction.
+    pub fn estimated_root_rotation(&self) -> Matrix3<f64> {
+        let r = self.data.body_rotation[self.spec.stances[self.stance].root];
+        self.tilt.map_or(r, |t| t.apply_rotation(&r))
     }
 
     /// The model the controller was built for.
@@ -387,14 +443,16 @@ impl Controller {
         debug_assert_eq!(buses.len(), self.readings.len());
         self.begin(now);
         self.sense(buses, now);
+        self.restart_rebooted(buses, now);
         if self.start(buses, now) {
-            self.estimate(contacts);
+            self.estimate(contacts, now);
             let solved = self.solve();
             self.act(buses, solved, now);
         } else if self.mode != Mode::WaitingForStates {
             // stopped before it ever started: nothing to estimate, torque off
             self.act(buses, false, now);
         }
+        self.reboot_faulted(buses, now);
         self.finish(started)
     }
 
@@ -473,9 +531,68 @@ impl Controller {
                 self.record.push_event(Event::Stale { joint: j });
                 self.enter(Mode::Holding(HoldReason::StaleStates { joint: j }), now);
             }
-            (Mode::Holding(HoldReason::StaleStates { .. }), None) => self.enter(Mode::Running, now),
+            (Mode::Holding(HoldReason::StaleStates { joint }), Some(_))
+                if safety.fault_policy == FaultPolicy::RebootOnce
+                    && now - self.fresh_at[joint] > 4.0 * safety.stale_timeout =>
+            {
+                // a servo that stopped answering: the policy reboots it
+                self.start_policy(HoldReason::StaleStates { joint }, now);
+            }
+            (Mode::Holding(HoldReason::StaleStates { .. }), None) if self.policy_reason.is_none() => {
+                self.enter(Mode::Running, now)
+            }
             _ => {}
         }
+    }
+
+    /// [`FaultPolicy::RebootOnce`], after this tick's commands went out: reboots the servo the
+    /// policy chose (the tick blocks while it restarts). One that comes back waits for a fresh
+    /// reading ([`restart_rebooted`](Self::restart_rebooted)); one that does not ramps the robot
+    /// to rest.
+    fn reboot_faulted(&mut self, buses: &mut [&mut dyn Bus], now: f64) {
+        let Some(j) = self.reboot_wanted.take() else { return };
+        let js = self.spec.joints[j];
+        self.reboots[j] += 1;
+        let ok = buses[js.bus].reboot(js.slot).is_ok();
+        self.record.push_event(Event::ServoRebooted { joint: j, ok });
+        if ok {
+            self.restart_wanted = Some(j);
+        } else if let Some(reason) = self.policy_reason {
+            self.enter(Mode::RampingToRest(reason), now);
+        }
+    }
+
+    /// A rebooted servo with a fresh reading and no fault starts again from where it is: its
+    /// command is its measured position (inside the range less the margin), written before its
+    /// bus's torque goes on, and the robot soft-starts from the commands it holds. The policy
+    /// is over (a second fault of that servo ends the run safely).
+    fn restart_rebooted(&mut self, buses: &mut [&mut dyn Bus], now: f64) {
+        let Some(j) = self.restart_wanted else { return };
+        if !matches!(self.mode, Mode::Holding(_)) {
+            self.restart_wanted = None;
+            return;
+        }
+        let js = self.spec.joints[j];
+        let fresh = self.fresh_at[j] == now && matches!(self.readings[js.bus][js.slot], Ok(s) if s.fault.is_empty());
+        if !fresh || self.stale.is_some() {
+            return;
+        }
+        let margin = self.spec.params.safety.limit_margin;
+        let [lo, hi] = self.model.joint_limits[j];
+        self.q_cmd[j] = clamp_into(self.q_meas[j], lo + margin, hi - margin);
+        for k in 0..self.model.nq {
+            let ks = self.spec.joints[k];
+            self.commands[ks.bus][ks.slot] = ServoCommand::position(self.q_cmd[k]);
+        }
+        let bus = &mut buses[js.bus];
+        if let Err(kind) = bus.write_targets(&self.commands[js.bus]).and_then(|()| bus.set_torque(true)) {
+            self.bus_errors[js.bus] += 1;
+            self.record.push_event(Event::BusError { bus: js.bus, kind });
+            return;
+        }
+        self.restart_wanted = None;
+        self.policy_reason = None;
+        self.enter(Mode::SoftStart, now);
     }
 
     /// From the first complete reading: the first command is the measured pose (inside the
@@ -525,7 +642,7 @@ impl Controller {
     /// Kinematics, centre of mass and gravity torques at the measured posture (the held foot
     /// carries its share of the weight: the tree puts it all on the root foot), the support
     /// polygon and the margin, the effectors where they are.
-    fn estimate(&mut self, contacts: Option<&ContactSet>) {
+    fn estimate(&mut self, contacts: Option<&ContactSet>, now: f64) {
         forward_kinematics(&self.model, &mut self.data, &self.q_meas);
         center_of_mass(&self.model, &mut self.data);
         gravity_torques(&self.model, &self.data, &GRAVITY, &mut self.tau);
@@ -534,9 +651,17 @@ impl Controller {
             let (share, at) = held_share(&self.data, &self.spec.soles, stance.root, held, contacts);
             share_gravity_torques(&self.model, &self.data, &GRAVITY, held, &at, share, &mut self.tau);
         }
-        build_polygon(&mut self.polygon, &self.data, &self.spec.soles, &stance.soles, contacts);
-        self.balance = self.polygon.margin(&self.data.com);
-        self.record.set_estimate(&self.data.com, &self.balance, self.polygon.hull(), contacts.is_some());
+        // the IMU's tilt turns the CoM and the support polygon (module `tilt`)
+        self.tilt = self.imu.as_ref().and_then(|imu| imu.correction(&self.data, &self.spec.soles, stance, now));
+        match (&self.tilt, &self.imu) {
+            (Some(t), Some(imu)) => {
+                t.build_polygon(&mut self.polygon, &self.data, &self.spec.soles, &stance.soles, contacts, &imu.params)
+            }
+            _ => build_polygon(&mut self.polygon, &self.data, &self.spec.soles, &stance.soles, contacts),
+        }
+        let com = self.tilt.map_or(self.data.com, |t| t.apply(&self.data.com));
+        self.balance = self.polygon.margin(&com);
+        self.record.set_estimate(&com, &self.balance, self.polygon.hull(), contacts.is_some());
         for (k, e) in self.spec.effectors.iter().enumerate() {
             let at = self.data.point_in_world(e.body, &e.point);
             self.record.reach_error[k] = self.targets[k].map_or(f64::NAN, |t| (t - at).norm());
@@ -788,6 +913,15 @@ impl Controller {
         match self.spec.params.safety.fault_policy {
             FaultPolicy::HoldOthers => self.enter(Mode::Holding(reason), now),
             FaultPolicy::RampToRestThenTorqueOff => self.enter(Mode::RampingToRest(reason), now),
+            FaultPolicy::RebootOnce => match reason {
+                HoldReason::ServoFault { joint, .. } | HoldReason::StaleStates { joint }
+                    if self.reboots[joint] == 0 && self.started =>
+                {
+                    self.reboot_wanted = Some(joint);
+                    self.enter(Mode::Holding(reason), now);
+                }
+                _ => self.enter(Mode::RampingToRest(reason), now),
+            },
         }
     }
 }

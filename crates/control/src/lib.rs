@@ -18,7 +18,9 @@
 //!   margin, and the gravity torques (in double support the held foot carries its share of
 //!   the weight by the lever rule on the CoM, or none when the measured contacts leave it
 //!   unloaded; not by the measured split, since in a closed chain of servos the compensation
-//!   itself sets the split and reading it back only echoes the last command);
+//!   itself sets the split and reading it back only echoes the last command); with a trunk IMU
+//!   ([`Controller::attach_imu`], module [`tilt`]) the CoM and the support turn by the tilt
+//!   the IMU measures beyond the one the joints imply (a rolling or lifting root foot);
 //! - **solve**: the priority cascade (held feet > locks > reach > centre of mass, or held
 //!   feet > locks > centre of mass > trunk tilt > reach while the balance guard is engaged —
 //!   the paper's eq. 16 and 17 orderings) from the measured posture, a few iterations per
@@ -92,8 +94,10 @@ mod levels;
 mod params;
 mod record;
 mod support;
+pub mod tilt;
 
 pub use bus::Bus;
 pub use controller::{smoothstep, ControlError, Controller, ControllerSpec, Effector, JointServo, Sole, Stance};
 pub use params::{ControlParams, FaultPolicy, GuardParams, SafetyParams};
 pub use record::{Event, HoldReason, Mode, TickRecord, MAX_EVENTS};
+pub use tilt::{ImuMeasurement, TiltCorrection, TiltFilter, TiltParams};

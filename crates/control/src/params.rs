@@ -11,6 +11,12 @@ pub enum FaultPolicy {
     HoldOthers,
     /// Ramp every servo to the rest posture, then switch torque off.
     RampToRestThenTorqueOff,
+    /// Reboot the servo that reported a hardware fault, or stopped answering for four watchdog
+    /// timeouts, once (its backend applies its set-up again; [`crate::Bus::reboot`]) while the
+    /// others hold, then soft-start again from its measured position. A second fault of a
+    /// servo already rebooted, a reboot that fails, or any other cause of the policy ramps to
+    /// rest and switches torque off.
+    RebootOnce,
 }
 
 /// Limits applied to every command before it reaches a servo.

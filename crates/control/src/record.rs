@@ -136,6 +136,13 @@ pub enum Event {
     },
     /// Torque was switched off on every bus.
     TorqueOff,
+    /// The fault policy rebooted a servo ([`crate::FaultPolicy::RebootOnce`]).
+    ServoRebooted {
+        /// Its joint.
+        joint: usize,
+        /// It answered again without a fault, its set-up applied.
+        ok: bool,
+    },
 }
 
 /// The most events one record holds; more are counted in `events_dropped`.

@@ -333,6 +333,11 @@ impl Serialize for EventView<'_> {
                 map.serialize_entry("stance", names.stance(stance))?;
             }
             Event::TorqueOff => map.serialize_entry("kind", "torque_off")?,
+            Event::ServoRebooted { joint: j, ok } => {
+                map.serialize_entry("kind", "servo_rebooted")?;
+                joint(&mut map, j)?;
+                map.serialize_entry("ok", &ok)?;
+            }
         }
         map.end()
     }
@@ -409,6 +414,9 @@ pub fn describe(names: &Names, event: &Event) -> String {
         Event::ModeChanged { mode } => format!("mode {}", mode.name()),
         Event::StanceChanged { stance } => format!("stance `{}`", names.stance(stance)),
         Event::TorqueOff => "torque off on every bus".into(),
+        Event::ServoRebooted { joint, ok } => {
+            format!("{} rebooted: {}", servo(joint), if ok { "it answered again" } else { "it did not come back" })
+        }
     }
 }
 
