@@ -25,6 +25,30 @@ const BASE_YAML: &str = "links:\n  base: {}\n";
 const CASES: &[Case] = &[
     (
         Format::Yaml,
+        "bus_unknown.yaml",
+        "links:\n  base: {}\n  arm: {parent: base, joint: {name: j, type: revolute}}\nservos:\n  j: {backend: dynamixel, bus: legs, id: 7}\nbuses:\n  arms: {baud: 1000000}\n",
+        7,
+        "buses.arms",
+        &["expected the name of a bus the servos use (legs)", "`arms`"],
+    ),
+    (
+        Format::Yaml,
+        "opencr_id.yaml",
+        "links:\n  base: {}\n  arm: {parent: base, joint: {name: j, type: revolute}}\nservos:\n  j: {backend: dynamixel, bus: legs, id: 7}\nbuses:\n  legs: {opencr: {id: 7}}\n",
+        7,
+        "buses.legs.opencr.id",
+        &["expected an id no servo uses on bus `legs`", "servo of `j`"],
+    ),
+    (
+        Format::Yaml,
+        "bus_baud.yaml",
+        "links:\n  base: {}\n  arm: {parent: base, joint: {name: j, type: revolute}}\nservos:\n  j: {backend: dynamixel, bus: legs, id: 7}\nbuses:\n  legs: {baud: 0}\n",
+        7,
+        "buses.legs.baud",
+        &["expected a baud rate from 1 to 10500000", "found 0"],
+    ),
+    (
+        Format::Yaml,
         "board_sole.yaml",
         "links:\n  base: {}\nsoles:\n  - {name: left, body: base, polygon: [[0, 0], [1, 0], [0, 1]]}\ncontact_sensors:\n  - {backend: dynamixel, bus: legs, id: 200, soles: [left, right]}\n",
         6,
@@ -260,5 +284,23 @@ fn garbage_of_every_kind_never_panics() {
             let _ = Robot::from_urdf_str(part, "cut.urdf");
             let _ = Robot::from_mjcf_str(part, "cut.xml");
         }
+    }
+}
+
+#[test]
+fn the_op3_ships_with_one_bus_at_2_mbps_and_its_opencr_at_id_200() {
+    let robot = aplomb_description::load_robot(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/op3.yaml")).unwrap();
+    assert_eq!(robot.bus_bauds.get("dxl"), Some(&2_000_000));
+    assert_eq!(robot.opencrs.len(), 1);
+    let o = &robot.opencrs[0];
+    assert_eq!((o.bus.as_str(), o.id, o.body.as_str()), ("dxl", 200, "body_link"));
+    // ROBOTIS-OP3 op3_manager/config/OP3.robot: ids 1-20, one port
+    let mut ids: Vec<u32> = robot.servos.values().map(|s| s.id).collect();
+    ids.sort();
+    assert_eq!(ids, (1..=20).collect::<Vec<_>>());
+    assert!(robot.servos.values().all(|s| s.bus == "dxl"));
+    for (joint, id) in [("r_sho_pitch", 1), ("l_sho_pitch", 2), ("r_hip_yaw", 7), ("l_ank_roll", 18), ("head_tilt", 20)]
+    {
+        assert_eq!(robot.servos[joint].id, id, "{joint}");
     }
 }
