@@ -125,7 +125,7 @@ fn numeric_mutations(text: &str, values: &[&str], stride: usize) -> Vec<(String,
     for (n, path) in paths.iter().enumerate().filter(|(n, _)| n % stride == 0) {
         for (k, value) in values.iter().enumerate() {
             // a different value at each leaf: all of them over the leaves, fewer runs
-            if (n / stride + k) % values.len() != 0 && values.len() > 1 && stride > 1 {
+            if !(n / stride + k).is_multiple_of(values.len()) && values.len() > 1 && stride > 1 {
                 continue;
             }
             let mut copy = doc.clone();
