@@ -149,8 +149,12 @@ fn a_scenario_naming_an_unknown_effector_is_refused_before_anything_runs() {
     assert!(stderr.contains("unknown effector `l_paw`") && stderr.contains("events[0]"), "{stderr}");
     assert!(!dir.join("r").exists(), "no report for a run that did not start");
 
-    // a hardware run with a bus left without a port is refused before any port is opened
+    // a hardware run with a bus left without a port, or a port for a bus the robot does not
+    // have, is refused before any port is opened
+    let out = aplomb(&["run", "configs/op3.yaml", "--backend", "dynamixel"]);
+    assert!(!out.status.success());
+    assert!(text(&out.stderr).contains("bus `dxl` has no port"), "{}", text(&out.stderr));
     let out = aplomb(&["run", "configs/op3.yaml", "--backend", "dynamixel", "--port", "upper=/dev/null"]);
     assert!(!out.status.success());
-    assert!(text(&out.stderr).contains("bus `legs` has no port"), "{}", text(&out.stderr));
+    assert!(text(&out.stderr).contains("the robot has no bus `upper`"), "{}", text(&out.stderr));
 }

@@ -1,7 +1,9 @@
 //! Every way out of `aplomb run` leaves the robot without torque, says which way it took, and
 //! exits non-zero when something went wrong: the unmodified binary drives the OP3-class
-//! humanoid's 20 servos on two emulated Dynamixel buses (pseudo-terminals), and each case
-//! reads every emulated servo's Torque Enable (address 64) at the end.
+//! humanoid's 20 servos on two emulated Dynamixel buses (pseudo-terminals; `configs/op3.yaml`
+//! with its arms and head moved to a second bus, written to the test's folder, so that one bus
+//! can be lost), and each case reads every emulated servo's Torque Enable (address 64) at the
+//! end.
 //!
 //! Cases: SIGHUP (an SSH session dropping), SIGQUIT, a panic injected inside a tick (a hidden
 //! test option), a bus lost in the middle of the run (its emulator killed), 30 % corrupted
@@ -28,6 +30,39 @@ fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
+/// `configs/op3.yaml` with the servos of `UPPER` on bus `upper` and those of `LEGS` on bus
+/// `legs`, at 1 Mbps, without the OpenCR (two plain buses).
+fn two_buses() -> String {
+    let text = std::fs::read_to_string(repo().join("configs/op3.yaml")).unwrap();
+    let mut out = String::new();
+    let mut in_buses = false;
+    for line in text.lines() {
+        if line.starts_with("buses:") {
+            in_buses = true;
+            continue;
+        }
+        if in_buses && line.starts_with("  ") {
+            continue;
+        }
+        in_buses = false;
+        let id = line
+            .split("id: ")
+            .nth(1)
+            .and_then(|rest| rest.split(',').next())
+            .and_then(|id| id.trim().parse::<u8>().ok());
+        let line = match id {
+            Some(id) if line.contains("bus: dxl") => {
+                line.replace("bus: dxl", if UPPER.contains(&id) { "bus: upper" } else { "bus: legs" })
+            }
+            _ => line.to_string(),
+        };
+        out.push_str(&line);
+        out.push('\n');
+    }
+    assert_eq!(out.matches("bus: upper").count() + out.matches("bus: legs").count(), 20, "{out}");
+    out
+}
+
 impl Robot {
     fn new(tag: &str) -> Self {
         let spawn = |ids: &[u8]| {
@@ -36,12 +71,14 @@ impl Robot {
         };
         let dir = std::env::temp_dir().join(format!("aplomb-e2e-safety-{tag}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("op3_two_buses.yaml"), two_buses()).unwrap();
         Robot { upper: Some(spawn(&UPPER)), legs: spawn(&LEGS), dir }
     }
 
     fn command(&self, extra: &[&str]) -> Command {
         let mut c = Command::new(env!("CARGO_BIN_EXE_aplomb"));
-        c.args(["run", "configs/op3.yaml", "--backend", "dynamixel"])
+        c.args(["run", self.dir.join("op3_two_buses.yaml").to_str().unwrap(), "--backend", "dynamixel"])
             .args(if extra.iter().any(|a| a.starts_with("--rate")) { &[][..] } else { &["--rate", "200"][..] })
             .args(["--port", &format!("upper={}", self.upper.as_ref().unwrap().path())])
             .args(["--port", &format!("legs={}", self.legs.path())])
@@ -288,4 +325,38 @@ fn rates_that_would_stall_or_spin_the_loop_are_refused_before_any_byte_is_sent()
     let counts = |s: &PtyServer| s.emulator().lock().unwrap().instruction_counts();
     assert_eq!(counts(robot.upper.as_ref().unwrap()), (0, 0), "an instruction reached the upper bus");
     assert_eq!(counts(&robot.legs), (0, 0), "an instruction reached the legs bus");
+}
+
+#[test]
+fn realtime_is_applied_and_reported_or_refused_with_the_fix_before_any_byte_is_sent() {
+    let robot = Robot::new("realtime");
+    let counts = |s: &PtyServer| s.emulator().lock().unwrap().instruction_counts();
+    // a CPU this machine does not have: refused, with the step and the error, nothing sent
+    let output =
+        finish(robot.command(&["--realtime", "10", "--cpus", "1000"]).spawn().unwrap(), Duration::from_secs(20));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_ne!(output.status.code(), Some(0), "{}", show(&output));
+    assert!(stderr.contains("CPU affinity [1000]") && stderr.contains("CPU(s) online"), "{stderr}");
+    assert_eq!(counts(robot.upper.as_ref().unwrap()), (0, 0), "an instruction reached the upper bus");
+    assert_eq!(counts(&robot.legs), (0, 0), "an instruction reached the legs bus");
+    // SCHED_FIFO 10 on CPU 0: where it is permitted, the run is real-time and says so; where
+    // not, it is refused with the limit and the fix, and nothing is sent
+    let output = finish(
+        robot.command(&["--realtime", "10", "--cpus", "0", "--duration", "1.5"]).spawn().unwrap(),
+        Duration::from_secs(30),
+    );
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    if output.status.code() == Some(0) {
+        let realtime = &robot.summary()["realtime"];
+        println!("real-time run: {realtime}");
+        assert_eq!(realtime["policy"], "SCHED_FIFO");
+        assert_eq!((realtime["priority"].as_i64(), realtime["memory_locked"].as_bool()), (Some(10), Some(true)));
+        assert_eq!(realtime["cpus"], serde_json::json!([0]));
+        assert!(stderr.contains("real-time: SCHED_FIFO priority 10, memory locked, CPU(s) [0]"), "{stderr}");
+    } else {
+        println!("real-time refused here: {stderr}");
+        assert!(stderr.contains("refused") && stderr.contains("ulimit"), "{stderr}");
+        assert_eq!(counts(&robot.legs), (0, 0), "an instruction reached the legs bus");
+    }
+    assert_eq!(robot.torqued(), Vec::<u8>::new());
 }

@@ -30,7 +30,7 @@ from .mujoco_plant import FallDetector, MujocoPlant, ServoMap
 SENSOR_ID = 200
 OPENCR_ID = 200  # the OP3's OpenCR; with it on the bus the foot-sensor board moves to OPENCR_SENSOR_ID
 OPENCR_SENSOR_ID = 201
-BUS = "legs"
+BUS = "dxl"  # the one bus of configs/op3.yaml, as the OP3 ships
 
 
 @dataclasses.dataclass
@@ -69,7 +69,8 @@ class RobotFile:
         return cls(text=text, trunk=links.group(1), servos=servos, soles=soles)
 
     def one_bus_variant(self, with_sensor: bool, sensor_id: int = SENSOR_ID) -> str:
-        """Every servo on bus `legs`, plus the foot-sensor board (id `sensor_id`) when asked."""
+        """Every servo on bus `dxl` (the robot file's OpenCR stays on it), plus the foot-sensor
+        board (id `sensor_id`) when asked."""
         text = re.sub(r"bus:\s*\w+", f"bus: {BUS}", self.text)
         if with_sensor:
             soles = ", ".join(name for name, _ in self.soles)
@@ -94,7 +95,7 @@ class RunConfig:
     timestep: float = 0.002
     settle: float = 0.5  # s of simulated time per settling round
     contacts: str = "auto"  # "auto": use the foot-sensor board if this build has it; "on"; "off"
-    opencr: bool = False  # an OP3 OpenCR on the bus (servos unpowered until the controller powers them)
+    opencr: bool = True  # the OP3's OpenCR on the bus (servos unpowered until the controller powers them)
     timeout: float = 120.0  # wall-clock s
 
 

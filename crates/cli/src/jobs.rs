@@ -121,6 +121,13 @@ pub struct RunArgs {
     /// Most telemetry kept on disk, MiB (JSON lines and CSV; older records rotate out).
     #[arg(long, default_value_t = 2048)]
     telemetry_max_mib: u64,
+    /// Run the control loop real-time: SCHED_FIFO at this priority (1–99, 50 when given
+    /// without a value), memory locked, on `--cpus`; refused with the fix when not permitted.
+    #[arg(long, num_args = 0..=1, default_missing_value = "50", value_name = "PRIORITY")]
+    realtime: Option<i32>,
+    /// With --realtime: the CPUs the loop runs on, e.g. `1` or `2,3`.
+    #[arg(long, value_delimiter = ',', requires = "realtime")]
+    cpus: Vec<usize>,
     /// Test hook: panic inside tick N of the loop, to check the safe stop after a panic.
     #[arg(long, hide = true)]
     panic_at_tick: Option<u64>,
@@ -153,6 +160,8 @@ fn run_hardware(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs, back
         params.sag_compensation = s.sag_compensation;
         params.guard.enabled = s.balance_guard;
     }
+    // a servo that faults or stops answering is rebooted once, then the run stops safely
+    params.safety.fault_policy = aplomb_control::FaultPolicy::RebootOnce;
     let (spec, plans) = aplomb_runtime::assemble(robot, &model, params)?;
     let options = LoopOptions {
         rate: args.rate.or(scenario.map(|s| s.rate)).unwrap_or(200.0),
@@ -171,7 +180,24 @@ fn run_hardware(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs, back
     let mut controller = Controller::new(model.clone(), spec.clone())?;
     let stop = Stop::new();
     stop_on_signals(&stop)?;
+    // real-time before any port is opened: a refusal moves nothing
+    let realtime = match args.realtime {
+        Some(priority) => {
+            let outcome =
+                aplomb_runtime::rt::apply(&aplomb_runtime::rt::RealtimeOptions { priority, cpus: args.cpus.clone() })
+                    .map_err(anyhow::Error::msg)?;
+            eprintln!(
+                "real-time: {} priority {}, memory locked, CPU(s) {:?}",
+                outcome.policy, outcome.priority, outcome.cpus
+            );
+            serde_json::to_value(&outcome)?
+        }
+        None => serde_json::json!({"policy": "SCHED_OTHER", "requested": false}),
+    };
     let mut buses = Buses::open(robot, &model, &spec, &plans, backend.into(), &bus_options, options.rate)?;
+    for line in buses.set_up_messages() {
+        eprintln!("aplomb: {line}");
+    }
     let mut session = SessionOptions::new(&args.report);
     session.telemetry_cap = args.telemetry_max_mib.max(1) << 20;
     session.plots = aplomb_report::PlotOptions {
@@ -191,9 +217,18 @@ fn run_hardware(robot: &Robot, scenario: Option<&Scenario>, args: &RunArgs, back
         &stop,
         &options,
         &session,
-        &mut aplomb_runtime::realtime::NoHook,
+        &mut Extra(serde_json::json!({"realtime": realtime})),
     )?;
     report_session(&summary, &buses.board_figures(), &args.report)
+}
+
+/// A hook that only adds entries to the summary.
+struct Extra(serde_json::Value);
+
+impl aplomb_runtime::realtime::LoopHook for Extra {
+    fn summary(&self) -> Option<serde_json::Value> {
+        Some(self.0.clone())
+    }
 }
 
 /// Prints a session's summary and returns its exit code.

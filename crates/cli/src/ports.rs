@@ -12,9 +12,10 @@ pub struct BusArgs {
     /// Serial port of a bus, `BUS=PATH` (repeat per bus; a bare PATH for a robot with one bus).
     #[arg(long = "port")]
     pub ports: Vec<String>,
-    /// Baud rate of the Dynamixel or Feetech buses.
-    #[arg(long, default_value_t = 1_000_000)]
-    pub baud: u32,
+    /// Baud rate of the Dynamixel or Feetech buses (default: the robot file's `buses.NAME.baud`,
+    /// else 1000000).
+    #[arg(long)]
+    pub baud: Option<u32>,
     /// Bitrate of the CAN buses, bit/s (a `--port` of a CAN bus is `slcan:PATH` or `socketcan:IFACE`).
     #[arg(long, default_value_t = 1_000_000)]
     pub can_bitrate: u32,
@@ -32,11 +33,12 @@ impl BusArgs {
     pub fn options(&self, robot: &Robot) -> Result<aplomb_runtime::BusOptions> {
         Ok(aplomb_runtime::BusOptions {
             ports: port_map(robot, &self.ports, "--port")?,
-            baud: self.baud,
+            baud: self.baud.unwrap_or(1_000_000),
             can_bitrate: self.can_bitrate,
             reply_timeout: None,
             torque_off_at_start: self.torque_off_at_start,
             read_mode: Some(self.read),
+            baud_from_file: self.baud.is_none(),
         })
     }
 }

@@ -26,9 +26,15 @@ pub struct LatencyTimer {
     pub lower: bool,
 }
 
+/// The environment variable that moves [`SYSFS_USB_SERIAL`] (a system that lists its
+/// USB-serial ports elsewhere, or a test's folder of `TTY/latency_timer` files).
+pub const SYSFS_ENV: &str = "APLOMB_USB_SERIAL_SYSFS";
+
 impl Default for LatencyTimer {
+    /// Lowers the timer, in [`SYSFS_USB_SERIAL`] or where [`SYSFS_ENV`] says.
     fn default() -> Self {
-        Self { sysfs: PathBuf::from(SYSFS_USB_SERIAL), lower: true }
+        let sysfs = std::env::var_os(SYSFS_ENV).map_or_else(|| PathBuf::from(SYSFS_USB_SERIAL), PathBuf::from);
+        Self { sysfs, lower: true }
     }
 }
 

@@ -10,7 +10,7 @@ use aplomb_hal_can::motor::MotorModel;
 use aplomb_hal_can::transport::AnyTransport;
 use aplomb_hal_can::CanBus;
 use aplomb_hal_dynamixel::table::Model as DxlModel;
-use aplomb_hal_dynamixel::{BoardReading, BusConfig, Calibration, DynamixelBus, ServoConfig};
+use aplomb_hal_dynamixel::{BoardReading, BusConfig, Calibration, DynamixelBus, OpenCrConfig, ServoConfig};
 use aplomb_hal_feetech::table::Model as FeetechModel;
 use aplomb_model::Model;
 
@@ -201,13 +201,17 @@ pub fn dynamixel_configs(
         }
         let mut config = BusConfig::new(port, baud, &[], DxlModel::XM430_W350);
         config.servos = servos;
+        // an OpenCR on the bus: the servos are powered through it, its IMU read every cycle
+        if let Some(o) = robot.opencrs.iter().find(|o| o.bus == plan.name) {
+            config.opencr = Some(OpenCrConfig { id: o.id as u8, power_up: true, read_imu: true });
+        }
         configs.push(config);
     }
     Ok(configs)
 }
 
-/// Opens every bus: pings each servo, checks its model, writes the operating mode, the return
-/// delay and the indirect state block. Torque stays as it was (the controller's soft start
+/// Opens every bus: powers its servos through its OpenCR when it has one, pings each servo,
+/// checks its model, writes the operating mode, the return delay and the indirect state block. Torque stays as it was (the controller's soft start
 /// reads the present pose first).
 pub fn open_dynamixel(plans: &[BusPlan], configs: Vec<BusConfig>) -> Result<Vec<DynamixelBus>, HardwareError> {
     plans

@@ -13,7 +13,8 @@
 //!   stop on signals, and a [`realtime::LoopHook`] around each tick for what comes from
 //!   outside the loop (teleoperation commands, measured contacts); [`hardware`] opens the
 //!   Dynamixel and CAN buses of a robot file and attaches its foot-sensor boards, [`feetech`]
-//!   its Feetech buses.
+//!   its Feetech buses; [`rt`] makes the loop's thread real-time (`SCHED_FIFO`, `mlockall`,
+//!   CPU affinity) or says why it cannot.
 //!
 //! It is where files, clocks and threads meet the synchronous [`aplomb_control::Controller`].
 //! It is not the controller (`aplomb-control`), not a backend (the `aplomb-hal-*` crates) and
@@ -47,6 +48,7 @@ pub mod hardware;
 pub mod realtime;
 pub mod regress;
 mod report;
+pub mod rt;
 pub mod run;
 pub mod scenario;
 pub mod session;

@@ -156,8 +156,11 @@ impl std::fmt::Display for LoopStats {
         }
         for s in &self.faults.servos {
             let kinds: Vec<String> = s.kinds.iter().map(|(k, n)| format!("{n} {k}")).collect();
-            let flags =
+            let mut flags =
                 if s.fault_flags.is_empty() { String::new() } else { format!("; faults {}", s.fault_flags.join("|")) };
+            if s.reboots + s.reboots_failed > 0 {
+                flags += &format!("; rebooted {} time(s), {} failed", s.reboots + s.reboots_failed, s.reboots_failed);
+            }
             writeln!(
                 f,
                 "servo errors  `{}` ({} on `{}`): {} ({}){flags}, {:.3}–{:.3} s",
@@ -405,6 +408,10 @@ pub struct ServoTally {
     pub faults: u64,
     /// The hardware faults it reported.
     pub fault_flags: Vec<String>,
+    /// Reboots by the fault policy after which it answered again, and those it did not.
+    pub reboots: u64,
+    /// See `reboots`.
+    pub reboots_failed: u64,
     /// Time of the first and the last error or fault, s.
     pub first: f64,
     /// See `first`.
@@ -426,6 +433,8 @@ pub struct FaultTally {
     bus: Vec<(u64, f64, f64)>,
     /// per joint: error count per kind (KINDS), faults, flags, first, last
     joint: Vec<([u64; KINDS], u64, FaultFlags, f64, f64)>,
+    /// per joint: reboots that worked, and that did not
+    reboots: Vec<(u64, u64)>,
 }
 
 const KINDS: usize = 8;
@@ -450,6 +459,7 @@ impl FaultTally {
         Self {
             bus: vec![(0, f64::NAN, f64::NAN); nbus],
             joint: vec![([0; KINDS], 0, FaultFlags::NONE, f64::NAN, f64::NAN); nq],
+            reboots: vec![(0, 0); nq],
         }
     }
 
@@ -474,6 +484,14 @@ impl FaultTally {
                     if let Some((_, faults, all, first, last)) = self.joint.get_mut(joint) {
                         *faults += 1;
                         *all |= flags;
+                        stamp(first, last);
+                    }
+                }
+                Event::ServoRebooted { joint, ok } => {
+                    if let Some((worked, failed)) = self.reboots.get_mut(joint) {
+                        *if ok { worked } else { failed } += 1;
+                    }
+                    if let Some((_, _, _, first, last)) = self.joint.get_mut(joint) {
                         stamp(first, last);
                     }
                 }
@@ -504,7 +522,7 @@ impl FaultTally {
             .joint
             .iter()
             .enumerate()
-            .filter(|(_, t)| t.0.iter().sum::<u64>() + t.1 > 0)
+            .filter(|(j, t)| t.0.iter().sum::<u64>() + t.1 + self.reboots[*j].0 + self.reboots[*j].1 > 0)
             .map(|(j, (kinds, faults, flags, first, last))| {
                 let (bus, servo) = names.servos.get(j).copied().unwrap_or((usize::MAX, 0));
                 ServoTally {
@@ -520,6 +538,8 @@ impl FaultTally {
                         .collect(),
                     faults: *faults,
                     fault_flags: flags.names().map(String::from).collect(),
+                    reboots: self.reboots[j].0,
+                    reboots_failed: self.reboots[j].1,
                     first: *first,
                     last: *last,
                 }
@@ -653,6 +673,10 @@ pub fn run_realtime<S: RecordSink>(
             _ => false,
         };
         if done {
+            if stats.ended_by.is_empty() {
+                // the controller's own fault policy ended in torque off
+                stats.ended_by = "fault policy (torque off)".to_string();
+            }
             break;
         }
         deadline += period;
@@ -770,6 +794,8 @@ impl<S: RecordSink> Writer<S> {
         }
         let every = options.rate.round().max(1.0) as u64;
         let thread = std::thread::Builder::new().name("aplomb-telemetry".into()).spawn(move || {
+            // the writer inherits a real-time loop's policy: a slow disk must not compete with it
+            crate::rt::normal_priority();
             use std::io::IsTerminal as _;
             let progress = std::io::stderr().is_terminal();
             let (mut written, mut lost, mut error) = (0u64, 0u64, None::<String>);

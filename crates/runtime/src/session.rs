@@ -3,7 +3,9 @@
 //!
 //! The folder gets `telemetry.jsonl` and `telemetry.csv` (one record per tick, the schema of
 //! `aplomb-report`), `summary.json` (how the run ended, how torque went off, the loop's
-//! figures, every error per bus and per servo, the foot-sensor boards, what the hook adds) and
+//! figures, every error per bus and per servo, the foot-sensor boards, the IMU, what each
+//! bus's start-up found and did — `set_up`: power-up, read mode, USB latency timer, servos —
+//! and what the hook adds) and
 //! the plots. Telemetry is capped ([`SessionOptions::telemetry_cap`]): past half the cap the
 //! files rotate to `telemetry.1.*`, so a long posing session keeps its last hours, not a full
 //! disk; rotated records are counted in the summary. When a file cannot be written (a full
@@ -81,7 +83,8 @@ pub enum SessionError {
 
 /// Runs `controller` on `buses` in real time until the duration, a stop or a fault ends it,
 /// and writes the report folder. The buses' contact sensors (simulated contacts, foot-sensor
-/// boards) feed the controller; `hook` adds what comes from outside the loop.
+/// boards) and their IMU (an OpenCR's, attached to the controller here) feed the controller;
+/// `hook` adds what comes from outside the loop.
 #[allow(clippy::too_many_arguments)] // the loop's parts, each a different borrow
 pub fn run_to_folder(
     controller: &mut Controller,
@@ -98,6 +101,7 @@ pub fn run_to_folder(
     fs::create_dir_all(folder).map_err(|error| SessionError::Folder { path: folder.clone(), error })?;
     let sink = TelemetryFiles::create(folder, names.clone(), session.telemetry_cap)?;
     let boards_before = buses.board_figures().len();
+    buses.attach_imus(controller).map_err(|e| SessionError::Loop(io::Error::new(io::ErrorKind::InvalidInput, e)))?;
     let (mut dyn_buses, contacts) = buses.split();
     let mut with_contacts = WithContacts { hook, contacts };
     let (stats, sink) =
@@ -114,6 +118,8 @@ pub fn run_to_folder(
         "exit_code": stats.exit_code(),
         "loop": stats,
         "contact_boards": boards,
+        "imu": buses.imu_figures(controller),
+        "set_up": buses.set_up_json(),
         "telemetry": {
             "files": sink.files(),
             "records_rotated_out": sink.rotated_out,
@@ -144,6 +150,7 @@ struct WithContacts<'a, 'b> {
 
 impl LoopHook for WithContacts<'_, '_> {
     fn before_tick(&mut self, controller: &mut Controller, now: f64, stop: &Stop) {
+        self.contacts.feed_imu(controller, now);
         self.hook.before_tick(controller, now, stop);
     }
     fn contacts(&mut self, out: &mut ContactSet, now: f64) -> bool {
