@@ -85,11 +85,7 @@ struct TickPlan {
 }
 
 fn tick_plan() -> impl Strategy<Value = TickPlan> {
-    (
-        proptest::collection::vec(corruption(), 1..6),
-        prop_oneof![10 => Just(None), 1 => (0usize..2).prop_map(Some)],
-        ask(),
-    )
+    (proptest::collection::vec(corruption(), 1..6), prop_oneof![10 => Just(None), 1 => Just(Some(0))], ask())
         .prop_map(|(corruptions, bus_fails, ask)| TickPlan { corruptions, bus_fails, ask })
 }
 
@@ -244,8 +240,7 @@ proptest! {
                 bus.corruption.clone_from(&plan.corruptions);
                 bus.fail = plan.bus_fails == Some(b);
             }
-            let (a, rest) = buses.split_at_mut(1);
-            let mut refs: [&mut dyn Bus; 2] = [&mut a[0], &mut rest[0]];
+            let mut refs: Vec<&mut dyn Bus> = buses.iter_mut().map(|b| b as &mut dyn Bus).collect();
             let record = controller.tick(&mut refs, None, now);
             prop_assert!(record.q_command.iter().all(|q| q.is_finite()));
             if controller.mode() == Mode::WaitingForStates {
@@ -287,8 +282,7 @@ fn an_absurd_zero_offset_commands_nothing() {
     let mut controller = Controller::new(model, spec).unwrap();
     let mut out_of_range = 0;
     for k in 0..200 {
-        let (a, rest) = buses.split_at_mut(1);
-        let mut refs: [&mut dyn Bus; 2] = [&mut a[0], &mut rest[0]];
+        let mut refs: Vec<&mut dyn Bus> = buses.iter_mut().map(|b| b as &mut dyn Bus).collect();
         let record = controller.tick(&mut refs, None, k as f64 * 0.005);
         out_of_range += record.events.iter().filter(|e| matches!(e, aplomb_control::Event::OutOfRange { .. })).count();
     }

@@ -20,12 +20,24 @@ fn a_control_tick_allocates_nothing_after_warm_up() {
         plans.iter().map(|p| SimBus::uniform(SimParams::default(), &p.ids, ServoParams::default()).unwrap()).collect();
     let loads: Vec<Vec<f64>> = plans.iter().map(|p| vec![0.0; p.ids.len()]).collect();
     let mut controller = Controller::new(model, spec).unwrap();
+    // the OP3's OpenCR IMU, rolled 0.1 rad from t = 2.25 s: the filter and the turned estimate too
+    let trunk = controller.model().body(&robot.opencrs[0].body).unwrap();
+    controller.attach_imu(trunk, aplomb_control::TiltParams::default()).unwrap();
+    assert_eq!(sims.len(), 1, "the OP3 ships with one bus");
     let dt = 0.005;
     let run = |controller: &mut Controller, sims: &mut Vec<SimBus>, from: usize, to: usize| {
         for k in from..to {
-            let (a, b) = sims.split_at_mut(1);
-            let mut buses: [&mut dyn Bus; 2] = [&mut a[0], &mut b[0]];
-            let record = controller.tick(&mut buses, None, k as f64 * dt);
+            let now = k as f64 * dt;
+            let roll: f64 = if now > 2.25 { 0.1 } else { 0.0 };
+            let g = 9.80665;
+            controller.set_imu(&aplomb_control::ImuMeasurement {
+                time: now,
+                angular_velocity: [0.0; 3],
+                specific_force: [0.0, g * roll.sin(), g * roll.cos()],
+                roll_pitch: None,
+            });
+            let mut buses: [&mut dyn Bus; 1] = [&mut sims[0]];
+            let record = controller.tick(&mut buses, None, now);
             assert!(record.q_command.iter().all(|q| q.is_finite()));
             for (bus, load) in sims.iter_mut().zip(&loads) {
                 bus.step(dt, load).unwrap();
@@ -43,6 +55,7 @@ fn a_control_tick_allocates_nothing_after_warm_up() {
     let after = counting_allocator::allocations();
     assert_eq!(controller.mode(), aplomb_control::Mode::Running);
     assert_eq!(after - before, 0, "200 ticks allocated {} times", after - before);
+    assert!(controller.tilt_correction().is_some(), "the rolled IMU turned the estimate");
 }
 
 /// A simulated bus that advances its servos by one period on every group write.
