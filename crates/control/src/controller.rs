@@ -232,7 +232,7 @@ impl Controller {
             return Err(ControlError::Spec(format!("IMU body {body} does not exist ({} bodies)", self.model.nbody)));
         }
         params.check().map_err(ControlError::Spec)?;
-        self.imu = Some(Imu { body, filter: TiltFilter::default(), params });
+        self.imu = Some(Imu { body, filter: TiltFilter::default(), params, polygon: SupportPolygon::new() });
         Ok(())
     }
 
@@ -651,17 +651,18 @@ impl Controller {
             let (share, at) = held_share(&self.data, &self.spec.soles, stance.root, held, contacts);
             share_gravity_torques(&self.model, &self.data, &GRAVITY, held, &at, share, &mut self.tau);
         }
-        // the IMU's tilt turns the CoM and the support polygon (module `tilt`)
+        build_polygon(&mut self.polygon, &self.data, &self.spec.soles, &stance.soles, contacts);
+        // the IMU's tilt turns the measured CoM and support (module `tilt`); the solver keeps the
+        // joints' polygon for its targets
         self.tilt = self.imu.as_ref().and_then(|imu| imu.correction(&self.data, &self.spec.soles, stance, now));
-        match (&self.tilt, &self.imu) {
+        let (com, measured) = match (&self.tilt, &mut self.imu) {
             (Some(t), Some(imu)) => {
-                t.build_polygon(&mut self.polygon, &self.data, &self.spec.soles, &stance.soles, contacts, &imu.params)
+                (t.apply(&self.data.com), imu.turned(t, &self.data, &self.spec.soles, stance, contacts))
             }
-            _ => build_polygon(&mut self.polygon, &self.data, &self.spec.soles, &stance.soles, contacts),
-        }
-        let com = self.tilt.map_or(self.data.com, |t| t.apply(&self.data.com));
-        self.balance = self.polygon.margin(&com);
-        self.record.set_estimate(&com, &self.balance, self.polygon.hull(), contacts.is_some());
+            _ => (self.data.com, &self.polygon),
+        };
+        self.balance = measured.margin(&com);
+        self.record.set_estimate(&com, &self.balance, measured.hull(), contacts.is_some());
         for (k, e) in self.spec.effectors.iter().enumerate() {
             let at = self.data.point_in_world(e.body, &e.point);
             self.record.reach_error[k] = self.targets[k].map_or(f64::NAN, |t| (t - at).norm());

@@ -26,9 +26,12 @@
 //! the pivot — the point of the soles in support that `ΔR` leaves lowest, the edge the foot
 //! rolls on — and a sole point higher than `contact_height` above that pivot no longer
 //! touches the floor: the support polygon shrinks to the edge, and the centre of mass moves
-//! with the robot. [`TiltCorrection`] does that; the controller applies it to the CoM and the
-//! support polygon of its estimate, not to its kinematics (the solver works in the world of
-//! its fixed root foot).
+//! with the robot. [`TiltCorrection`] does that; the controller applies it to the measured
+//! CoM and support polygon — the margin it reports and its balance guard acts on — not to its
+//! kinematics nor to its solver's targets (the solver works in the world of its fixed root
+//! foot, and the CoM's target stays the centre of the joints' support polygon: an IMU that
+//! disagrees with the joints for another reason, frozen or mis-mounted, makes the guard hold
+//! the CoM centred instead of chasing a turned polygon).
 
 use aplomb_balance::SupportPolygon;
 use aplomb_hal::ContactSet;
@@ -272,15 +275,30 @@ fn for_each_sole_point(data: &Data, soles: &[Sole], in_support: &[usize], mut f:
     }
 }
 
-/// The controller's IMU: the body it is on, its filter and its parameters.
+/// The controller's IMU: the body it is on, its filter, its parameters and the turned support
+/// polygon of the last estimate.
 #[derive(Clone, Debug)]
 pub(crate) struct Imu {
     pub(crate) body: BodyId,
     pub(crate) filter: TiltFilter,
     pub(crate) params: TiltParams,
+    pub(crate) polygon: SupportPolygon,
 }
 
 impl Imu {
+    /// The support polygon of `stance` turned by `t` (kept for the margin; allocation-free).
+    pub(crate) fn turned(
+        &mut self,
+        t: &TiltCorrection,
+        data: &Data,
+        soles: &[Sole],
+        stance: &Stance,
+        contacts: Option<&ContactSet>,
+    ) -> &SupportPolygon {
+        t.build_polygon(&mut self.polygon, data, soles, &stance.soles, contacts, &self.params);
+        &self.polygon
+    }
+
     /// This tick's correction of the estimate `data` in `stance`, when the filter has a fresh
     /// tilt that differs from the joints' by more than the dead band.
     pub(crate) fn correction(&self, data: &Data, soles: &[Sole], stance: &Stance, now: f64) -> Option<TiltCorrection> {

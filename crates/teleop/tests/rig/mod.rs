@@ -61,12 +61,12 @@ impl Rig {
         let mut ports = BTreeMap::new();
         if backend == Backend::Dynamixel {
             let model = aplomb_hal_dynamixel::table::Model::XM430_W350;
-            for (name, ids) in [("upper", &UPPER[..]), ("legs", &LEGS[..])] {
-                let pty = PtyServer::spawn(Emulator::new(EmulatorConfig::new(ids, model)), PtyServerConfig::default())
-                    .unwrap();
-                ports.insert(name.to_string(), pty.path().to_string());
-                ptys.push(pty);
-            }
+            // the OP3 as it ships: its 20 servos and its OpenCR (id 200) on one bus
+            let ids: Vec<u8> = UPPER.iter().chain(&LEGS).copied().collect();
+            let config = EmulatorConfig::new(&ids, model).with_opencr(200);
+            let pty = PtyServer::spawn(Emulator::new(config), PtyServerConfig::default()).unwrap();
+            ports.insert("dxl".to_string(), pty.path().to_string());
+            ptys.push(pty);
         }
         let stop = Stop::new();
         let loop_stop = stop.clone();
