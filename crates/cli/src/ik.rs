@@ -14,7 +14,7 @@
 //!  "behaviours": [BEHAVIOUR, ...],     optional, see below
 //!  "max_iterations": k,                optional (default 200)
 //!  "tolerance": t,                     optional, per level, m or rad (default 1e-6)
-//!  "cascade": "compensated" | "nested" optional: MATH.md's default or the paper's eq. 16
+//!  "cascade": "compensated" | "nested" optional: the default (compensated, `crates/ik/MATH.md`) or the paper's eq. 16
 //! }
 //! ```
 //!

@@ -1,6 +1,6 @@
 //! One cascade iteration and a full solve on the OP3 in double support: rooted at the right
 //! foot, the left foot held 6-D at top priority, the centre of mass xy, the right hand's
-//! position, and a posture attraction in the null space (the DESIGN.md peer benchmark).
+//! position, and a posture attraction in the null space (the peer benchmark of `hil-sim/peers`).
 //!
 //! `cargo bench -p aplomb-ik --bench cascade`. Also prints the iterations needed to bring the
 //! hand within 0.1 mm (and 1 mm) of its target.

@@ -1,6 +1,6 @@
 //! Cascaded inverse kinematics and inverse kinetics for aplomb: the strict priority
 //! hierarchy of Boulic & Mas, "Hierarchical Kinematic Behaviors for Complex Articulated
-//! Figures", as written out in `MATH.md`.
+//! Figures", as written out in `crates/ik/MATH.md`.
 //!
 //! What it is: tasks (an error and its Jacobian rows: frame position, orientation or pose
 //! on any subset of the 6 axes, in the world or relative to another body; point on a line
@@ -55,7 +55,7 @@
 //! share one step-clamp factor, so their weighted compromise is not biased by the clamp; a
 //! too-long joint step is shortened as a whole ([`SolverParams::max_joint_step`]).
 //!
-//! Where this crate departs from `MATH.md`: at a joint limit (see [`LimitHandling::NullSpace`])
+//! Where this crate departs from the paper (`crates/ik/MATH.md`): at a joint limit (see [`LimitHandling::NullSpace`])
 //! a held joint whose top-level step still pushes it out also leaves the top level, set at
 //! its limit with the other joints compensating — truncating the top level's minimum-norm
 //! step alone can walk the effector away from its goal (a test shows a case).

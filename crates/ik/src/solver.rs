@@ -17,7 +17,7 @@ pub const MAX_LEVELS: usize = 16;
 /// How the levels are combined.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Cascade {
-    /// Strict priorities with compensation (MATH.md, eq. 11 generalised): level `k` solves
+    /// Strict priorities with compensation (`crates/ik/MATH.md`, eq. 11 generalised): level `k` solves
     /// `J_k P_{k−1}` for `e_k − J_k Δq_{k−1}`. The default.
     #[default]
     Compensated,
@@ -30,11 +30,11 @@ pub enum Cascade {
 /// What happens at joint limits.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum LimitHandling {
-    /// Boulic et al. 1994b (MATH.md "Joint limits"): a joint that would pass its limit is
+    /// Boulic et al. 1994b (`crates/ik/MATH.md`, "Joint limits"): a joint that would pass its limit is
     /// held, the projectors are rebuilt over the free joints (so lower levels and `z` have no
     /// component on it) and the step is recomputed until no new joint hits; the top level
     /// keeps every joint, so a joint can leave its limit, and `z` is skipped when no null
-    /// space remains. One addition to MATH.md: if the top level's own step still pushes a
+    /// space remains. One addition to the paper: if the top level's own step still pushes a
     /// held joint out, that joint is set exactly at its limit and leaves the top level too,
     /// the other joints compensating — otherwise truncating the top level's minimum-norm
     /// step can move the effector away from its goal (pinned by the test
@@ -791,7 +791,7 @@ impl Solver {
         self.free.iter().all(|&f| f)
     }
 
-    /// Strict priorities with compensation (MATH.md "The hierarchy"). The running projector
+    /// Strict priorities with compensation (`crates/ik/MATH.md`, "Strict priorities"). The running projector
     /// is kept as `P = S − U Uᵀ`: `S` selects the free joints and the orthonormal columns of
     /// `U` (`basis`, nq × rank) span the rows of every level solved so far.
     fn cascade_compensated(&mut self, q: &[f64]) {

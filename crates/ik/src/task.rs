@@ -178,7 +178,7 @@ pub enum TaskKind {
     /// With `d` the signed distance to `boundary` (positive into the allowed zone) and `t` the
     /// `thickness` of the transition zone: inactive (0 rows) for `d ≥ t`; otherwise one row
     /// with error `f(d) · (t − d)`, `f = 1` in the forbidden zone (`d ≤ 0`) and a smooth step
-    /// from 1 to 0 across the transition zone (MATH.md "Motion correction").
+    /// from 1 to 0 across the transition zone (`crates/ik/MATH.md`, "Motion correction").
     HalfSpace {
         /// The moved body.
         body: BodyId,

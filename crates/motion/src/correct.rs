@@ -1,4 +1,4 @@
-//! The coach–trainee correction (paper sec. 3.2.5; MATH.md "Motion correction", eq. 17).
+//! The coach–trainee correction (paper sec. 3.2.5; `crates/ik/MATH.md`, "Motion correction", eq. 17).
 //!
 //! The coach replays the reference joint motion on the robot; the trainee, a copy of the same
 //! robot, tracks the coach's posture as its secondary task while half-space constraints act

@@ -1,7 +1,7 @@
 //! Motion correction for aplomb: reuse a joint-space motion (a walk, a recorded
 //! teleoperation, motion capture) on a robot whose geometry differs, fixing its Cartesian
 //! discrepancies (a foot entering the floor) while keeping its character — the coach–trainee
-//! method of Boulic & Mas, sec. 3.2.5 and 4.2 (MATH.md "Motion correction", eq. 17).
+//! method of Boulic & Mas, sec. 3.2.5 and 4.2 (`crates/ik/MATH.md`, "Motion correction", eq. 17).
 //!
 //! What it is: reference motions ([`Motion`], a documented CSV form, [`Bvh`] import with a
 //! [`BvhMapping`] onto robot joints), the correction ([`Corrector`]: the coach replays the
