@@ -63,7 +63,12 @@ fn op3_has_20_servoed_joints_soles_and_effectors() {
     let mut buses: Vec<&str> = robot.servos.values().map(|s| s.bus.as_str()).collect();
     buses.sort();
     buses.dedup();
-    assert_eq!(buses.len(), 2, "two Dynamixel buses, found {buses:?}");
+    // as the OP3 ships (ROBOTIS-OP3's OP3.robot): every servo on one bus, ids 1-20
+    assert_eq!(buses, ["dxl"], "one Dynamixel bus");
+    let mut all: Vec<u32> = robot.servos.values().map(|s| s.id).collect();
+    all.sort();
+    assert_eq!(all, (1..=20).collect::<Vec<u32>>());
+    assert!(robot.opencrs.iter().any(|o| o.bus == "dxl" && o.id == 200), "the OpenCR at id 200");
     for (joint, servo) in &robot.servos {
         assert!(model.joint(joint).is_some(), "servo on unknown joint {joint}");
         assert_eq!(servo.model, "XM430-W350");
