@@ -18,7 +18,7 @@ fi
 
 echo "== Rust: workspace tests"
 if cargo nextest --version >/dev/null 2>&1; then
-  cargo nextest run --workspace --no-fail-fast
+  cargo nextest run --workspace --no-fail-fast --config-file tests/nextest.toml
 else
   cargo test --workspace --no-fail-fast
 fi
