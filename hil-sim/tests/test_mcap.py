@@ -1,6 +1,6 @@
 """The MCAP telemetry read back with the `mcap` package (PyPI), an independent reader of the
-format: the simulated demo run (`aplomb demo`, written by `write_report_for`), a regression case
-(`aplomb regress`, the same writer) and a real-time pose session (`aplomb pose --backend sim`,
+format: the simulated demo run (`aplomb demo`, written by `write_report_for`), a failing
+regression case (`aplomb regress`, the same writer) and a real-time pose session (`aplomb pose --backend sim`,
 written by `run_to_folder`'s telemetry thread). Each file
 has the documented channels with Foxglove's well-known schemas, one message per tick on each,
 log time = the tick's time; and the body transforms, composed from the root, put each effector
@@ -130,9 +130,12 @@ def test_a_pose_sessions_mcap_reads_back(aplomb_bin, tmp_path):
 
 
 def test_a_regression_cases_mcap_reads_back(aplomb_bin, tmp_path):
-    # tests/scenarios holds a failing case on purpose: the batch exits non-zero
+    # tests/scenarios holds failing cases on purpose: the batch exits non-zero, and a failing
+    # case keeps its report folder (the passing ones keep nothing)
     done = subprocess.run([str(aplomb_bin), "regress", "tests/scenarios", "--json", str(tmp_path / "all.json"),
-                           "--junit", str(tmp_path / "all.xml")], cwd=REPO, capture_output=True)
+                           "--junit", str(tmp_path / "all.xml"), "--cases", str(tmp_path / "cases")],
+                          cwd=REPO, capture_output=True)
     assert done.returncode == 1, done.stderr.decode()
-    figures = check(tmp_path / "cases" / "stand")
+    assert not (tmp_path / "cases" / "stand.yaml").exists()
+    figures = check(tmp_path / "cases" / "reach-too-far.yaml")
     print(f"\nregression case: {figures}")

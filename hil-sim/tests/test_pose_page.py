@@ -210,7 +210,11 @@ def test_the_page_poses_the_robot_with_a_mouse_and_with_touch(aplomb_bin, playwr
     moved_target = max(dist(r["targets"]["l_hand"], first["effectors"]["l_hand"]) for r in during
                        if "l_hand" in r["targets"])
     last = during[-1]
-    followed = dist(last["effectors"]["l_hand"], last["targets"]["l_hand"])
+    # the median over the last 0.25 s: the measured hand flickers by about a millimetre as the
+    # encoders' readings flicker by a count (0.4 mm at the hand per joint)
+    tail = sorted(dist(r["effectors"]["l_hand"], r["targets"]["l_hand"]) for r in during
+                  if r["time"] >= last["time"] - 0.25 and "l_hand" in r["targets"])
+    followed = tail[len(tail) // 2]
     held = max(dist(r["effectors"]["r_hand"], locked_at) for r in records if lock_time + 0.05 <= r["time"] <= reach_time)
     print(f"telemetry: the target moved {moved_target * 1e3:.1f} mm, the hand ended {followed * 1e3:.2f} mm from it, "
           f"the locked hand moved at most {held * 1e3:.2f} mm")

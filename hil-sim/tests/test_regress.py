@@ -42,7 +42,7 @@ SHARD_VARIABLES = [
 @pytest.fixture(scope="module")
 def aplomb() -> pathlib.Path:
     """aplomb, with the Dynamixel emulator built beside it (the MuJoCo tier looks there)."""
-    cargo_bin("aplomb-dxl-emulator", "aplomb-hal-dynamixel")
+    cargo_bin("aplomb-dxl-emulator", "aplomb-hal-dynamixel", ("emulator",))
     return cargo_bin("aplomb", "aplomb-cli")
 
 

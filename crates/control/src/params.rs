@@ -106,7 +106,7 @@ impl Default for GuardParams {
             release_tilt: 18f64.to_radians(),
             extrapolate: true,
             velocity_filter: 0.03,
-            com_target_margin: 0.015,
+            com_target_margin: 0.025,
         }
     }
 }
