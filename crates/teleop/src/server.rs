@@ -1077,9 +1077,7 @@ impl Hub {
                     .zip(&now.position)
                     .zip(&now.locked)
                     .all(|((t, p), &locked)| locked || t.is_none_or(|t| (t - p).norm() < 1e-3));
-                // more than one count of a 4096-count encoder (1.5 mrad): a reading that
-                // flickers by one count is still
-                let moving = now.q.iter().zip(&last.q).any(|(a, b)| (a - b).abs() > 2.0e-3);
+                let moving = now.q.iter().zip(&last.q).any(|(a, b)| (a - b).abs() > 2e-4);
                 if moving {
                     still_since = Instant::now();
                 }
