@@ -304,3 +304,25 @@ fn the_op3_ships_with_one_bus_at_2_mbps_and_its_opencr_at_id_200() {
         assert_eq!(robot.servos[joint].id, id, "{joint}");
     }
 }
+
+/// Hostile `buses` sections: NaN, huge, negative and wrong-typed values, unknown fields and
+/// links; each is refused naming the line and the field, none is taken silently.
+#[test]
+fn a_hostile_buses_section_is_refused_naming_the_field() {
+    let head = "links:\n  base: {}\n  arm: {parent: base, joint: {name: j, type: revolute}}\nservos:\n  j: {backend: dynamixel, bus: legs, id: 7}\nbuses:\n";
+    for (entry, field) in [
+        ("  legs: {baud: .nan}", "buses.legs.baud"),
+        ("  legs: {baud: 1e12}", "buses.legs.baud"),
+        ("  legs: {baud: -1}", "buses.legs.baud"),
+        ("  legs: {baud: fast}", "buses.legs.baud"),
+        ("  legs: {opencr: {id: 300}}", "buses.legs.opencr.id"),
+        ("  legs: {opencr: {id: 200, body: nowhere}}", "buses.legs.opencr.body"),
+        ("  legs: {opencr: [200]}", "buses.legs.opencr"),
+        ("  legs: {opencr: {id: 200, extra: 1}}", "buses.legs.opencr"),
+        ("  legs: 7", "buses.legs"),
+    ] {
+        let text = format!("{head}{entry}\n");
+        let e = Robot::from_yaml_str(&text, "buses.yaml").expect_err(entry).to_string();
+        assert!(e.contains("buses.yaml:7:") && e.contains(field), "{entry}: {e}");
+    }
+}

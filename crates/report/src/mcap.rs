@@ -250,13 +250,12 @@ fn sphere(at: Value, size: f64, colour: Value) -> Value {
 impl<W: Write + Seek> McapWriter<W> {
     /// A writer into `out` for records named by `names`; `kinematics` places the bodies.
     pub fn new(out: W, names: &Names, kinematics: Option<Kinematics>) -> io::Result<Self> {
-        let options = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            .compression_threads(0)
-            .profile("")
-            .library(concat!("aplomb-report ", env!("CARGO_PKG_VERSION")));
+        let options =
+            mcap::WriteOptions::new().compression(Some(mcap::Compression::Zstd)).compression_threads(0).profile("");
         let mut writer = options.create(out).map_err(mcap_error)?;
         let mut metadata = BTreeMap::new();
+        // which build wrote the file (the header's writer field stays the mcap crate's default)
+        metadata.insert("aplomb_version".to_string(), env!("CARGO_PKG_VERSION").to_string());
         metadata.insert("joints".to_string(), names.joints.join(","));
         let mut channels = [0u16; 8];
         for (k, (topic, (name, schema))) in TOPICS.iter().zip(schemas()).enumerate() {
